@@ -1,0 +1,79 @@
+//! `columba sim`: the in-process simulator.
+use super::{EXIT_INCOMPLETE, EXIT_OK, Failure};
+use columba_core::scenario;
+use columba_core::sim::{self, CsvTrace};
+use columba_core::world::{Summary, Variant};
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Built-in scenario name or path to a scenario TOML file.
+    #[arg(long, default_value = "paper")]
+    pub scenario: String,
+    /// Seed of the start states (default: the scenario's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Write trajectory.csv and summary.json into this directory.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(a: Args) -> Result<u8, Failure> {
+    let scn = scenario::load(&a.scenario).map_err(Failure::bad_input)?;
+    let seed = a.seed.unwrap_or(scn.seed);
+    let mut trace = match &a.out {
+        Some(dir) => {
+            std::fs::create_dir_all(dir)
+                .map_err(|e| Failure::bad_input(anyhow::anyhow!("--out {}: {e}", dir.display())))?;
+            let f = std::fs::File::create(dir.join("trajectory.csv")).map_err(Failure::runtime)?;
+            Some(CsvTrace::new(std::io::BufWriter::new(f)).map_err(Failure::runtime)?)
+        }
+        None => None,
+    };
+    let mut io_err = None;
+    let summary = sim::run(&scn, seed, Variant::Pigeon, |w| {
+        if let Some(t) = trace.as_mut()
+            && let Err(e) = t.write(w)
+        {
+            io_err.get_or_insert(e);
+        }
+    })
+    .map_err(Failure::bad_input)?;
+    if let Some(e) = io_err {
+        return Err(Failure::runtime(e));
+    }
+    if let (Some(t), Some(dir)) = (trace, &a.out) {
+        t.finish().map_err(Failure::runtime)?;
+        let js = serde_json::to_string_pretty(&summary).map_err(Failure::runtime)?;
+        std::fs::write(dir.join("summary.json"), js + "\n").map_err(Failure::runtime)?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string(&summary).map_err(Failure::runtime)?);
+    } else {
+        print_human(&summary);
+    }
+    Ok(if summary.clean { EXIT_OK } else { EXIT_INCOMPLETE })
+}
+
+pub fn print_human(s: &Summary) {
+    let arrival = match s.arrival_time_s {
+        Some(t) => format!("arrived at t = {t:.1} s"),
+        None => {
+            format!("did not arrive ({} of {} within R_arrive at t = {:.1} s)", s.arrived_count, s.n_uavs, s.sim_time_s)
+        }
+    };
+    println!("{} seed {}: {} UAVs, {} controller, {}", s.scenario, s.seed, s.n_uavs, s.controller, arrival);
+    println!(
+        "  min separation {:.1} m, collisions {}, min clearance {:.1} m, penetrations {}",
+        s.min_separation_m, s.collisions, s.min_clearance_m, s.penetrations
+    );
+    println!(
+        "  order mean {:.3} min {:.3}, hierarchical share {:.2}, temporary targets {}",
+        s.order_mean, s.order_min, s.hierarchical_share, s.temp_target_activations
+    );
+    println!("  {} ticks in {:.2} s wall, trajectory hash {}", s.ticks, s.wall_s, s.trajectory_hash);
+    println!("  {}", if s.clean { "clean run" } else { "not clean" });
+}

@@ -1,0 +1,75 @@
+//! From forces to commands (MODEL.md §6, steps 4–6) and Eq. 2's damping cancellation.
+use crate::math::Vec3;
+
+/// Step 4: propagate Eq. 1 (with u of Eq. 2, whose k·v cancels the damping) over T_c:
+/// v_d = v + (T_c/m) Σf.
+pub fn desired_velocity(v: Vec3, force: Vec3, t_c: f64, mass: f64) -> Vec3 {
+    v + force * (t_c / mass)
+}
+
+/// Fixed-wing setpoints (step 5).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Setpoints {
+    pub v_c: f64,
+    pub psi_c: f64,
+    pub h_c: f64,
+}
+
+/// Step 5: V_c = clamp(|v_d,h|, V_min, V_max), ψ_c = atan2(v_d,y, v_d,x),
+/// h_c = z + clamp(v_d,z, ±ż_max)·T_h.
+pub fn fixed_wing_setpoints(v_d: Vec3, z: f64, v_min: f64, v_max: f64, climb_max: f64, t_h: f64) -> Setpoints {
+    Setpoints {
+        v_c: v_d.xy().norm().clamp(v_min, v_max),
+        psi_c: v_d.y.atan2(v_d.x),
+        h_c: z + v_d.z.clamp(-climb_max, climb_max) * t_h,
+    }
+}
+
+/// Step 6 [SCALE] `lead_speed_margin`: an informed UAV caps V_c at the mean speed of its view's
+/// neighbours plus the margin, never below V_min; no neighbours, no cap.
+pub fn lead_speed_cap(v_c: f64, neighbour_mean_speed: Option<f64>, margin: f64, v_min: f64) -> f64 {
+    match neighbour_mean_speed {
+        Some(ms) => v_c.min(ms + margin).max(v_min),
+        None => v_c,
+    }
+}
+
+/// Eq. 2: u = Σf + k v (per axis), so that m dv/dt = u − k v = Σf.
+pub fn point_mass_input(force: Vec3, v: Vec3, damping: f64) -> Vec3 {
+    force + v * damping
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn damping_cancellation_of_eq_2() {
+        let v = Vec3::new(12.0, -3.0, 0.5);
+        let f = Vec3::new(1.5, 2.0, -0.25);
+        let u = point_mass_input(f, v, 0.5);
+        // m dv/dt = u − k v must equal Σf exactly.
+        assert!(((u - v * 0.5) - f).norm() < 1e-15);
+        let vd = desired_velocity(v, f, 2.0, 1.0);
+        assert!((vd - (v + f * 2.0)).norm() < 1e-15);
+    }
+
+    #[test]
+    fn setpoints_respect_the_autopilot_limits() {
+        let s = fixed_wing_setpoints(Vec3::new(40.0, 0.0, 10.0), 100.0, 12.0, 25.0, 5.0, 2.0);
+        assert_eq!(s.v_c, 25.0);
+        assert_eq!(s.h_c, 110.0);
+        let s = fixed_wing_setpoints(Vec3::new(-1.0, -1.0, -10.0), 100.0, 12.0, 25.0, 5.0, 2.0);
+        assert_eq!(s.v_c, 12.0);
+        assert_eq!(s.h_c, 90.0);
+        assert!((s.psi_c + 0.75 * std::f64::consts::PI).abs() < 1e-12);
+    }
+
+    #[test]
+    fn lead_cap() {
+        assert_eq!(lead_speed_cap(25.0, Some(15.0), 2.0, 14.0), 17.0);
+        assert_eq!(lead_speed_cap(25.0, Some(10.0), 2.0, 14.0), 14.0);
+        assert_eq!(lead_speed_cap(25.0, None, 2.0, 14.0), 25.0);
+        assert_eq!(lead_speed_cap(15.0, Some(20.0), 2.0, 14.0), 15.0);
+    }
+}

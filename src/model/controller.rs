@@ -1,0 +1,209 @@
+//! One control tick of one UAV (MODEL.md §6): view in, command out, nothing else.
+use super::command::{desired_velocity, fixed_wing_setpoints, lead_speed_cap, point_mass_input};
+use super::forces::{
+    Approach, Mate, altitude_force, collision_force, collision_lookahead_force, expected_velocity_force,
+    formation_force, migration_force, obstacle_force, obstacle_lookahead_force, obstacle_tangent, velocity_alignment,
+};
+use super::mode::{Triggers, mode_switch};
+use super::temp_target::{Sensed, TempTargetParams, update_temp_target};
+use crate::geometry::Obstacle;
+use crate::math::{Vec2, Vec3, horizontal, v3, wrap_angle};
+use crate::wire::{
+    Body, Command, DYNAMICS_POINT_MASS, FLAG_LEADER, FLAG_LOST, FLAG_MODE_H, MAX_LEADERS, MAX_NEIGHBOURS,
+    MAX_OBSTACLES, VARIANT_EGALITARIAN, VARIANT_HIERARCHICAL, VARIANT_NO_TEMP_TARGETS, View, WIRE_VERSION, rule,
+};
+
+/// Runs the pigeon controller on `view` and writes the command (with the updated controller
+/// state) into `cmd`. Pure: the same view gives the same command, bit for bit. Stamps and the
+/// incarnation are left to the caller.
+pub fn control(view: &View, cmd: &mut Command) {
+    let p = &view.params;
+    let me = &view.own;
+    let own = &view.own_params;
+    let x = v3(me.pos);
+    let xh = horizontal(me.pos);
+    let v = v3(me.vel);
+    let vh = horizontal(me.vel);
+    let h = Vec2::new(me.heading.cos(), me.heading.sin());
+    let informed = own.informed != 0;
+    let mut st = view.state;
+
+    // Sensed obstacles (within R_sense of their surface, 3-D).
+    let mut sensed =
+        [Sensed { id: 0, obstacle: Obstacle::Box { min: Vec3::zeros(), max: Vec3::zeros() }, rho: 0.0 }; MAX_OBSTACLES];
+    let mut obstacles = [Obstacle::Box { min: Vec3::zeros(), max: Vec3::zeros() }; MAX_OBSTACLES];
+    let mut n_sensed = 0;
+    for w in view.obstacles() {
+        let o = w.to_obstacle();
+        let rho = o.surface_distance(x).rho;
+        if rho < own.r_sense {
+            sensed[n_sensed] = Sensed { id: w.id, obstacle: o, rho };
+            obstacles[n_sensed] = o;
+            n_sensed += 1;
+        }
+    }
+    let sensed = &sensed[..n_sensed];
+    let obstacles = &obstacles[..n_sensed];
+
+    // Temporary targets first (§4), so trigger 2 sees this tick's target.
+    let mission = horizontal(own.target);
+    let mut activated = false;
+    if informed {
+        let tp = TempTargetParams {
+            margin: p.margin,
+            r_lim2: p.r_lim2,
+            r_arrive: p.r_arrive,
+            t_stall: p.t_stall,
+            stall_ticks: p.stall_ticks as usize,
+            stall_progress: p.stall_progress,
+            blocked_penalty: p.blocked_penalty,
+            disabled: p.variant == VARIANT_NO_TEMP_TARGETS,
+        };
+        activated = update_temp_target(&mut st, xh, mission, sensed, view.tick, view.t, &tp);
+    } else {
+        st.temp_active = 0;
+    }
+    let temp_active = st.temp_active != 0;
+    let target_h = if temp_active { Vec2::new(st.temp_target[0], st.temp_target[1]) } else { mission };
+
+    // Neighbours and leaders.
+    let neighbours = view.neighbours();
+    let extra = view.extra_leaders();
+    let is_flock = |b: &Body| !b.has(FLAG_LOST);
+    let mut n_flock = 0usize;
+    let mut sum_dv_all = Vec2::zeros();
+    let mut sum_v_all = Vec2::zeros();
+    let mut sum_speed = 0.0;
+    let mut n_leaders = 0usize;
+    let mut sum_v_lead = Vec2::zeros();
+    let mut leader_in_h = false;
+    for b in neighbours.iter().filter(|b| is_flock(b)) {
+        let bv = horizontal(b.vel);
+        n_flock += 1;
+        sum_dv_all += bv - vh;
+        sum_v_all += bv;
+        sum_speed += b.speed;
+    }
+    for b in neighbours.iter().filter(|b| b.has(FLAG_LEADER) && is_flock(b)).chain(extra.iter().filter(|b| is_flock(b)))
+    {
+        n_leaders += 1;
+        sum_v_lead += horizontal(b.vel);
+        leader_in_h |= b.has(FLAG_MODE_H);
+    }
+
+    // Mode (§3).
+    let lead_turn = n_leaders > 0 && wrap_angle(sum_v_lead.y.atan2(sum_v_lead.x) - me.heading).abs() > p.theta_turn;
+    let informed_turn = informed && p.rule(rule::INFORMED_TURN_ANGLE) && {
+        let b = target_h - xh;
+        wrap_angle(b.y.atan2(b.x) - me.heading).abs() > p.informed_turn_angle
+    };
+    let triggers = Triggers {
+        obstacle_sensed: n_sensed > 0,
+        temp_target: temp_active,
+        leader_in_h,
+        sudden_turn: lead_turn,
+        informed_turn,
+    };
+    let mut mode_h = mode_switch(triggers, view.t, p.t_hold, &mut st.t_last_trigger);
+    match p.variant {
+        VARIANT_EGALITARIAN => mode_h = false,
+        VARIANT_HIERARCHICAL => mode_h = true,
+        _ => {}
+    }
+    st.mode_h = mode_h as u32;
+    let use_h = mode_h && n_leaders > 0;
+
+    // Formation (Eq. 3) over the neighbours, and in H also the leaders outside them.
+    let mut mates = [Mate { rel: Vec2::zeros(), dist: 0.0, weight: 0.0 }; MAX_NEIGHBOURS + MAX_LEADERS];
+    let mut n_mates = 0;
+    let mut push = |b: &Body, weight: f64| {
+        let rel = horizontal(b.pos) - xh;
+        mates[n_mates] = Mate { rel, dist: rel.norm(), weight };
+        n_mates += 1;
+    };
+    for b in neighbours.iter().filter(|b| is_flock(b)) {
+        push(b, if use_h && b.has(FLAG_LEADER) { p.w_h } else { 1.0 });
+    }
+    if use_h && p.rule(rule::FORMATION_INCLUDES_LEADERS) {
+        for b in extra.iter().filter(|b| is_flock(b)) {
+            push(b, p.w_h);
+        }
+    }
+    let attraction =
+        if informed && p.rule(rule::INFORMED_ATTRACTION_SCALE) { p.informed_attraction_scale } else { 1.0 };
+    let f_f = formation_force(&mates[..n_mates], p.k_f, p.r_desire, p.rho_min, attraction);
+
+    // Migration (Eq. 5).
+    let f_t = if informed {
+        let ft_max = if p.rule(rule::FT_MAX) { Some(p.ft_max) } else { None };
+        migration_force(target_h - xh, p.k_t, p.r_lim1, p.target_floor, temp_active, ft_max)
+    } else {
+        Vec2::zeros()
+    };
+
+    // Obstacles (Eqs. 6–9), look-ahead and tangent.
+    let mut f_o = obstacle_force(obstacles, x, p.k_o, own.r_sense, p.rho_min);
+    if p.rule(rule::OBSTACLE_LOOKAHEAD) {
+        let len = p.obstacle_lookahead_radii * me.speed / own.turn_rate;
+        f_o += obstacle_lookahead_force(obstacles, xh, h, len, p.obstacle_lookahead_range, p.k_o, p.rho_min);
+    }
+    if p.rule(rule::OBSTACLE_TANGENT) {
+        let reference = if p.rule(rule::TANGENT_FLOW) {
+            let mean_v = if n_flock > 0 { sum_v_all / n_flock as f64 } else { Vec2::zeros() };
+            let fr = vh + mean_v;
+            fr / fr.norm().max(1e-9)
+        } else {
+            h
+        };
+        f_o = obstacle_tangent(f_o, h, reference, p.obstacle_tangent_gain);
+    }
+
+    // Collision avoidance over every body in the view (lost ones included).
+    let bodies = || neighbours.iter().chain(extra.iter());
+    let mut f_c = collision_force(bodies().map(|b| v3(b.pos) - x), p.k_c, p.r_safe, p.rho_min);
+    if p.rule(rule::COLLISION_LOOKAHEAD) {
+        let horizon = p.collision_lookahead / own.turn_rate;
+        f_c += collision_lookahead_force(
+            bodies().map(|b| Approach { rel: v3(b.pos) - x, dv: horizontal(b.vel) - vh }),
+            horizon,
+            p.k_c,
+            p.r_safe,
+            p.rho_min,
+            p.collision_lookahead_range,
+            p.collision_lookahead_floor,
+        );
+    }
+
+    // Alignment.
+    let mean_all = if n_flock > 0 { sum_dv_all / n_flock as f64 } else { Vec2::zeros() };
+    let mean_lead = use_h.then(|| sum_v_lead / n_leaders as f64 - vh);
+    let f_vn = velocity_alignment(mean_all, mean_lead, p.k_vn_e, p.k_vn_h, p.lambda);
+    let f_ve = expected_velocity_force(v, me.heading, p.k_ve, p.v_ref);
+    let f_he = altitude_force(me.pos[2], p.h_ref, p.k_he);
+
+    let fh = f_f + f_c + f_vn + f_t + f_o + f_ve.xy();
+    let force = Vec3::new(fh.x, fh.y, f_he + f_ve.z);
+
+    *cmd = Command::zeroed();
+    cmd.version = WIRE_VERSION;
+    cmd.uav = view.uav;
+    cmd.tick = view.tick;
+    cmd.incarnation = view.incarnation;
+    cmd.kind = p.dynamics;
+    if p.dynamics == DYNAMICS_POINT_MASS {
+        let u = point_mass_input(force, v, p.damping);
+        cmd.u = [u.x, u.y, u.z];
+    } else {
+        let vd = desired_velocity(v, force, p.t_c, p.mass);
+        let mut sp = fixed_wing_setpoints(vd, me.pos[2], own.v_min, own.v_max, own.climb_max, p.t_h);
+        if informed && p.rule(rule::LEAD_SPEED_MARGIN) {
+            let ms = (n_flock > 0).then(|| sum_speed / n_flock as f64);
+            sp.v_c = lead_speed_cap(sp.v_c, ms, p.lead_speed_margin, own.v_min);
+        }
+        cmd.v_c = sp.v_c;
+        cmd.psi_c = sp.psi_c;
+        cmd.h_c = sp.h_c;
+    }
+    cmd.activated = activated as u32;
+    cmd.state = st;
+}

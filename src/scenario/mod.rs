@@ -1,0 +1,318 @@
+//! Scenario files: every model parameter of MODEL.md §7, the swarm, the start box, obstacles,
+//! the mission and the communication model. No model constant lives in code: the built-in
+//! scenarios are the files of `scenarios/`, compiled in.
+mod builtin;
+mod load;
+mod starts;
+mod validate;
+
+#[cfg(test)]
+mod fuzz_tests;
+
+pub use builtin::{BUILTIN, builtin};
+pub use load::{ScenarioError, load, parse_str};
+pub use starts::{StartState, generate_starts};
+
+use serde::{Deserialize, Serialize};
+
+/// A scenario as read from its TOML file (after validation, see [`load`]).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// The seed used when the command line gives none.
+    pub seed: u64,
+    pub dynamics: Dynamics,
+    pub mission: Mission,
+    pub swarm: Swarm,
+    pub start: StartBox,
+    pub params: Params,
+    pub rules: ScaleRules,
+    pub types: std::collections::BTreeMap<String, UavType>,
+    #[serde(default)]
+    pub comm: Comm,
+    #[serde(default, rename = "cylinder")]
+    pub cylinders: Vec<Cylinder>,
+    #[serde(default, rename = "box")]
+    pub boxes: Vec<BoxObstacle>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Dynamics {
+    /// The fixed-wing UAV with velocity, heading and altitude hold (MODEL.md §5).
+    FixedWing,
+    /// The point-mass model of Eq. 1, the agent's force u as the command.
+    PointMass,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Mission {
+    /// Target T (m, ENU).
+    pub target: [f64; 3],
+    /// Arrival: every UAV within this 3-D distance of T.
+    pub r_arrive: f64,
+    /// Give up after this many simulated seconds.
+    pub t_max: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Swarm {
+    /// UAV ids are assigned in order over the groups; within a group the types cycle.
+    pub groups: Vec<Group>,
+    /// Ids of the informed UAVs (those that know the target).
+    pub informed: Vec<u32>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Group {
+    pub count: u32,
+    /// Type names, cycled over the group's ids (`["B", "C"]` gives B, C, B, …).
+    pub types: Vec<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct StartBox {
+    pub x: [f64; 2],
+    pub y: [f64; 2],
+    pub z: [f64; 2],
+    /// Minimum 3-D distance between two start positions (MODEL.md §8: 2·R_safe).
+    pub min_spacing: f64,
+    /// Start speed range (m/s).
+    pub speed: [f64; 2],
+    /// Start heading range (rad).
+    pub heading: [f64; 2],
+}
+
+/// The model parameters of MODEL.md §7.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// m (kg).
+    pub mass: f64,
+    /// k: velocity damping (1/s).
+    pub damping: f64,
+    /// T_c: command horizon (s).
+    pub t_c: f64,
+    /// T_h: altitude command horizon (s).
+    pub t_h: f64,
+    pub k_f: f64,
+    pub r_desire: f64,
+    pub r_comm: f64,
+    pub k_max: u32,
+    pub k_t: f64,
+    /// [SPEC] |e| is replaced by max(|e|, target_floor) in f_t; 0 = the seed's exact form.
+    pub target_floor: f64,
+    pub r_lim1: f64,
+    pub r_lim2: f64,
+    pub margin: f64,
+    pub k_o: f64,
+    pub k_c: f64,
+    pub r_safe: f64,
+    pub k_vn_e: f64,
+    pub k_vn_h: f64,
+    pub lambda: f64,
+    pub k_ve: f64,
+    pub v_ref: f64,
+    pub k_he: f64,
+    pub h_ref: f64,
+    pub theta_turn_deg: f64,
+    pub t_hold: f64,
+    pub t_stall: f64,
+    /// Stalled: the distance to T decreased by less than this over t_stall (MODEL.md §4: 10 m).
+    pub stall_progress: f64,
+    /// Penalty added to a temporary-target candidate whose approach segment is blocked.
+    pub blocked_penalty: f64,
+    pub tau_v: f64,
+    pub tau_psi: f64,
+    pub tau_a: f64,
+    pub tau_b: f64,
+    pub dt_sim: f64,
+    pub dt_ctrl: f64,
+    pub rho_min: f64,
+    pub r_collision: f64,
+    /// Pairs closer than r_collision count as collisions only after this time (s).
+    pub collision_grace: f64,
+    pub w_h: f64,
+    /// The values of target_floor and w_H in the plain [SPEC] model (`--rules spec`).
+    pub spec_target_floor: f64,
+    pub spec_w_h: f64,
+}
+
+/// A [SCALE] rule's number, or `"off"`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Toggle {
+    Off,
+    On(f64),
+}
+
+impl Toggle {
+    pub fn value(self) -> Option<f64> {
+        match self {
+            Toggle::Off => None,
+            Toggle::On(v) => Some(v),
+        }
+    }
+}
+
+impl Serialize for Toggle {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Toggle::Off => s.serialize_str("off"),
+            Toggle::On(v) => s.serialize_f64(*v),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Toggle {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = Toggle;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a number or \"off\"")
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<Toggle, E> {
+                Ok(Toggle::On(v))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Toggle, E> {
+                Ok(Toggle::On(v as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Toggle, E> {
+                Ok(Toggle::On(v as f64))
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Toggle, E> {
+                if v == "off" { Ok(Toggle::Off) } else { Err(E::invalid_value(serde::de::Unexpected::Str(v), &self)) }
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum TangentReference {
+    /// Own velocity plus the mean velocity of the view's neighbours.
+    Flow,
+    /// Own heading.
+    Heading,
+}
+
+/// The [SCALE] rules of MODEL.md §§2–3, 6, each behind its named parameter.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ScaleRules {
+    pub ft_max: Toggle,
+    pub formation_includes_leaders: bool,
+    pub informed_attraction_scale: Toggle,
+    pub leaders_in_range: bool,
+    pub max_leaders: u32,
+    pub informed_turn_angle_deg: Toggle,
+    pub lead_speed_margin: Toggle,
+    pub obstacle_tangent_gain: Toggle,
+    pub obstacle_tangent_reference: TangentReference,
+    pub obstacle_lookahead_radii: Toggle,
+    pub obstacle_lookahead_range: f64,
+    pub collision_lookahead: Toggle,
+    /// Horizontal range of the collision look-ahead (MODEL.md §2: 100 m).
+    pub collision_lookahead_range: f64,
+    /// Lower clamp of the predicted closest-approach distance (MODEL.md §2: 1 m).
+    pub collision_lookahead_floor: f64,
+}
+
+/// A UAV type (MODEL.md §7).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct UavType {
+    pub v_min: f64,
+    pub v_max: f64,
+    /// ψ̇_max in degrees per second.
+    pub turn_rate_deg: f64,
+    /// ż_max (m/s).
+    pub climb_max: f64,
+    pub r_sense: f64,
+}
+
+/// The communication model between the world and each view.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Comm {
+    /// Each neighbour is seen as it was this many control ticks ago.
+    #[serde(default)]
+    pub delay_ticks: u32,
+    /// Probability that a neighbour link drops out of a view at a tick (seeded).
+    #[serde(default)]
+    pub loss: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Cylinder {
+    pub x: f64,
+    pub y: f64,
+    pub radius: f64,
+    pub height: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BoxObstacle {
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+}
+
+impl Scenario {
+    pub fn n_uavs(&self) -> usize {
+        self.swarm.groups.iter().map(|g| g.count as usize).sum()
+    }
+
+    /// The type name of every UAV, by id.
+    pub fn uav_types(&self) -> Vec<&str> {
+        let mut out = Vec::with_capacity(self.n_uavs());
+        for g in &self.swarm.groups {
+            for k in 0..g.count as usize {
+                out.push(g.types[k % g.types.len()].as_str());
+            }
+        }
+        out
+    }
+
+    /// Sets every [SCALE] rule off: the plain [SPEC] model of MODEL.md §7.
+    pub fn to_spec_rules(&mut self) {
+        let r = &mut self.rules;
+        r.ft_max = Toggle::Off;
+        r.formation_includes_leaders = false;
+        r.informed_attraction_scale = Toggle::Off;
+        r.leaders_in_range = false;
+        r.informed_turn_angle_deg = Toggle::Off;
+        r.lead_speed_margin = Toggle::Off;
+        r.obstacle_tangent_gain = Toggle::Off;
+        r.obstacle_tangent_reference = TangentReference::Heading;
+        r.obstacle_lookahead_radii = Toggle::Off;
+        r.collision_lookahead = Toggle::Off;
+        self.params.target_floor = self.params.spec_target_floor;
+        self.params.w_h = self.params.spec_w_h;
+    }
+
+    /// Resizes the swarm to `n` UAVs by changing the count of the last group.
+    pub fn set_n_uavs(&mut self, n: usize) -> Result<(), ScenarioError> {
+        let others: usize = self.n_uavs() - self.swarm.groups.last().map_or(0, |g| g.count as usize);
+        if n < others.max(1) {
+            return Err(ScenarioError::invalid(
+                &self.name,
+                "swarm.groups",
+                format!("-n {n} is smaller than the {others} UAVs of the groups before the last"),
+            ));
+        }
+        if let Some(g) = self.swarm.groups.last_mut() {
+            g.count = (n - others) as u32;
+        }
+        validate::validate(self).map_err(|(field, msg)| ScenarioError::invalid(&self.name, &field, msg))
+    }
+}

@@ -1,0 +1,101 @@
+//! The in-process simulator (`columba sim`): the whole swarm in one process, deterministically,
+//! running exactly the host's world code and the agents' controller code.
+use crate::model::control;
+use crate::scenario::{Scenario, ScenarioError};
+use crate::wire::{Command, View};
+use crate::world::{Summary, Variant, World};
+use std::io::Write;
+use std::time::Instant;
+
+/// Runs a scenario to arrival or t_max; `on_tick` sees the world after every control tick.
+pub fn run(
+    scn: &Scenario,
+    seed: u64,
+    variant: Variant,
+    mut on_tick: impl FnMut(&World),
+) -> Result<Summary, ScenarioError> {
+    let t0 = Instant::now();
+    let mut world = World::new(scn, seed, variant)?;
+    let mut view = View::boxed();
+    let mut cmd = Box::new(Command::zeroed());
+    while world.outcome().is_none() {
+        tick(&mut world, &mut view, &mut cmd);
+        on_tick(&world);
+    }
+    Ok(world.summary(t0.elapsed().as_secs_f64()))
+}
+
+/// One control tick in process: every view, every controller, every command, then dynamics.
+pub fn tick(world: &mut World, view: &mut View, cmd: &mut Command) {
+    world.prepare_tick();
+    for i in 0..world.n_uavs() {
+        world.fill_view(i, view);
+        control(view, cmd);
+        world.apply_command(i, cmd);
+    }
+    world.step();
+}
+
+/// Per-tick CSV of every UAV's state, mode and target (`--out DIR` writes `trajectory.csv`).
+pub struct CsvTrace<W: Write> {
+    out: W,
+}
+
+impl<W: Write> CsvTrace<W> {
+    pub fn new(mut out: W) -> std::io::Result<Self> {
+        writeln!(out, "tick,t,uav,x,y,z,speed,heading,zdot,mode,informed,rank,lost,temp_active,temp_x,temp_y")?;
+        Ok(CsvTrace { out })
+    }
+
+    /// Appends the world's state after a tick.
+    pub fn write(&mut self, w: &World) -> std::io::Result<()> {
+        let t = w.time();
+        for i in 0..w.n_uavs() {
+            let s = w.uav_state(i);
+            let c = w.controller_state(i);
+            writeln!(
+                self.out,
+                "{},{:.2},{},{:.3},{:.3},{:.3},{:.3},{:.5},{:.3},{},{},{},{},{},{:.2},{:.2}",
+                w.tick(),
+                t,
+                i,
+                s.pos[0],
+                s.pos[1],
+                s.pos[2],
+                s.speed,
+                s.heading,
+                s.zdot,
+                if w.mode_h(i) { "H" } else { "E" },
+                w.is_informed(i) as u8,
+                w.rank(i),
+                w.is_lost(i) as u8,
+                c.temp_active,
+                c.temp_target[0],
+                c.temp_target[1],
+            )?;
+        }
+        Ok(())
+    }
+
+    pub fn finish(mut self) -> std::io::Result<W> {
+        self.out.flush()?;
+        Ok(self.out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_same_hash_and_different_seed_differs() {
+        let mut s = crate::scenario::load("paper").unwrap();
+        s.mission.t_max = 20.0;
+        let a = run(&s, 3, Variant::Pigeon, |_| {}).unwrap();
+        let b = run(&s, 3, Variant::Pigeon, |_| {}).unwrap();
+        let c = run(&s, 4, Variant::Pigeon, |_| {}).unwrap();
+        assert_eq!(a.trajectory_hash, b.trajectory_hash);
+        assert_ne!(a.trajectory_hash, c.trajectory_hash);
+        assert_eq!(a.ticks, 200);
+    }
+}

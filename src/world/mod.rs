@@ -1,0 +1,675 @@
+//! What the host owns: world time, the UAV dynamics, the obstacles, the communication model
+//! (who sees whom) and the record of the run. One tick:
+//! [`World::prepare_tick`] → [`World::fill_view`] per UAV → controller → [`World::apply_command`]
+//! per UAV → [`World::step`]. `columba sim` and the distributed host both drive it this way.
+pub mod dynamics;
+pub mod grid;
+pub mod metrics;
+pub mod setup;
+
+use crate::geometry::Obstacle;
+use crate::math::{Vec2, Vec3};
+use crate::scenario::{Dynamics, Scenario, ScenarioError, generate_starts};
+use crate::wire::{
+    Body, Command, ControllerParams, ControllerState, FLAG_INFORMED, FLAG_LEADER, FLAG_LOST, FLAG_MODE_H, MAX_LEADERS,
+    MAX_NEIGHBOURS, MAX_OBSTACLES, ObstacleWire, OwnParams, View, WIRE_VERSION,
+};
+use dynamics::{Autopilot, Limits, UavState, fixed_wing_step, point_mass_step};
+use grid::Grid;
+pub use metrics::{Metrics, Summary};
+pub use setup::{Variant, controller_params, ranks};
+use std::collections::VecDeque;
+
+/// The command a UAV's dynamics hold between control ticks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Held {
+    pub v_c: f64,
+    pub psi_c: f64,
+    pub h_c: f64,
+    pub u: [f64; 3],
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    Arrived,
+    TimedOut,
+}
+
+/// Candidates checked at every dynamics step: pairs and (UAV, obstacle) within reach of a
+/// collision or a penetration during the coming control period.
+const CHECK_REACH: f64 = 12.0;
+/// Cell side of the obstacle grid (m).
+const OBSTACLE_CELL: f64 = 100.0;
+
+pub struct World {
+    pub scenario: Scenario,
+    pub seed: u64,
+    pub variant: Variant,
+    pub params: ControllerParams,
+    n: usize,
+    point_mass: bool,
+    nsub: usize,
+    dt_sim: f64,
+    limits: Vec<Limits>,
+    autopilot: Autopilot,
+    own: Vec<OwnParams>,
+    rank: Vec<u32>,
+    informed: Vec<bool>,
+    state: Vec<UavState>,
+    held: Vec<Held>,
+    ctrl: Vec<ControllerState>,
+    mode_h: Vec<bool>,
+    lost: Vec<bool>,
+    obstacles: Vec<Obstacle>,
+    obstacle_wire: Vec<ObstacleWire>,
+    obstacle_cells: ObstacleCells,
+    current: Vec<Body>,
+    history: VecDeque<Vec<Body>>,
+    grid: Grid,
+    nbr: Vec<u32>,
+    n_nbr: Vec<u8>,
+    extra: Vec<u32>,
+    n_extra: Vec<u8>,
+    sensed: Vec<(f64, u32)>,
+    n_sensed: Vec<u8>,
+    tick: u64,
+    pub metrics: Metrics,
+    inside: Vec<(u32, u32)>,
+    scratch_pairs: Vec<(u32, u32)>,
+    scratch_obs: Vec<(u32, u32)>,
+    scratch_parent: Vec<u32>,
+    scratch_leaders: Vec<(u32, u32)>,
+    hasher: xxhash_rust::xxh3::Xxh3,
+    outcome: Option<Outcome>,
+    effort_tick: f64,
+}
+
+impl World {
+    /// Builds the world of a (validated) scenario with the starts of `seed`.
+    pub fn new(scenario: &Scenario, seed: u64, variant: Variant) -> Result<World, ScenarioError> {
+        let s = scenario.clone();
+        let n = s.n_uavs();
+        let starts = generate_starts(&s, seed)?;
+        let types = s.uav_types();
+        let mut informed = vec![false; n];
+        for &i in &s.swarm.informed {
+            informed[i as usize] = true;
+        }
+        let r_sense: Vec<f64> = types.iter().map(|t| s.types[*t].r_sense).collect();
+        let rank = ranks(&r_sense, &informed);
+        let limits: Vec<Limits> = types
+            .iter()
+            .map(|t| {
+                let ty = &s.types[*t];
+                Limits {
+                    v_min: ty.v_min,
+                    v_max: ty.v_max,
+                    turn_rate: ty.turn_rate_deg.to_radians(),
+                    climb_max: ty.climb_max,
+                }
+            })
+            .collect();
+        let own: Vec<OwnParams> = (0..n)
+            .map(|i| OwnParams {
+                v_min: limits[i].v_min,
+                v_max: limits[i].v_max,
+                turn_rate: limits[i].turn_rate,
+                climb_max: limits[i].climb_max,
+                r_sense: r_sense[i],
+                target: s.mission.target,
+                informed: informed[i] as u32,
+                rank: rank[i],
+            })
+            .collect();
+        let point_mass = s.dynamics == Dynamics::PointMass;
+        let state: Vec<UavState> = starts
+            .iter()
+            .map(|st| {
+                let v = [st.speed * st.heading.cos(), st.speed * st.heading.sin(), 0.0];
+                UavState { pos: st.pos, speed: st.speed, heading: st.heading, zdot: 0.0, vel_pm: v }
+            })
+            .collect();
+        let held =
+            starts.iter().map(|st| Held { v_c: st.speed, psi_c: st.heading, h_c: st.pos[2], u: [0.0; 3] }).collect();
+        let mut obstacles = Vec::new();
+        for c in &s.cylinders {
+            obstacles.push(Obstacle::Cylinder { center: Vec2::new(c.x, c.y), radius: c.radius, height: c.height });
+        }
+        for b in &s.boxes {
+            obstacles.push(Obstacle::Box { min: Vec3::from(b.min), max: Vec3::from(b.max) });
+        }
+        let obstacle_wire =
+            obstacles.iter().enumerate().map(|(k, o)| ObstacleWire::from_obstacle(k as u32, o)).collect();
+        let max_sense = r_sense.iter().cloned().fold(0.0, f64::max);
+        let obstacle_cells = ObstacleCells::new(&obstacles, max_sense);
+        let params = controller_params(&s, variant);
+        let nsub = (s.params.dt_ctrl / s.params.dt_sim).round().max(1.0) as usize;
+        Ok(World {
+            seed,
+            variant,
+            params,
+            n,
+            point_mass,
+            nsub,
+            dt_sim: s.params.dt_sim,
+            limits,
+            autopilot: Autopilot {
+                tau_v: s.params.tau_v,
+                tau_psi: s.params.tau_psi,
+                tau_a: s.params.tau_a,
+                tau_b: s.params.tau_b,
+            },
+            own,
+            rank,
+            informed,
+            state,
+            held,
+            ctrl: vec![ControllerState::initial(); n],
+            mode_h: vec![false; n],
+            lost: vec![false; n],
+            obstacles,
+            obstacle_wire,
+            obstacle_cells,
+            current: vec![Body::zeroed(); n],
+            history: VecDeque::new(),
+            grid: Grid::default(),
+            nbr: vec![0; n * MAX_NEIGHBOURS],
+            n_nbr: vec![0; n],
+            extra: vec![0; n * MAX_LEADERS],
+            n_extra: vec![0; n],
+            sensed: vec![(0.0, 0); n * MAX_OBSTACLES],
+            n_sensed: vec![0; n],
+            tick: 0,
+            metrics: Metrics::default(),
+            inside: Vec::new(),
+            scratch_pairs: Vec::new(),
+            scratch_obs: Vec::new(),
+            scratch_parent: Vec::new(),
+            scratch_leaders: Vec::new(),
+            hasher: xxhash_rust::xxh3::Xxh3::new(),
+            outcome: None,
+            effort_tick: 0.0,
+            scenario: s,
+        })
+    }
+
+    pub fn n_uavs(&self) -> usize {
+        self.n
+    }
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+    /// Simulated time at the current tick (s).
+    pub fn time(&self) -> f64 {
+        self.tick as f64 * self.scenario.params.dt_ctrl
+    }
+    pub fn outcome(&self) -> Option<Outcome> {
+        self.outcome
+    }
+    pub fn uav_state(&self, i: usize) -> &UavState {
+        &self.state[i]
+    }
+    pub fn controller_state(&self, i: usize) -> &ControllerState {
+        &self.ctrl[i]
+    }
+    pub fn mode_h(&self, i: usize) -> bool {
+        self.mode_h[i]
+    }
+    pub fn rank(&self, i: usize) -> u32 {
+        self.rank[i]
+    }
+    pub fn is_informed(&self, i: usize) -> bool {
+        self.informed[i]
+    }
+    pub fn is_lost(&self, i: usize) -> bool {
+        self.lost[i]
+    }
+    pub fn obstacles(&self) -> &[Obstacle] {
+        &self.obstacles
+    }
+    /// Marks a UAV's agent lost: its UAV holds its last command; others avoid it, never follow it.
+    pub fn set_lost(&mut self, i: usize, lost: bool) {
+        self.lost[i] = lost;
+    }
+
+    /// Snapshots the bodies, applies the communication model and computes every UAV's
+    /// neighbours, leaders and sensed obstacles for this tick.
+    pub fn prepare_tick(&mut self) {
+        for i in 0..self.n {
+            let s = &self.state[i];
+            let mut flags = 0;
+            if self.informed[i] {
+                flags |= FLAG_INFORMED;
+            }
+            if self.mode_h[i] {
+                flags |= FLAG_MODE_H;
+            }
+            if self.lost[i] {
+                flags |= FLAG_LOST;
+            }
+            self.current[i] = Body {
+                id: i as u32,
+                rank: self.rank[i],
+                flags,
+                _pad: 0,
+                pos: s.pos,
+                vel: s.velocity(self.point_mass),
+                speed: s.speed,
+                heading: s.heading,
+            };
+        }
+        let delay = self.scenario.comm.delay_ticks as usize;
+        if delay > 0 {
+            let mut snap = self.history.pop_front().filter(|_| self.history.len() >= delay).unwrap_or_default();
+            snap.clear();
+            snap.extend_from_slice(&self.current);
+            self.history.push_back(snap);
+            while self.history.len() > delay + 1 {
+                self.history.pop_front();
+            }
+        }
+        let seen: &[Body] = if delay > 0 { &self.history[0] } else { &self.current };
+        let r_comm = self.scenario.params.r_comm;
+        self.grid.rebuild(seen.iter().map(|b| [b.pos[0], b.pos[1]]), r_comm);
+        let k_max = (self.scenario.params.k_max as usize).min(MAX_NEIGHBOURS);
+        let max_leaders = (self.scenario.rules.max_leaders as usize).min(MAX_LEADERS);
+        let leaders_in_range = self.scenario.rules.leaders_in_range;
+        let loss = self.scenario.comm.loss;
+        let rc2 = r_comm * r_comm;
+        let mut best: [(f64, u32); MAX_NEIGHBOURS] = [(0.0, 0); MAX_NEIGHBOURS];
+        for i in 0..self.n {
+            let me = &self.current[i];
+            let (xi, yi) = (me.pos[0], me.pos[1]);
+            let my_rank = me.rank;
+            let mut nb = 0usize;
+            let leaders = &mut self.scratch_leaders;
+            leaders.clear();
+            let (seed, tick) = (self.seed, self.tick);
+            self.grid.for_each_near([xi, yi], r_comm, |j| {
+                if j as usize == i {
+                    return;
+                }
+                let b = &seen[j as usize];
+                let (dx, dy) = (b.pos[0] - xi, b.pos[1] - yi);
+                let d2 = dx * dx + dy * dy;
+                if d2 >= rc2 {
+                    return;
+                }
+                if loss > 0.0 && link_dropped(seed, tick, i as u32, j, loss) {
+                    return;
+                }
+                // Keep the k_max nearest, ties by id.
+                let key = (d2, j);
+                if nb < k_max {
+                    best[nb] = key;
+                    nb += 1;
+                } else if lt(key, best[nb - 1]) {
+                    best[nb - 1] = key;
+                } else {
+                    if leaders_in_range && b.rank < my_rank && b.flags & FLAG_LOST == 0 {
+                        leaders.push((b.rank, j));
+                    }
+                    return;
+                }
+                let mut k = nb - 1;
+                while k > 0 && lt(best[k], best[k - 1]) {
+                    best.swap(k, k - 1);
+                    k -= 1;
+                }
+                if leaders_in_range && b.rank < my_rank && b.flags & FLAG_LOST == 0 {
+                    leaders.push((b.rank, j));
+                }
+            });
+            if !leaders_in_range {
+                for &(_, j) in &best[..nb] {
+                    let b = &seen[j as usize];
+                    if b.rank < my_rank && b.flags & FLAG_LOST == 0 {
+                        leaders.push((b.rank, j));
+                    }
+                }
+            }
+            leaders.sort_unstable();
+            leaders.truncate(max_leaders);
+            // Neighbours, flagged when they are leaders; the remaining leaders go to `extra`.
+            let base = i * MAX_NEIGHBOURS;
+            for (k, &(_, j)) in best[..nb].iter().enumerate() {
+                let is_leader = leaders.binary_search(&(seen[j as usize].rank, j)).is_ok();
+                self.nbr[base + k] = j | if is_leader { 1 << 31 } else { 0 };
+            }
+            self.n_nbr[i] = nb as u8;
+            let mut ne = 0usize;
+            let ebase = i * MAX_LEADERS;
+            let last = if nb == k_max { Some(best[nb - 1]) } else { None };
+            for &(_, j) in leaders.iter() {
+                let b = &seen[j as usize];
+                let (dx, dy) = (b.pos[0] - xi, b.pos[1] - yi);
+                let in_nbr = match last {
+                    None => true,
+                    Some(l) => !lt(l, (dx * dx + dy * dy, j)),
+                };
+                if !in_nbr {
+                    self.extra[ebase + ne] = j;
+                    ne += 1;
+                }
+            }
+            self.n_extra[i] = ne as u8;
+            // Sensed obstacles, nearest first.
+            let x = Vec3::from(me.pos);
+            let r_sense = self.own[i].r_sense;
+            let sbase = i * MAX_OBSTACLES;
+            let mut ns = 0usize;
+            for &k in self.obstacle_cells.near([xi, yi]) {
+                let rho = self.obstacles[k as usize].surface_distance(x).rho;
+                if rho < r_sense {
+                    if ns < MAX_OBSTACLES {
+                        self.sensed[sbase + ns] = (rho, k);
+                        ns += 1;
+                    } else if lt(((rho), k), self.sensed[sbase + ns - 1]) {
+                        self.sensed[sbase + ns - 1] = (rho, k);
+                    } else {
+                        continue;
+                    }
+                    let mut q = ns - 1;
+                    while q > 0 && lt(self.sensed[sbase + q], self.sensed[sbase + q - 1]) {
+                        self.sensed.swap(sbase + q, sbase + q - 1);
+                        q -= 1;
+                    }
+                }
+            }
+            self.n_sensed[i] = ns as u8;
+        }
+        self.effort_tick = 0.0;
+    }
+
+    /// Writes UAV `i`'s view of this tick into `v` (every field the controller reads).
+    pub fn fill_view(&self, i: usize, v: &mut View) {
+        let delay = self.scenario.comm.delay_ticks as usize;
+        let seen: &[Body] = if delay > 0 { &self.history[0] } else { &self.current };
+        v.version = WIRE_VERSION;
+        v.uav = i as u32;
+        v.tick = self.tick;
+        v.t = self.time();
+        v.own = self.current[i];
+        v.own_params = self.own[i];
+        v.params = self.params;
+        v.state = self.ctrl[i];
+        let nb = self.n_nbr[i] as usize;
+        for k in 0..nb {
+            let e = self.nbr[i * MAX_NEIGHBOURS + k];
+            let mut b = seen[(e & !(1 << 31)) as usize];
+            if e & (1 << 31) != 0 {
+                b.flags |= FLAG_LEADER;
+            }
+            v.neighbours[k] = b;
+        }
+        v.n_neighbours = nb as u32;
+        let ne = self.n_extra[i] as usize;
+        for k in 0..ne {
+            let mut b = seen[self.extra[i * MAX_LEADERS + k] as usize];
+            b.flags |= FLAG_LEADER;
+            v.extra_leaders[k] = b;
+        }
+        v.n_extra_leaders = ne as u32;
+        let ns = self.n_sensed[i] as usize;
+        for k in 0..ns {
+            v.obstacles[k] = self.obstacle_wire[self.sensed[i * MAX_OBSTACLES + k].1 as usize];
+        }
+        v.n_obstacles = ns as u32;
+    }
+
+    /// Holds UAV `i`'s command until the next tick and keeps its controller state for the echo.
+    pub fn apply_command(&mut self, i: usize, c: &Command) {
+        let h = &mut self.held[i];
+        if self.point_mass {
+            h.u = c.u;
+            self.effort_tick += Vec3::from(c.u).norm();
+        } else {
+            h.v_c = c.v_c;
+            h.psi_c = c.psi_c;
+            h.h_c = c.h_c;
+        }
+        self.ctrl[i] = c.state;
+        self.mode_h[i] = c.state.mode_h != 0;
+        self.metrics.activations += c.activated as u64;
+    }
+
+    /// Records the tick, integrates dt_ctrl in dt_sim steps, checks penetrations and collisions
+    /// at every step, and ends the run on arrival or at t_max.
+    pub fn step(&mut self) {
+        let p = self.scenario.params.clone();
+        let p = &p;
+        let target = Vec3::from(self.scenario.mission.target);
+        let t = self.time();
+        // Tick metrics on the state the controllers saw.
+        let m = &mut self.metrics;
+        m.ticks += 1;
+        m.h_share_sum += self.mode_h.iter().filter(|&&h| h).count() as f64 / self.n as f64;
+        let mut vsum = Vec3::zeros();
+        let mut vnorm = 0.0;
+        let mut dsum = 0.0;
+        for b in &self.current {
+            let v = Vec3::from(b.vel);
+            vsum += v;
+            vnorm += v.norm();
+            dsum += (Vec3::from(b.pos) - target).norm();
+        }
+        let order = if vnorm > 0.0 { vsum.norm() / vnorm } else { 1.0 };
+        m.order_sum += order;
+        m.order_min = m.order_min.min(order);
+        m.mean_distance_sum += dsum / self.n as f64;
+        m.effort_sum += self.effort_tick / self.n as f64;
+        // Candidates for the dynamics-step checks, and separation / clearance at the tick.
+        self.scratch_pairs.clear();
+        self.scratch_obs.clear();
+        let reach = p.r_collision + CHECK_REACH;
+        for i in 0..self.n {
+            let xi = Vec3::from(self.current[i].pos);
+            for k in 0..self.n_nbr[i] as usize {
+                let j = (self.nbr[i * MAX_NEIGHBOURS + k] & !(1 << 31)) as usize;
+                let d = (Vec3::from(self.current[j].pos) - xi).norm();
+                m.min_separation = m.min_separation.min(d);
+                if d < reach {
+                    self.scratch_pairs.push((i.min(j) as u32, i.max(j) as u32));
+                }
+            }
+            for k in 0..self.n_sensed[i] as usize {
+                let (rho, o) = self.sensed[i * MAX_OBSTACLES + k];
+                m.min_clearance = m.min_clearance.min(rho);
+                let ob = &self.obstacles[o as usize];
+                if ob.footprint_distance(Vec2::new(xi.x, xi.y)) < CHECK_REACH / 2.0
+                    && xi.z < ob.top() + CHECK_REACH / 2.0
+                {
+                    self.scratch_obs.push((i as u32, o));
+                }
+            }
+        }
+        self.scratch_pairs.sort_unstable();
+        self.scratch_pairs.dedup();
+        if self.tick.is_multiple_of(10) {
+            let (nbr, n_nbr) = (&self.nbr, &self.n_nbr);
+            let edges = (0..self.n).flat_map(|i| {
+                (0..n_nbr[i] as usize).map(move |k| (i as u32, nbr[i * MAX_NEIGHBOURS + k] & !(1 << 31)))
+            });
+            let c = metrics::components(self.n, edges, &mut self.scratch_parent);
+            self.metrics.components_max = self.metrics.components_max.max(c);
+            self.metrics.components_last = c;
+        }
+        // Dynamics.
+        let dt = self.dt_sim;
+        for k in 0..self.nsub {
+            for i in 0..self.n {
+                let h = self.held[i];
+                if self.point_mass {
+                    point_mass_step(&mut self.state[i], h.u, p.mass, p.damping, dt);
+                } else {
+                    fixed_wing_step(&mut self.state[i], h.v_c, h.psi_c, h.h_c, &self.limits[i], &self.autopilot, dt);
+                }
+            }
+            let tsub = t + (k + 1) as f64 * dt;
+            for &(i, o) in &self.scratch_obs {
+                let inside = self.obstacles[o as usize].contains(Vec3::from(self.state[i as usize].pos));
+                let pos = self.inside.iter().position(|&q| q == (i, o));
+                match (inside, pos) {
+                    (true, None) => {
+                        self.inside.push((i, o));
+                        self.metrics.penetrations += 1;
+                    }
+                    (false, Some(q)) => {
+                        self.inside.swap_remove(q);
+                    }
+                    _ => {}
+                }
+            }
+            if tsub > p.collision_grace {
+                for &(i, j) in &self.scratch_pairs {
+                    let d = (Vec3::from(self.state[i as usize].pos) - Vec3::from(self.state[j as usize].pos)).norm();
+                    self.metrics.min_separation = self.metrics.min_separation.min(d);
+                    if d < p.r_collision {
+                        self.metrics.collision_pairs.insert((i, j));
+                    }
+                }
+            }
+        }
+        // The trajectory hash: every UAV's state and mode after every control tick.
+        for i in 0..self.n {
+            let s = &self.state[i];
+            for v in [s.pos[0], s.pos[1], s.pos[2], s.speed, s.heading, s.zdot] {
+                self.hasher.update(&v.to_bits().to_le_bytes());
+            }
+            self.hasher.update(&[self.mode_h[i] as u8, self.ctrl[i].temp_active as u8]);
+        }
+        self.tick += 1;
+        let r_arrive = self.scenario.mission.r_arrive;
+        let all_in = (0..self.n).all(|i| self.lost[i] || (Vec3::from(self.state[i].pos) - target).norm() < r_arrive);
+        let any_live = self.lost.iter().any(|l| !l);
+        if all_in && any_live {
+            self.outcome = Some(Outcome::Arrived);
+        } else if self.tick >= (self.scenario.mission.t_max / p.dt_ctrl).round() as u64 {
+            self.outcome = Some(Outcome::TimedOut);
+        }
+    }
+
+    /// The hex trajectory hash so far.
+    pub fn trajectory_hash(&self) -> String {
+        format!("{:016x}", self.hasher.digest())
+    }
+
+    /// UAVs within R_arrive of the target now.
+    pub fn arrived_count(&self) -> usize {
+        let target = Vec3::from(self.scenario.mission.target);
+        let r = self.scenario.mission.r_arrive;
+        self.state.iter().filter(|s| (Vec3::from(s.pos) - target).norm() < r).count()
+    }
+
+    /// The run summary (MODEL.md §9 metrics).
+    pub fn summary(&self, wall_s: f64) -> Summary {
+        let m = &self.metrics;
+        let ticks = m.ticks.max(1) as f64;
+        let arrived = self.outcome == Some(Outcome::Arrived);
+        let collisions = m.collision_pairs.len();
+        Summary {
+            scenario: self.scenario.name.clone(),
+            seed: self.seed,
+            controller: self.variant.name().to_string(),
+            dynamics: match self.scenario.dynamics {
+                Dynamics::FixedWing => "fixed-wing".into(),
+                Dynamics::PointMass => "point-mass".into(),
+            },
+            n_uavs: self.n,
+            arrived,
+            arrived_count: self.arrived_count(),
+            arrival_time_s: arrived.then(|| self.time()),
+            min_separation_m: finite_or(m.min_separation, -1.0),
+            collisions,
+            min_clearance_m: finite_or(m.min_clearance, -1.0),
+            penetrations: m.penetrations,
+            clean: arrived && collisions == 0 && m.penetrations == 0,
+            order_mean: m.order_sum / ticks,
+            order_min: m.order_min,
+            hierarchical_share: m.h_share_sum / ticks,
+            temp_target_activations: m.activations,
+            mean_distance_m: m.mean_distance_sum / ticks,
+            components_max: m.components_max,
+            components_final: m.components_last,
+            ticks: m.ticks,
+            sim_time_s: self.time(),
+            wall_s,
+            trajectory_hash: self.trajectory_hash(),
+        }
+    }
+}
+
+fn finite_or(v: f64, d: f64) -> f64 {
+    if v.is_finite() { v } else { d }
+}
+
+#[inline]
+fn lt(a: (f64, u32), b: (f64, u32)) -> bool {
+    a.0 < b.0 || (a.0 == b.0 && a.1 < b.1)
+}
+
+/// Seeded, order-independent link loss: a link (i sees j) drops at a tick with probability `p`.
+fn link_dropped(seed: u64, tick: u64, i: u32, j: u32, p: f64) -> bool {
+    let mut z = seed
+        ^ tick.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ ((i as u64) << 32 | j as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    // splitmix64 finaliser
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    ((z >> 11) as f64 / (1u64 << 53) as f64) < p
+}
+
+/// Obstacles by grid cell, each registered in every cell within the largest R_sense of it.
+struct ObstacleCells {
+    x0: f64,
+    y0: f64,
+    nx: i64,
+    ny: i64,
+    cells: Vec<Vec<u32>>,
+    empty: Vec<u32>,
+}
+
+impl ObstacleCells {
+    fn new(obstacles: &[Obstacle], reach: f64) -> Self {
+        if obstacles.is_empty() {
+            return ObstacleCells { x0: 0.0, y0: 0.0, nx: 0, ny: 0, cells: vec![], empty: vec![] };
+        }
+        let (mut lo, mut hi) = (Vec2::repeat(f64::INFINITY), Vec2::repeat(f64::NEG_INFINITY));
+        for o in obstacles {
+            let (a, b) = o.footprint_rect();
+            lo = lo.inf(&a);
+            hi = hi.sup(&b);
+        }
+        lo -= Vec2::repeat(reach);
+        hi += Vec2::repeat(reach);
+        let nx = ((hi.x - lo.x) / OBSTACLE_CELL).ceil() as i64 + 1;
+        let ny = ((hi.y - lo.y) / OBSTACLE_CELL).ceil() as i64 + 1;
+        let mut cells = vec![Vec::new(); (nx * ny) as usize];
+        for (k, o) in obstacles.iter().enumerate() {
+            let (a, b) = o.footprint_rect();
+            let (a, b) = (a - Vec2::repeat(reach), b + Vec2::repeat(reach));
+            let (xa, xb) =
+                (((a.x - lo.x) / OBSTACLE_CELL).floor() as i64, ((b.x - lo.x) / OBSTACLE_CELL).floor() as i64);
+            let (ya, yb) =
+                (((a.y - lo.y) / OBSTACLE_CELL).floor() as i64, ((b.y - lo.y) / OBSTACLE_CELL).floor() as i64);
+            for y in ya.max(0)..=yb.min(ny - 1) {
+                for x in xa.max(0)..=xb.min(nx - 1) {
+                    cells[(y * nx + x) as usize].push(k as u32);
+                }
+            }
+        }
+        ObstacleCells { x0: lo.x, y0: lo.y, nx, ny, cells, empty: vec![] }
+    }
+
+    /// Obstacles that may be within the largest R_sense of `p` (a superset).
+    fn near(&self, p: [f64; 2]) -> &[u32] {
+        let cx = ((p[0] - self.x0) / OBSTACLE_CELL).floor() as i64;
+        let cy = ((p[1] - self.y0) / OBSTACLE_CELL).floor() as i64;
+        if cx < 0 || cy < 0 || cx >= self.nx || cy >= self.ny {
+            return &self.empty;
+        }
+        &self.cells[(cy * self.nx + cx) as usize]
+    }
+}

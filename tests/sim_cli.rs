@@ -1,0 +1,127 @@
+//! End-to-end tests of `columba sim`: the real binary, real files, real exit codes.
+use std::process::Command;
+
+fn columba() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_columba"))
+}
+
+#[test]
+fn paper_json_has_every_key_and_is_deterministic() {
+    let run = || {
+        let out = columba().args(["sim", "--scenario", "paper", "--seed", "1", "--json"]).output().unwrap();
+        assert!(out.status.code().is_some());
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let a = run();
+    for key in [
+        "scenario",
+        "seed",
+        "n_uavs",
+        "arrived",
+        "arrived_count",
+        "arrival_time_s",
+        "min_separation_m",
+        "collisions",
+        "min_clearance_m",
+        "penetrations",
+        "order_mean",
+        "order_min",
+        "hierarchical_share",
+        "temp_target_activations",
+        "ticks",
+        "wall_s",
+        "trajectory_hash",
+    ] {
+        assert!(a.get(key).is_some(), "missing key {key}");
+    }
+    assert_eq!(a["n_uavs"], 10);
+    let b = run();
+    assert_eq!(a["trajectory_hash"], b["trajectory_hash"]);
+    assert_eq!(a["ticks"], b["ticks"]);
+}
+
+#[test]
+fn default_seed_of_paper_arrives_clean_with_exit_zero() {
+    let out = columba().args(["sim", "--json"]).output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["arrived"], true);
+    assert_eq!(v["collisions"], 0);
+    assert_eq!(v["penetrations"], 0);
+    assert_eq!(out.status.code(), Some(0));
+}
+
+#[test]
+fn out_dir_holds_a_csv_per_tick_and_the_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = columba().args(["sim", "--scenario", "paper", "--seed", "2", "--out"]).arg(dir.path()).output().unwrap();
+    assert!(out.status.code() == Some(0) || out.status.code() == Some(1));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap()).unwrap();
+    let csv = std::fs::read_to_string(dir.path().join("trajectory.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert!(lines.next().unwrap().starts_with("tick,t,uav,x,y,z"));
+    let rows = lines.count() as u64;
+    assert_eq!(rows, summary["ticks"].as_u64().unwrap() * 10);
+}
+
+#[test]
+fn a_broken_scenario_exits_2_with_one_line_naming_file_and_position() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.toml");
+    let paper = columba_paper();
+    std::fs::write(&path, paper.replacen("r_comm = 250.0", "r_comm = = 250.0", 1)).unwrap();
+    let out = columba().args(["sim", "--scenario"]).arg(&path).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    let line = paper.lines().position(|l| l.starts_with("r_comm")).unwrap() + 1;
+    assert!(err.contains(&format!("bad.toml:{line}:")), "{err}");
+
+    std::fs::write(&path, paper.replacen("radius = 60.0", "radius = -60.0", 1)).unwrap();
+    let out = columba().args(["sim", "--scenario"]).arg(&path).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.contains("cylinder[0]"), "{err}");
+
+    let out = columba().args(["sim", "--scenario", "no-such-scenario"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let out = columba().args(["sim", "--bogus"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}
+
+fn columba_paper() -> String {
+    std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml")).unwrap()
+}
+
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 24, .. ProptestConfig::default() })]
+        /// Random mutations of a scenario file through the real binary: always a clean exit code
+        /// (0, 1 or 2), never a panic (101) or a signal; refusals say why on one line.
+        #[test]
+        fn mutated_files_never_panic_the_binary(cut in 0usize..6000, junk in "[ -~]{0,12}", line in 0usize..200) {
+            let paper = columba_paper();
+            let mut lines: Vec<String> = paper.lines().map(String::from).collect();
+            let l = line % lines.len();
+            lines[l] = format!("{}{}", &lines[l][..lines[l].len() / 2], junk);
+            let mut text = lines.join("\n");
+            text.truncate(text.len().min(cut.max(text.len() / 2)));
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("m.toml");
+            std::fs::write(&path, &text).unwrap();
+            let mut cmd = columba();
+            cmd.args(["sim", "--json", "--scenario"]).arg(&path);
+            let out = cmd.output().unwrap();
+            let code = out.status.code();
+            prop_assert!(matches!(code, Some(0) | Some(1) | Some(2)), "exit {:?}: {}", code, String::from_utf8_lossy(&out.stderr));
+            if code == Some(2) {
+                let err = String::from_utf8_lossy(&out.stderr);
+                prop_assert!(err.starts_with("columba: error: "), "{}", err);
+                prop_assert_eq!(err.trim_end().lines().count(), 1);
+            }
+        }
+    }
+}
