@@ -5,6 +5,7 @@
 //! - [`scenario`]: scenario files (TOML), validation and the built-in scenarios.
 //! - [`wire`]: the `#[repr(C)]` view and command payloads exchanged with agents.
 //! - [`sim`]: the in-process simulator (`columba sim`), which runs the same code as host + agents.
+pub mod compare;
 pub mod geometry;
 pub mod math;
 pub mod model;

@@ -2,6 +2,7 @@
 //! any work starts and returns an exit code (documented in the README):
 //! 0 success (all arrived, no fault), 1 completed with faults or not all arrived,
 //! 2 bad input (usage or scenario), 3 runtime failure.
+mod compare;
 mod sim;
 
 use clap::{Parser, Subcommand};
@@ -23,6 +24,8 @@ struct Cli {
 enum Command {
     /// Run the whole swarm in one process, deterministically.
     Sim(sim::Args),
+    /// Run controllers over many seeds and print the comparison table.
+    Compare(compare::Args),
 }
 
 /// A failure with the exit code it maps to.
@@ -52,6 +55,7 @@ pub fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Sim(a) => sim::run(a),
+        Command::Compare(a) => compare::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),
@@ -59,5 +63,61 @@ pub fn main() -> ExitCode {
             eprintln!("columba: error: {:#}", f.error);
             ExitCode::from(f.code)
         }
+    }
+}
+
+/// The controller the agents run.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum ControllerArg {
+    Pigeon,
+    Egalitarian,
+    Hierarchical,
+    NoTempTargets,
+}
+
+impl ControllerArg {
+    pub fn variant(self) -> columba_core::world::Variant {
+        use columba_core::world::Variant;
+        match self {
+            ControllerArg::Pigeon => Variant::Pigeon,
+            ControllerArg::Egalitarian => Variant::Egalitarian,
+            ControllerArg::Hierarchical => Variant::Hierarchical,
+            ControllerArg::NoTempTargets => Variant::NoTempTargets,
+        }
+    }
+}
+
+/// The rule set: the paper's [SPEC] model or every [SCALE] rule on.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum RulesArg {
+    Spec,
+    Scale,
+}
+
+impl RulesArg {
+    pub fn rules(self) -> columba_core::compare::Rules {
+        match self {
+            RulesArg::Spec => columba_core::compare::Rules::Spec,
+            RulesArg::Scale => columba_core::compare::Rules::Scale,
+        }
+    }
+}
+
+/// Scenario selection shared by the subcommands that fly one.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ScenarioArgs {
+    /// Built-in scenario name or path to a scenario TOML file.
+    #[arg(long, default_value = "paper")]
+    pub scenario: String,
+    /// [SCALE] rules on (`scale`, the default) or the plain [SPEC] model (`spec`).
+    #[arg(long, value_enum, default_value = "scale")]
+    pub rules: RulesArg,
+}
+
+impl ScenarioArgs {
+    /// Loads and validates the scenario with the rule set applied.
+    pub fn load(&self) -> Result<columba_core::Scenario, Failure> {
+        let s = columba_core::scenario::load(&self.scenario).map_err(Failure::bad_input)?;
+        Ok(self.rules.rules().apply(&s))
     }
 }

@@ -1,15 +1,16 @@
 //! `columba sim`: the in-process simulator.
 use super::{EXIT_INCOMPLETE, EXIT_OK, Failure};
-use columba_core::scenario;
 use columba_core::sim::{self, CsvTrace};
-use columba_core::world::{Summary, Variant};
+use columba_core::world::Summary;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Built-in scenario name or path to a scenario TOML file.
-    #[arg(long, default_value = "paper")]
-    pub scenario: String,
+    #[command(flatten)]
+    pub scenario: super::ScenarioArgs,
+    /// The controller every UAV runs.
+    #[arg(long, value_enum, default_value = "pigeon")]
+    pub controller: super::ControllerArg,
     /// Seed of the start states (default: the scenario's).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -22,7 +23,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<u8, Failure> {
-    let scn = scenario::load(&a.scenario).map_err(Failure::bad_input)?;
+    let scn = a.scenario.load()?;
     let seed = a.seed.unwrap_or(scn.seed);
     let mut trace = match &a.out {
         Some(dir) => {
@@ -34,7 +35,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         None => None,
     };
     let mut io_err = None;
-    let summary = sim::run(&scn, seed, Variant::Pigeon, |w| {
+    let summary = sim::run(&scn, seed, a.controller.variant(), |w| {
         if let Some(t) = trace.as_mut()
             && let Err(e) = t.write(w)
         {
