@@ -1,1 +1,4 @@
-//! placeholder
+//! Benchmarks that print figures (never timed tests). Inputs are generated from seeds outside
+//! the timed region.
+pub mod scaled;
+pub mod sim_speed;

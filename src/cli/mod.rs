@@ -2,6 +2,7 @@
 //! any work starts and returns an exit code (documented in the README):
 //! 0 success (all arrived, no fault), 1 completed with faults or not all arrived,
 //! 2 bad input (usage or scenario), 3 runtime failure.
+mod bench;
 mod compare;
 mod sim;
 
@@ -26,6 +27,8 @@ enum Command {
     Sim(sim::Args),
     /// Run controllers over many seeds and print the comparison table.
     Compare(compare::Args),
+    /// Benchmarks that print figures.
+    Bench(bench::Args),
 }
 
 /// A failure with the exit code it maps to.
@@ -56,6 +59,7 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Sim(a) => sim::run(a),
         Command::Compare(a) => compare::run(a),
+        Command::Bench(a) => bench::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),

@@ -9,8 +9,8 @@ use super::temp_target::{Sensed, TempTargetParams, update_temp_target};
 use crate::geometry::Obstacle;
 use crate::math::{Vec2, Vec3, horizontal, v3, wrap_angle};
 use crate::wire::{
-    Body, Command, DYNAMICS_POINT_MASS, FLAG_LEADER, FLAG_LOST, FLAG_MODE_H, MAX_LEADERS, MAX_NEIGHBOURS,
-    MAX_OBSTACLES, VARIANT_EGALITARIAN, VARIANT_HIERARCHICAL, VARIANT_NO_TEMP_TARGETS, View, WIRE_VERSION, rule,
+    Body, Command, DYNAMICS_POINT_MASS, FLAG_LEADER, FLAG_LOST, FLAG_MODE_H, MAX_OBSTACLES, VARIANT_EGALITARIAN,
+    VARIANT_HIERARCHICAL, VARIANT_NO_TEMP_TARGETS, View, WIRE_VERSION, rule,
 };
 
 /// Runs the pigeon controller on `view` and writes the command (with the updated controller
@@ -26,24 +26,19 @@ pub fn control(view: &View, cmd: &mut Command) {
     let vh = horizontal(me.vel);
     let h = Vec2::new(me.heading.cos(), me.heading.sin());
     let informed = own.informed != 0;
-    let mut st = view.state;
+    cmd.state = view.state;
+    let st = &mut cmd.state;
 
     // Sensed obstacles (within R_sense of their surface, 3-D).
-    let mut sensed =
-        [Sensed { id: 0, obstacle: Obstacle::Box { min: Vec3::zeros(), max: Vec3::zeros() }, rho: 0.0 }; MAX_OBSTACLES];
-    let mut obstacles = [Obstacle::Box { min: Vec3::zeros(), max: Vec3::zeros() }; MAX_OBSTACLES];
-    let mut n_sensed = 0;
-    for w in view.obstacles() {
-        let o = w.to_obstacle();
-        let rho = o.surface_distance(x).rho;
-        if rho < own.r_sense {
-            sensed[n_sensed] = Sensed { id: w.id, obstacle: o, rho };
-            obstacles[n_sensed] = o;
-            n_sensed += 1;
-        }
-    }
-    let sensed = &sensed[..n_sensed];
-    let obstacles = &obstacles[..n_sensed];
+    let sensed_obstacles = || {
+        view.obstacles().iter().filter_map(move |w| {
+            let o = w.to_obstacle();
+            let rho = o.surface_distance(x).rho;
+            (rho < own.r_sense).then_some(Sensed { id: w.id, obstacle: o, rho })
+        })
+    };
+    let obstacles = || sensed_obstacles().map(|s| s.obstacle);
+    let n_sensed = sensed_obstacles().count();
 
     // Temporary targets first (§4), so trigger 2 sees this tick's target.
     let mission = horizontal(own.target);
@@ -59,7 +54,14 @@ pub fn control(view: &View, cmd: &mut Command) {
             blocked_penalty: p.blocked_penalty,
             disabled: p.variant == VARIANT_NO_TEMP_TARGETS,
         };
-        activated = update_temp_target(&mut st, xh, mission, sensed, view.tick, view.t, &tp);
+        let mut buf = [Sensed { id: 0, obstacle: Obstacle::Box { min: Vec3::zeros(), max: Vec3::zeros() }, rho: 0.0 };
+            MAX_OBSTACLES];
+        let mut n = 0;
+        for s in sensed_obstacles() {
+            buf[n] = s;
+            n += 1;
+        }
+        activated = update_temp_target(st, xh, mission, &buf[..n], view.tick, view.t, &tp);
     } else {
         st.temp_active = 0;
     }
@@ -114,24 +116,19 @@ pub fn control(view: &View, cmd: &mut Command) {
     let use_h = mode_h && n_leaders > 0;
 
     // Formation (Eq. 3) over the neighbours, and in H also the leaders outside them.
-    let mut mates = [Mate { rel: Vec2::zeros(), dist: 0.0, weight: 0.0 }; MAX_NEIGHBOURS + MAX_LEADERS];
-    let mut n_mates = 0;
-    let mut push = |b: &Body, weight: f64| {
+    let mate = |b: &Body, weight: f64| {
         let rel = horizontal(b.pos) - xh;
-        mates[n_mates] = Mate { rel, dist: rel.norm(), weight };
-        n_mates += 1;
+        Mate { rel, dist: rel.norm(), weight }
     };
-    for b in neighbours.iter().filter(|b| is_flock(b)) {
-        push(b, if use_h && b.has(FLAG_LEADER) { p.w_h } else { 1.0 });
-    }
-    if use_h && p.rule(rule::FORMATION_INCLUDES_LEADERS) {
-        for b in extra.iter().filter(|b| is_flock(b)) {
-            push(b, p.w_h);
-        }
-    }
+    let with_extra = use_h && p.rule(rule::FORMATION_INCLUDES_LEADERS);
+    let mates = neighbours
+        .iter()
+        .filter(|b| is_flock(b))
+        .map(|b| mate(b, if use_h && b.has(FLAG_LEADER) { p.w_h } else { 1.0 }))
+        .chain(extra.iter().filter(|b| with_extra && is_flock(b)).map(|b| mate(b, p.w_h)));
     let attraction =
         if informed && p.rule(rule::INFORMED_ATTRACTION_SCALE) { p.informed_attraction_scale } else { 1.0 };
-    let f_f = formation_force(&mates[..n_mates], p.k_f, p.r_desire, p.rho_min, attraction);
+    let f_f = formation_force(mates, p.k_f, p.r_desire, p.rho_min, attraction);
 
     // Migration (Eq. 5).
     let f_t = if informed {
@@ -142,10 +139,10 @@ pub fn control(view: &View, cmd: &mut Command) {
     };
 
     // Obstacles (Eqs. 6–9), look-ahead and tangent.
-    let mut f_o = obstacle_force(obstacles, x, p.k_o, own.r_sense, p.rho_min);
+    let mut f_o = obstacle_force(obstacles(), x, p.k_o, own.r_sense, p.rho_min);
     if p.rule(rule::OBSTACLE_LOOKAHEAD) {
         let len = p.obstacle_lookahead_radii * me.speed / own.turn_rate;
-        f_o += obstacle_lookahead_force(obstacles, xh, h, len, p.obstacle_lookahead_range, p.k_o, p.rho_min);
+        f_o += obstacle_lookahead_force(obstacles(), xh, h, len, p.obstacle_lookahead_range, p.k_o, p.rho_min);
     }
     if p.rule(rule::OBSTACLE_TANGENT) {
         let reference = if p.rule(rule::TANGENT_FLOW) {
@@ -184,16 +181,20 @@ pub fn control(view: &View, cmd: &mut Command) {
     let fh = f_f + f_c + f_vn + f_t + f_o + f_ve.xy();
     let force = Vec3::new(fh.x, fh.y, f_he + f_ve.z);
 
-    *cmd = Command::zeroed();
     cmd.version = WIRE_VERSION;
     cmd.uav = view.uav;
     cmd.tick = view.tick;
     cmd.incarnation = view.incarnation;
     cmd.kind = p.dynamics;
+    cmd.recv_stamp_ns = 0;
+    cmd.send_stamp_ns = 0;
+    cmd._pad = 0;
     if p.dynamics == DYNAMICS_POINT_MASS {
         let u = point_mass_input(force, v, p.damping);
         cmd.u = [u.x, u.y, u.z];
+        (cmd.v_c, cmd.psi_c, cmd.h_c) = (0.0, 0.0, 0.0);
     } else {
+        cmd.u = [0.0; 3];
         let vd = desired_velocity(v, force, p.t_c, p.mass);
         let mut sp = fixed_wing_setpoints(vd, me.pos[2], own.v_min, own.v_max, own.climb_max, p.t_h);
         if informed && p.rule(rule::LEAD_SPEED_MARGIN) {
@@ -205,5 +206,4 @@ pub fn control(view: &View, cmd: &mut Command) {
         cmd.h_c = sp.h_c;
     }
     cmd.activated = activated as u32;
-    cmd.state = st;
 }

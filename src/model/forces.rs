@@ -26,7 +26,13 @@ pub fn formation_phi(d: f64, r_desire: f64) -> f64 {
 /// Formation f_f (Eq. 3): K_f · Σ w_j φ(d_ij) (X^j − X^i)_h / d_ij / Σ w_j, d clamped below by
 /// ρ_min. [SCALE] `informed_attraction_scale`: the attractive part (φ > 0) is multiplied by
 /// `attraction_scale` (1 for an uninformed UAV or with the rule off).
-pub fn formation_force(mates: &[Mate], k_f: f64, r_desire: f64, rho_min: f64, attraction_scale: f64) -> Vec2 {
+pub fn formation_force(
+    mates: impl IntoIterator<Item = Mate>,
+    k_f: f64,
+    r_desire: f64,
+    rho_min: f64,
+    attraction_scale: f64,
+) -> Vec2 {
     let mut sum = Vec2::zeros();
     let mut wsum = 0.0;
     for m in mates {
@@ -78,14 +84,20 @@ pub fn obstacle_term(obstacle: &Obstacle, x: Vec3, k_o: f64, r_sense: f64, rho_m
 }
 
 /// Obstacles f_o (Eqs. 6–9): the sum of [`obstacle_term`] over the sensed obstacles.
-pub fn obstacle_force(obstacles: &[Obstacle], x: Vec3, k_o: f64, r_sense: f64, rho_min: f64) -> Vec2 {
-    obstacles.iter().map(|o| obstacle_term(o, x, k_o, r_sense, rho_min)).sum()
+pub fn obstacle_force(
+    obstacles: impl IntoIterator<Item = Obstacle>,
+    x: Vec3,
+    k_o: f64,
+    r_sense: f64,
+    rho_min: f64,
+) -> Vec2 {
+    obstacles.into_iter().map(|o| obstacle_term(&o, x, k_o, r_sense, rho_min)).sum()
 }
 
 /// [SCALE] `obstacle_lookahead_*`: K_o (1/ρ_Q − 1/range) n_Q for each obstacle whose closest
 /// point Q on the path X_h → X_h + L·ĥ lies ahead (s* > 0) and within `range` of its surface.
 pub fn obstacle_lookahead_force(
-    obstacles: &[Obstacle],
+    obstacles: impl IntoIterator<Item = Obstacle>,
     x: Vec2,
     h: Vec2,
     len: f64,
@@ -225,17 +237,17 @@ mod tests {
     fn formation_force_closed_form_and_weights() {
         let m = |x: f64, y: f64, w: f64| Mate { rel: Vec2::new(x, y), dist: (x * x + y * y).sqrt(), weight: w };
         // One mate at 80 m east: K_f φ(80) = 0.1 (80 − 20) = 6 toward it.
-        let f = formation_force(&[m(80.0, 0.0, 1.0)], 0.1, 40.0, 0.5, 1.0);
+        let f = formation_force([m(80.0, 0.0, 1.0)], 0.1, 40.0, 0.5, 1.0);
         assert!((f - Vec2::new(6.0, 0.0)).norm() < 1e-12);
         // Weighted mean: w = 3 on the 80 m mate, 1 on a mate at 20 m north (φ = −60).
-        let f = formation_force(&[m(80.0, 0.0, 3.0), m(0.0, 20.0, 1.0)], 0.1, 40.0, 0.5, 1.0);
+        let f = formation_force([m(80.0, 0.0, 3.0), m(0.0, 20.0, 1.0)], 0.1, 40.0, 0.5, 1.0);
         assert!((f - Vec2::new(0.1 * 3.0 * 60.0 / 4.0, 0.1 * -60.0 / 4.0)).norm() < 1e-12);
         // Attraction scaled for an informed UAV, repulsion unchanged.
-        let f = formation_force(&[m(80.0, 0.0, 1.0)], 0.1, 40.0, 0.5, 0.2);
+        let f = formation_force([m(80.0, 0.0, 1.0)], 0.1, 40.0, 0.5, 0.2);
         assert!((f.x - 1.2).abs() < 1e-12);
-        let f = formation_force(&[m(20.0, 0.0, 1.0)], 0.1, 40.0, 0.5, 0.2);
+        let f = formation_force([m(20.0, 0.0, 1.0)], 0.1, 40.0, 0.5, 0.2);
         assert!((f.x + 6.0).abs() < 1e-12);
-        assert_eq!(formation_force(&[], 0.1, 40.0, 0.5, 1.0), Vec2::zeros());
+        assert_eq!(formation_force([], 0.1, 40.0, 0.5, 1.0), Vec2::zeros());
     }
 
     #[test]
@@ -286,15 +298,15 @@ mod tests {
     fn lookahead_acts_only_on_a_collision_course() {
         let o = [Obstacle::Cylinder { center: Vec2::new(50.0, 2.0), radius: 10.0, height: 300.0 }];
         let h = Vec2::new(1.0, 0.0);
-        let f = obstacle_lookahead_force(&o, Vec2::zeros(), h, 60.0, 15.0, 300.0, 0.5);
+        let f = obstacle_lookahead_force(o, Vec2::zeros(), h, 60.0, 15.0, 300.0, 0.5);
         // Q = (50, 0): 2 m from the axis, inside the cylinder: ρ_Q = ρ_min, pushed to −y.
         assert!((f - Vec2::new(0.0, -300.0 * (2.0 - 1.0 / 15.0))).norm() < 1e-9);
         // Heading away: s* = 0, no term.
-        let f = obstacle_lookahead_force(&o, Vec2::zeros(), -h, 60.0, 15.0, 300.0, 0.5);
+        let f = obstacle_lookahead_force(o, Vec2::zeros(), -h, 60.0, 15.0, 300.0, 0.5);
         assert_eq!(f, Vec2::zeros());
         // Passing 20 m clear of the surface: no term.
         let o2 = [Obstacle::Cylinder { center: Vec2::new(50.0, 30.0), radius: 10.0, height: 300.0 }];
-        assert_eq!(obstacle_lookahead_force(&o2, Vec2::zeros(), h, 60.0, 15.0, 300.0, 0.5), Vec2::zeros());
+        assert_eq!(obstacle_lookahead_force(o2, Vec2::zeros(), h, 60.0, 15.0, 300.0, 0.5), Vec2::zeros());
     }
 
     #[test]

@@ -11,6 +11,9 @@ pub struct Grid {
     /// Start of each cell's run in `items` (len nx·ny + 1).
     start: Vec<u32>,
     items: Vec<u32>,
+    /// Positions in `items` order, so a query reads memory sequentially.
+    px: Vec<f64>,
+    py: Vec<f64>,
     cell_of: Vec<u32>,
     fill: Vec<u32>,
 }
@@ -54,10 +57,17 @@ impl Grid {
         }
         self.items.clear();
         self.items.resize(n, 0);
+        self.px.clear();
+        self.px.resize(n, 0.0);
+        self.py.clear();
+        self.py.resize(n, 0.0);
         self.fill.clear();
         self.fill.extend_from_slice(&self.start[..cells]);
-        for (i, &c) in self.cell_of.iter().enumerate() {
-            self.items[self.fill[c as usize] as usize] = i as u32;
+        for (i, (&c, p)) in self.cell_of.iter().zip(pts).enumerate() {
+            let slot = self.fill[c as usize] as usize;
+            self.items[slot] = i as u32;
+            self.px[slot] = p[0];
+            self.py[slot] = p[1];
             self.fill[c as usize] += 1;
         }
     }
@@ -73,9 +83,28 @@ impl Grid {
         (cy.clamp(0, self.ny - 1) * self.nx + cx.clamp(0, self.nx - 1)) as usize
     }
 
+    /// Calls `f(index, dx, dy, d²)` for every point within `radius` of `p` (strictly), with
+    /// (dx, dy) = point − p.
+    pub fn for_each_within(&self, p: [f64; 2], radius: f64, mut f: impl FnMut(u32, f64, f64, f64)) {
+        let r2 = radius * radius;
+        self.for_each_run(p, radius, |items, xs, ys| {
+            for k in 0..items.len() {
+                let (dx, dy) = (xs[k] - p[0], ys[k] - p[1]);
+                let d2 = dx * dx + dy * dy;
+                if d2 < r2 {
+                    f(items[k], dx, dy, d2);
+                }
+            }
+        });
+    }
+
     /// Calls `f` with every point index in the cells within `radius` of `p` (a superset of the
     /// points within `radius`).
     pub fn for_each_near(&self, p: [f64; 2], radius: f64, mut f: impl FnMut(u32)) {
+        self.for_each_run(p, radius, |items, _, _| items.iter().for_each(|&i| f(i)));
+    }
+
+    fn for_each_run(&self, p: [f64; 2], radius: f64, mut f: impl FnMut(&[u32], &[f64], &[f64])) {
         if self.nx == 0 {
             return;
         }
@@ -90,9 +119,7 @@ impl Grid {
             }
             let a = self.start[(row + xa) as usize] as usize;
             let b = self.start[(row + xb + 1) as usize] as usize;
-            for &i in &self.items[a..b] {
-                f(i);
-            }
+            f(&self.items[a..b], &self.px[a..b], &self.py[a..b]);
         }
     }
 }

@@ -80,6 +80,7 @@ pub struct World {
     scratch_obs: Vec<(u32, u32)>,
     scratch_parent: Vec<u32>,
     scratch_leaders: Vec<(u32, u32)>,
+    scratch_cands: Vec<(f64, u32)>,
     hasher: xxhash_rust::xxh3::Xxh3,
     outcome: Option<Outcome>,
     effort_tick: f64,
@@ -187,6 +188,7 @@ impl World {
             scratch_obs: Vec::new(),
             scratch_parent: Vec::new(),
             scratch_leaders: Vec::new(),
+            scratch_cands: Vec::new(),
             hasher: xxhash_rust::xxh3::Xxh3::new(),
             outcome: None,
             effort_tick: 0.0,
@@ -276,51 +278,38 @@ impl World {
         let max_leaders = (self.scenario.rules.max_leaders as usize).min(MAX_LEADERS);
         let leaders_in_range = self.scenario.rules.leaders_in_range;
         let loss = self.scenario.comm.loss;
-        let rc2 = r_comm * r_comm;
         let mut best: [(f64, u32); MAX_NEIGHBOURS] = [(0.0, 0); MAX_NEIGHBOURS];
         for i in 0..self.n {
             let me = &self.current[i];
             let (xi, yi) = (me.pos[0], me.pos[1]);
             let my_rank = me.rank;
-            let mut nb = 0usize;
             let leaders = &mut self.scratch_leaders;
             leaders.clear();
             let (seed, tick) = (self.seed, self.tick);
-            self.grid.for_each_near([xi, yi], r_comm, |j| {
-                if j as usize == i {
-                    return;
-                }
-                let b = &seen[j as usize];
-                let (dx, dy) = (b.pos[0] - xi, b.pos[1] - yi);
-                let d2 = dx * dx + dy * dy;
-                if d2 >= rc2 {
-                    return;
-                }
-                if loss > 0.0 && link_dropped(seed, tick, i as u32, j, loss) {
-                    return;
-                }
-                // Keep the k_max nearest, ties by id.
-                let key = (d2, j);
-                if nb < k_max {
-                    best[nb] = key;
-                    nb += 1;
-                } else if lt(key, best[nb - 1]) {
-                    best[nb - 1] = key;
-                } else {
-                    if leaders_in_range && b.rank < my_rank && b.flags & FLAG_LOST == 0 {
-                        leaders.push((b.rank, j));
-                    }
-                    return;
-                }
-                let mut k = nb - 1;
-                while k > 0 && lt(best[k], best[k - 1]) {
-                    best.swap(k, k - 1);
-                    k -= 1;
-                }
-                if leaders_in_range && b.rank < my_rank && b.flags & FLAG_LOST == 0 {
-                    leaders.push((b.rank, j));
+            let cands = &mut self.scratch_cands;
+            cands.clear();
+            self.grid.for_each_within([xi, yi], r_comm, |j, _, _, d2| {
+                if j as usize != i && !(loss > 0.0 && link_dropped(seed, tick, i as u32, j, loss)) {
+                    cands.push((d2, j));
                 }
             });
+            if leaders_in_range {
+                for &(_, j) in cands.iter() {
+                    let b = &seen[j as usize];
+                    if b.rank < my_rank && b.flags & FLAG_LOST == 0 {
+                        leaders.push((b.rank, j));
+                    }
+                }
+            }
+            // Keep the k_max nearest, ties by id.
+            let by_key = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+            if cands.len() > k_max {
+                cands.select_nth_unstable_by(k_max - 1, by_key);
+                cands.truncate(k_max);
+            }
+            cands.sort_unstable_by(by_key);
+            let nb = cands.len();
+            best[..nb].copy_from_slice(cands);
             if !leaders_in_range {
                 for &(_, j) in &best[..nb] {
                     let b = &seen[j as usize];

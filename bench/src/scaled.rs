@@ -1,0 +1,38 @@
+//! Swarms of any size at a fixed density, for scaling benchmarks: the `paper` parameters and
+//! types, 1 informed UAV in 20, a start box of 4000 m² per UAV (the density of `swarm30`), and a
+//! field of cylinders ahead of it that the swarm reaches within the benchmark's ticks.
+use columba_core::Scenario;
+use columba_core::scenario::{Cylinder, Group, ScenarioError, load};
+
+pub fn scaled_swarm(n: usize) -> Result<Scenario, ScenarioError> {
+    let mut s = load("paper")?;
+    s.name = format!("scaled-{n}");
+    let informed = (n / 20).max(1);
+    s.swarm.informed = (0..informed as u32).collect();
+    s.swarm.groups = vec![Group { count: informed as u32, types: vec!["A".into()] }];
+    if n > informed {
+        s.swarm.groups.push(Group { count: (n - informed) as u32, types: vec!["B".into(), "C".into()] });
+    }
+    let side = (4000.0 * n as f64).sqrt();
+    s.start.x = [-side, 0.0];
+    s.start.y = [-side / 2.0, side / 2.0];
+    s.cylinders.clear();
+    let mut y = -side / 2.0;
+    let mut row = 0;
+    while y <= side / 2.0 {
+        for (k, x) in [200.0, 380.0, 560.0].into_iter().enumerate() {
+            let off = if (row + k) % 2 == 0 { 0.0 } else { 60.0 };
+            s.cylinders.push(Cylinder { x, y: y + off, radius: 20.0, height: 300.0 });
+        }
+        y += 180.0;
+        row += 1;
+    }
+    s.mission.target = [side + 2000.0, 0.0, 100.0];
+    let text = toml_roundtrip(&s);
+    columba_core::scenario::parse_str(&text, &s.name)
+}
+
+fn toml_roundtrip(s: &Scenario) -> String {
+    // Validate through the same path as a file.
+    toml::to_string(s).expect("a scenario serialises")
+}

@@ -1,0 +1,54 @@
+//! In-process simulation speed: UAV control steps per second (one control tick of dt_ctrl with
+//! its dynamics substeps, per UAV) against N, on one core, and the growth exponent of the cost.
+use columba_core::sim::tick;
+use columba_core::wire::{Command, View};
+use columba_core::world::{Variant, World};
+use serde::Serialize;
+use std::time::Instant;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SpeedRow {
+    pub n: usize,
+    pub ticks: u64,
+    /// Median over repeats of the wall time per control tick (µs).
+    pub tick_us: f64,
+    /// N / tick time.
+    pub uav_steps_per_s: f64,
+}
+
+/// Measures `ticks` control ticks after `warmup` ticks, median of `repeats`, for each N.
+pub fn measure(ns: &[usize], warmup: u64, ticks: u64, repeats: usize) -> anyhow::Result<Vec<SpeedRow>> {
+    let mut rows = Vec::new();
+    for &n in ns {
+        let scn = crate::scaled::scaled_swarm(n)?;
+        let mut samples = Vec::new();
+        for r in 0..repeats {
+            let mut w = World::new(&scn, 1 + r as u64, Variant::Pigeon)?;
+            let mut view = View::boxed();
+            let mut cmd = Box::new(Command::zeroed());
+            for _ in 0..warmup {
+                tick(&mut w, &mut view, &mut cmd);
+            }
+            let t0 = Instant::now();
+            for _ in 0..ticks {
+                tick(&mut w, &mut view, &mut cmd);
+            }
+            samples.push(t0.elapsed().as_secs_f64() / ticks as f64);
+        }
+        samples.sort_by(f64::total_cmp);
+        let med = samples[samples.len() / 2];
+        rows.push(SpeedRow { n, ticks, tick_us: med * 1e6, uav_steps_per_s: n as f64 / med });
+    }
+    Ok(rows)
+}
+
+/// Least-squares slope of log(tick time) against log(N): 1 is linear growth.
+pub fn growth_exponent(rows: &[SpeedRow]) -> f64 {
+    let pts: Vec<(f64, f64)> = rows.iter().map(|r| ((r.n as f64).ln(), r.tick_us.ln())).collect();
+    let k = pts.len() as f64;
+    let mx = pts.iter().map(|p| p.0).sum::<f64>() / k;
+    let my = pts.iter().map(|p| p.1).sum::<f64>() / k;
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    sxy / sxx
+}
