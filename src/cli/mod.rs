@@ -2,8 +2,10 @@
 //! any work starts and returns an exit code (documented in the README):
 //! 0 success (all arrived, no fault), 1 completed with faults or not all arrived,
 //! 2 bad input (usage or scenario), 3 runtime failure.
+mod agent;
 mod bench;
 mod compare;
+mod run;
 mod sim;
 
 use clap::{Parser, Subcommand};
@@ -27,6 +29,12 @@ enum Command {
     Sim(sim::Args),
     /// Run controllers over many seeds and print the comparison table.
     Compare(compare::Args),
+    /// Start a host and its agent processes and fly the scenario over shared memory.
+    Run(run::RunArgs),
+    /// The host alone (spawns its agents, or waits for agents started by hand).
+    Host(run::HostArgs),
+    /// One agent process: runs the controllers of its UAVs.
+    Agent(agent::Args),
     /// Benchmarks that print figures.
     Bench(bench::Args),
 }
@@ -60,6 +68,9 @@ pub fn main() -> ExitCode {
         Command::Sim(a) => sim::run(a),
         Command::Compare(a) => compare::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Host(a) => run::host(a),
+        Command::Agent(a) => agent::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),

@@ -1,0 +1,186 @@
+//! The host side of the iceoryx2 transport: per UAV a `view` (host → agent) and a `cmd`
+//! (agent → host) publish-subscribe service, per agent a `wake` and a `done` event service, all
+//! created by the host with limits sized for the run; views are written in place.
+use anyhow::{Context, Result};
+use columba_core::ipc::{RunSpace, Svc};
+use columba_core::wire::{Command, View};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use std::collections::HashMap;
+use std::time::Duration;
+
+/// Nodes per service: the host, the agent, and a dead predecessor not yet cleaned up.
+const NODES_PER_SERVICE: usize = 3;
+/// Event id a listener receives when a notifier's node is found dead and cleaned up.
+pub const DEAD_NOTIFIER_EVENT: usize = 15;
+
+struct UavPorts {
+    _view_svc: PubSubFactory<Svc, View, ()>,
+    _cmd_svc: PubSubFactory<Svc, Command, ()>,
+    view: Publisher<Svc, View, ()>,
+    cmd: Subscriber<Svc, Command, ()>,
+}
+
+struct AgentPorts {
+    _wake_svc: EventFactory<Svc>,
+    _done_svc: EventFactory<Svc>,
+    wake: Notifier<Svc>,
+    done: Listener<Svc>,
+}
+
+/// Every service and port of a run, owned by the host node.
+pub struct IoxHost {
+    uavs: Vec<UavPorts>,
+    agents: Vec<AgentPorts>,
+    // Dropped last: the ports above belong to it.
+    _node: Node<Svc>,
+}
+
+impl IoxHost {
+    /// Creates the host node and every service of `n_uavs` UAVs and `n_agents` agents.
+    pub fn create(space: &RunSpace, n_uavs: usize, n_agents: usize) -> Result<IoxHost> {
+        let cfg = space.config();
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(columba_core::ipc::HOST_NODE)?)
+            .config(&cfg)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Svc>()
+            .context("creating the host node")?;
+        let name = |s: String| ServiceName::new(&s).map_err(|e| anyhow::anyhow!("service name {s}: {e:?}"));
+        let mut uavs = Vec::with_capacity(n_uavs);
+        for i in 0..n_uavs {
+            let view_svc = node
+                .service_builder(&name(space.view_service(i))?)
+                .publish_subscribe::<View>()
+                .max_publishers(1)
+                .max_subscribers(1)
+                .max_nodes(NODES_PER_SERVICE)
+                .history_size(0)
+                .subscriber_max_buffer_size(1)
+                .subscriber_max_borrowed_samples(1)
+                .enable_safe_overflow(true)
+                .create()
+                .with_context(|| format!("creating the view service of UAV {i}"))?;
+            let cmd_svc = node
+                .service_builder(&name(space.cmd_service(i))?)
+                .publish_subscribe::<Command>()
+                .max_publishers(1)
+                .max_subscribers(1)
+                .max_nodes(NODES_PER_SERVICE)
+                .history_size(0)
+                .subscriber_max_buffer_size(2)
+                .subscriber_max_borrowed_samples(1)
+                .enable_safe_overflow(true)
+                .create()
+                .with_context(|| format!("creating the command service of UAV {i}"))?;
+            let view = view_svc.publisher_builder().create().context("view publisher")?;
+            let cmd = cmd_svc.subscriber_builder().create().context("command subscriber")?;
+            uavs.push(UavPorts { _view_svc: view_svc, _cmd_svc: cmd_svc, view, cmd });
+        }
+        let mut agents = Vec::with_capacity(n_agents);
+        for a in 0..n_agents {
+            let ev = |s: String| {
+                node.service_builder(&name(s)?)
+                    .event()
+                    .max_notifiers(2)
+                    .max_listeners(1)
+                    .max_nodes(NODES_PER_SERVICE)
+                    .event_id_max_value(DEAD_NOTIFIER_EVENT)
+                    .notifier_dead_event(EventId::new(DEAD_NOTIFIER_EVENT))
+                    .create()
+                    .map_err(|e| anyhow::anyhow!("creating event service of agent {a}: {e:?}"))
+            };
+            let wake_svc = ev(space.wake_service(a))?;
+            let done_svc = ev(space.done_service(a))?;
+            let wake = wake_svc.notifier_builder().create().context("wake notifier")?;
+            let done = done_svc.listener_builder().create().context("done listener")?;
+            agents.push(AgentPorts { _wake_svc: wake_svc, _done_svc: done_svc, wake, done });
+        }
+        let host = IoxHost { uavs, agents, _node: node };
+        Ok(host)
+    }
+
+    /// Writes UAV `i`'s view in place in shared memory and publishes it.
+    pub fn publish(&self, i: usize, fill: impl FnOnce(&mut View)) -> Result<()> {
+        let mut sample = self.uavs[i].view.loan_uninit().map_err(|e| anyhow::anyhow!("loan view: {e:?}"))?;
+        let ptr: *mut View = sample.payload_mut().as_mut_ptr();
+        // SAFETY: View is plain numbers; zeroing initialises every byte before we take a
+        // reference, then `fill` writes the fields.
+        let sample = unsafe {
+            ptr.write_bytes(0, 1);
+            fill(&mut *ptr);
+            sample.assume_init()
+        };
+        sample.send().map_err(|e| anyhow::anyhow!("send view: {e:?}"))?;
+        Ok(())
+    }
+
+    /// Wakes agent `a`.
+    pub fn wake(&self, a: usize) -> Result<()> {
+        self.agents[a].wake.notify().map_err(|e| anyhow::anyhow!("notify agent {a}: {e:?}"))?;
+        Ok(())
+    }
+
+    /// Calls `f` with every command waiting for UAV `i`.
+    pub fn drain(&self, i: usize, mut f: impl FnMut(&Command)) -> Result<()> {
+        while let Some(s) = self.uavs[i].cmd.receive().map_err(|e| anyhow::anyhow!("receive command: {e:?}"))? {
+            f(s.payload());
+        }
+        Ok(())
+    }
+
+    /// Whether a command is waiting for UAV `i`.
+    pub fn has_command(&self, i: usize) -> bool {
+        self.uavs[i].cmd.has_samples().unwrap_or(false)
+    }
+
+    /// Drops any pending wake-ups of agent `a` (used while spinning).
+    pub fn drain_done(&self, a: usize) {
+        let _ = self.agents[a].done.try_wait(|_| {});
+    }
+}
+
+/// Blocks the host until agents signal that their commands are sent.
+pub struct DoneWaiter<'a> {
+    waitset: &'a WaitSet<Svc>,
+    host: &'a IoxHost,
+    _guards: Vec<WaitSetGuard<'a, 'a, Svc>>,
+    by_attachment: HashMap<WaitSetAttachmentId<Svc>, usize>,
+}
+
+impl<'a> DoneWaiter<'a> {
+    pub fn new(waitset: &'a WaitSet<Svc>, host: &'a IoxHost) -> Result<DoneWaiter<'a>> {
+        let mut guards = Vec::with_capacity(host.agents.len());
+        let mut by_attachment = HashMap::new();
+        for (a, ports) in host.agents.iter().enumerate() {
+            let g = waitset.attach_notification(&ports.done).map_err(|e| anyhow::anyhow!("waitset attach: {e:?}"))?;
+            by_attachment.insert(WaitSetAttachmentId::from_guard(&g), a);
+            guards.push(g);
+        }
+        Ok(DoneWaiter { waitset, host, _guards: guards, by_attachment })
+    }
+
+    /// Blocks until some agent signalled done or `timeout` passed; `woken` gets those agents.
+    pub fn wait(&self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()> {
+        woken.clear();
+        self.waitset
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    if let Some(&a) = self.by_attachment.get(&id) {
+                        // Drain, or the WaitSet wakes again at once.
+                        let _ = self.host.agents[a].done.try_wait(|_| {});
+                        woken.push(a);
+                    }
+                    CallbackProgression::Continue
+                },
+                timeout,
+            )
+            .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+        Ok(())
+    }
+}

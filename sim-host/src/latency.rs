@@ -1,0 +1,111 @@
+//! Latency histograms (p50, p99, p99.9, max) of the distributed control loop.
+use hdrhistogram::Histogram;
+use serde::Serialize;
+
+/// Percentiles of one latency, in microseconds.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Default)]
+pub struct Percentiles {
+    pub count: u64,
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub max_us: f64,
+}
+
+/// One histogram in nanoseconds (3 significant digits, up to 100 s).
+pub struct Recorder(Histogram<u64>);
+
+impl Default for Recorder {
+    fn default() -> Self {
+        Recorder(Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid bounds"))
+    }
+}
+
+impl Recorder {
+    pub fn record_ns(&mut self, ns: u64) {
+        let _ = self.0.record(ns.clamp(1, 100_000_000_000));
+    }
+    pub fn percentiles(&self) -> Percentiles {
+        let h = &self.0;
+        let us = |v: u64| v as f64 / 1000.0;
+        Percentiles {
+            count: h.len(),
+            p50_us: us(h.value_at_quantile(0.5)),
+            p99_us: us(h.value_at_quantile(0.99)),
+            p999_us: us(h.value_at_quantile(0.999)),
+            max_us: us(h.max()),
+        }
+    }
+}
+
+/// The latencies the host records per UAV per tick and per tick.
+#[derive(Default)]
+pub struct Latencies {
+    /// Host publish → agent receive.
+    pub downlink: Recorder,
+    /// Agent receive → agent send (the controller).
+    pub compute: Recorder,
+    /// Agent send → host receive.
+    pub uplink: Recorder,
+    /// Host publish → host receive.
+    pub round_trip: Recorder,
+    /// First publish of a tick → last command of the tick.
+    pub tick: Recorder,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct LatencyReport {
+    pub downlink: Percentiles,
+    pub compute: Percentiles,
+    pub uplink: Percentiles,
+    pub round_trip: Percentiles,
+    pub tick: Percentiles,
+}
+
+impl Latencies {
+    /// Records one command: stamps from the view (host), the command (agent) and its arrival.
+    pub fn record_command(&mut self, view_sent: u64, agent_recv: u64, agent_sent: u64, host_recv: u64) {
+        self.downlink.record_ns(agent_recv.saturating_sub(view_sent));
+        self.compute.record_ns(agent_sent.saturating_sub(agent_recv));
+        self.uplink.record_ns(host_recv.saturating_sub(agent_sent));
+        self.round_trip.record_ns(host_recv.saturating_sub(view_sent));
+    }
+    pub fn report(&self) -> LatencyReport {
+        LatencyReport {
+            downlink: self.downlink.percentiles(),
+            compute: self.compute.percentiles(),
+            uplink: self.uplink.percentiles(),
+            round_trip: self.round_trip.percentiles(),
+            tick: self.tick.percentiles(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_of_known_samples() {
+        let mut r = Recorder::default();
+        for v in 1..=1000u64 {
+            r.record_ns(v * 1000);
+        }
+        let p = r.percentiles();
+        assert_eq!(p.count, 1000);
+        assert!((p.p50_us - 500.0).abs() < 1.0, "{p:?}");
+        assert!((p.p99_us - 990.0).abs() < 1.5, "{p:?}");
+        assert!((p.max_us - 1000.0).abs() < 1.0, "{p:?}");
+    }
+
+    #[test]
+    fn command_stamps_split_into_legs() {
+        let mut l = Latencies::default();
+        l.record_command(1_000, 4_000, 9_000, 12_000);
+        let r = l.report();
+        assert!((r.downlink.p50_us - 3.0).abs() < 0.01);
+        assert!((r.compute.p50_us - 5.0).abs() < 0.01);
+        assert!((r.uplink.p50_us - 3.0).abs() < 0.01);
+        assert!((r.round_trip.p50_us - 11.0).abs() < 0.01);
+    }
+}

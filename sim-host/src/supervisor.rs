@@ -1,0 +1,128 @@
+//! Agent processes: spawned as `columba agent …` (the same binary), in their own process group so
+//! a terminal's Ctrl-C reaches only the host, with a parent-death signal so they never outlive
+//! it, and with every inherited descriptor closed at exec. Reaped when they exit; stopped with
+//! SIGTERM then SIGKILL; never left behind (Drop kills what is still running).
+use std::os::unix::process::CommandExt;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// One agent process.
+pub struct AgentProc {
+    pub agent: usize,
+    pub uavs: std::ops::Range<usize>,
+    pub incarnation: u32,
+    pub pid: u32,
+    child: Option<Child>,
+    pub exit: Option<ExitStatus>,
+}
+
+impl AgentProc {
+    pub fn running(&self) -> bool {
+        self.child.is_some() && self.exit.is_none()
+    }
+}
+
+#[derive(Default)]
+pub struct Supervisor {
+    pub agents: Vec<AgentProc>,
+}
+
+impl Supervisor {
+    /// Spawns `exe args…` for agent `agent` running `uavs`.
+    pub fn spawn(
+        &mut self,
+        exe: &std::path::Path,
+        args: &[String],
+        agent: usize,
+        uavs: std::ops::Range<usize>,
+        incarnation: u32,
+    ) -> std::io::Result<u32> {
+        let mut cmd = Command::new(exe);
+        cmd.args(args).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit());
+        // SAFETY: only async-signal-safe calls between fork and exec.
+        unsafe {
+            cmd.pre_exec(|| {
+                // Own process group: the terminal's Ctrl-C goes to the host, which stops us.
+                libc::setpgid(0, 0);
+                // Die with the host, even when it is SIGKILLed.
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+                // iceoryx2 opens files and sockets without O_CLOEXEC: do not inherit them.
+                libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, libc::CLOSE_RANGE_CLOEXEC);
+                Ok(())
+            });
+        }
+        let child = cmd.spawn()?;
+        let pid = child.id();
+        let proc = AgentProc { agent, uavs, incarnation, pid, child: Some(child), exit: None };
+        if let Some(slot) = self.agents.iter_mut().find(|a| a.agent == agent) {
+            *slot = proc;
+        } else {
+            self.agents.push(proc);
+        }
+        Ok(pid)
+    }
+
+    /// Reaps agents that exited; returns the indices (into `agents`) of those newly exited.
+    pub fn reap(&mut self) -> Vec<usize> {
+        let mut out = Vec::new();
+        for (k, a) in self.agents.iter_mut().enumerate() {
+            if a.exit.is_none()
+                && let Some(c) = a.child.as_mut()
+                && let Ok(Some(st)) = c.try_wait()
+            {
+                a.exit = Some(st);
+                out.push(k);
+            }
+        }
+        out
+    }
+
+    /// Sends a signal to a running agent.
+    pub fn signal(&self, k: usize, sig: i32) {
+        let a = &self.agents[k];
+        if a.running() {
+            // SAFETY: kill(2) on a pid we spawned and have not reaped.
+            unsafe { libc::kill(a.pid as i32, sig) };
+        }
+    }
+
+    /// Waits up to `grace` for every agent to exit by itself, then SIGTERM, then SIGKILL.
+    pub fn stop_all(&mut self, grace: Duration) {
+        let wait_all = |s: &mut Supervisor, d: Duration| {
+            let until = Instant::now() + d;
+            while s.agents.iter().any(|a| a.running()) && Instant::now() < until {
+                s.reap();
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            s.reap();
+        };
+        wait_all(self, grace);
+        for k in 0..self.agents.len() {
+            self.signal(k, libc::SIGTERM);
+        }
+        wait_all(self, Duration::from_millis(500));
+        for k in 0..self.agents.len() {
+            self.signal(k, libc::SIGKILL);
+        }
+        for a in &mut self.agents {
+            if let Some(c) = a.child.as_mut()
+                && a.exit.is_none()
+            {
+                a.exit = c.wait().ok();
+            }
+        }
+    }
+}
+
+impl Drop for Supervisor {
+    fn drop(&mut self) {
+        for a in &mut self.agents {
+            if let Some(c) = a.child.as_mut()
+                && a.exit.is_none()
+            {
+                let _ = c.kill();
+                a.exit = c.wait().ok();
+            }
+        }
+    }
+}

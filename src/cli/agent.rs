@@ -1,0 +1,80 @@
+//! `columba agent`: one agent process (usually spawned by the host; can be started by hand).
+use super::{EXIT_OK, EXIT_RUNTIME, Failure};
+use columba_agent::{AgentConfig, AgentExit};
+use columba_core::ipc::{RunSpace, Wait};
+use std::time::Duration;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The run id the host printed (`columba host --agents external`).
+    #[arg(long = "run")]
+    pub run: String,
+    /// Run the controller of this one UAV (an agent of its own, for hosts with one UAV per agent).
+    #[arg(long, conflicts_with_all = ["agent", "uavs"])]
+    pub uav: Option<usize>,
+    /// Agent index (with --uavs).
+    #[arg(long, requires = "uavs")]
+    pub agent: Option<usize>,
+    /// The UAVs of this agent, `FIRST-LAST` (inclusive).
+    #[arg(long, requires = "agent")]
+    pub uavs: Option<String>,
+    /// block, spin or hybrid.
+    #[arg(long, default_value = "block")]
+    pub wait: String,
+    /// Hybrid only: spin this long before blocking (µs).
+    #[arg(long, default_value_t = 50)]
+    pub spin_us: u64,
+    /// Incarnation number (the host counts restarts).
+    #[arg(long, default_value_t = 0)]
+    pub incarnation: u32,
+    /// How long to wait for the host's services (s).
+    #[arg(long, default_value_t = 10.0)]
+    pub open_timeout_s: f64,
+    /// Started by the host (internal).
+    #[arg(long, hide = true)]
+    pub spawned: bool,
+}
+
+pub fn run(a: Args) -> Result<u8, Failure> {
+    let bad = |m: String| Failure::bad_input(anyhow::anyhow!(m));
+    let space = RunSpace::new(&a.run).map_err(bad)?;
+    let (agent, uavs) = match (a.uav, a.agent, &a.uavs) {
+        (Some(i), None, None) => (i, vec![i]),
+        (None, Some(ag), Some(r)) => {
+            let (lo, hi) = r.split_once('-').ok_or_else(|| bad(format!("--uavs {r}: expected FIRST-LAST")))?;
+            let lo: usize = lo.parse().map_err(|_| bad(format!("--uavs {r}: not a number")))?;
+            let hi: usize = hi.parse().map_err(|_| bad(format!("--uavs {r}: not a number")))?;
+            if hi < lo {
+                return Err(bad(format!("--uavs {r}: LAST below FIRST")));
+            }
+            (ag, (lo..=hi).collect())
+        }
+        _ => return Err(bad("give --uav I, or --agent A with --uavs FIRST-LAST".into())),
+    };
+    let wait = match a.wait.as_str() {
+        "block" => Wait::Block,
+        "spin" => Wait::Spin,
+        "hybrid" => Wait::Hybrid { spin_us: a.spin_us },
+        w => return Err(bad(format!("--wait {w}: expected block, spin or hybrid"))),
+    };
+    if !(a.open_timeout_s.is_finite() && a.open_timeout_s > 0.0) {
+        return Err(bad("--open-timeout-s must be positive".into()));
+    }
+    let cfg = AgentConfig {
+        space,
+        agent,
+        uavs,
+        wait,
+        incarnation: a.incarnation,
+        open_timeout: Duration::from_secs_f64(a.open_timeout_s),
+        watchdog: Duration::from_millis(250),
+    };
+    match columba_agent::run(&cfg) {
+        Ok(AgentExit::Stopped) => Ok(EXIT_OK),
+        Ok(AgentExit::HostGone) => {
+            eprintln!("columba agent {}: host gone, exiting", cfg.agent);
+            Ok(EXIT_RUNTIME)
+        }
+        Err(e) => Err(Failure::runtime(e)),
+    }
+}

@@ -1,0 +1,226 @@
+//! `columba run` and `columba host`: a host and its agents over iceoryx2 shared memory.
+use super::{ControllerArg, EXIT_INCOMPLETE, EXIT_OK, Failure, ScenarioArgs};
+use columba_core::ipc::{RunSpace, Wait};
+use columba_core::sim::CsvTrace;
+use columba_host::{Agents, HostConfig, HostReport, Mode};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq)]
+pub enum ModeArg {
+    Lockstep,
+    Realtime,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq)]
+pub enum WaitArg {
+    Block,
+    Spin,
+    Hybrid,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq)]
+pub enum AgentsArg {
+    /// The host spawns one agent process per UAV (or per k UAVs).
+    Spawn,
+    /// Wait for agents started by hand: `columba agent --run RUN-ID --uav I`.
+    External,
+}
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Seed of the start states (default: the scenario's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Number of UAVs (resizes the last group of the scenario's swarm).
+    #[arg(short = 'n', long = "uavs")]
+    pub n: Option<usize>,
+    /// The controller every agent runs.
+    #[arg(long, value_enum, default_value = "pigeon")]
+    pub controller: ControllerArg,
+    /// lockstep: every tick waits for every agent (deterministic); realtime: the host ticks at wall rate.
+    #[arg(long, value_enum, default_value = "lockstep")]
+    pub mode: ModeArg,
+    /// Realtime only: simulated seconds per wall second.
+    #[arg(long, default_value_t = 1.0)]
+    pub realtime_factor: f64,
+    /// How host and agents wait: block (WaitSet), spin (busy poll), hybrid (spin, then block).
+    #[arg(long, value_enum, default_value = "block")]
+    pub wait: WaitArg,
+    /// Hybrid only: how long to spin before blocking (µs).
+    #[arg(long, default_value_t = 50)]
+    pub spin_us: u64,
+    /// UAV controllers per agent process.
+    #[arg(long, default_value_t = 1)]
+    pub uavs_per_agent: usize,
+    /// Write trajectory.csv and summary.json (the --json object) into this directory.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the result as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Run id (namespace of the shared memory); default: generated.
+    #[arg(long)]
+    pub run_id: Option<String>,
+    /// Lockstep: an agent silent for this long in a tick is lost (ms).
+    #[arg(long, default_value_t = 2000)]
+    pub tick_timeout_ms: u64,
+    /// How long to wait for every agent's hello (s; default 10 + 0.05 per agent, 600 for external agents).
+    #[arg(long)]
+    pub ready_timeout_s: Option<f64>,
+}
+
+#[derive(clap::Args)]
+pub struct HostArgs {
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Who starts the agents.
+    #[arg(long, value_enum, default_value = "spawn")]
+    pub agents: AgentsArg,
+}
+
+pub fn run(a: RunArgs) -> Result<u8, Failure> {
+    host(HostArgs { run: a, agents: AgentsArg::Spawn })
+}
+
+pub fn host(h: HostArgs) -> Result<u8, Failure> {
+    let a = h.run;
+    let bad = |m: String| Failure::bad_input(anyhow::anyhow!(m));
+    let mut scn = a.scenario.load()?;
+    if let Some(n) = a.n {
+        scn.set_n_uavs(n).map_err(Failure::bad_input)?;
+    }
+    let n = scn.n_uavs();
+    if a.uavs_per_agent == 0 {
+        return Err(bad("--uavs-per-agent must be at least 1".into()));
+    }
+    if !(a.realtime_factor.is_finite() && a.realtime_factor > 0.0) {
+        return Err(bad("--realtime-factor must be a positive number".into()));
+    }
+    if a.tick_timeout_ms == 0 {
+        return Err(bad("--tick-timeout-ms must be positive".into()));
+    }
+    let space = match &a.run_id {
+        Some(id) => RunSpace::new(id).map_err(bad)?,
+        None => RunSpace::generate(),
+    };
+    let n_agents = n.div_ceil(a.uavs_per_agent.min(n));
+    let ready_default = if h.agents == AgentsArg::External { 600.0 } else { 10.0 + 0.05 * n_agents as f64 };
+    let ready = a.ready_timeout_s.unwrap_or(ready_default);
+    if !(ready.is_finite() && ready > 0.0) {
+        return Err(bad("--ready-timeout-s must be positive".into()));
+    }
+    let exe = std::env::current_exe().map_err(Failure::runtime)?;
+    let cfg = HostConfig {
+        seed: a.seed.unwrap_or(scn.seed),
+        scenario: scn,
+        variant: a.controller.variant(),
+        mode: match a.mode {
+            ModeArg::Lockstep => Mode::Lockstep,
+            ModeArg::Realtime => Mode::Realtime { factor: a.realtime_factor },
+        },
+        wait: match a.wait {
+            WaitArg::Block => Wait::Block,
+            WaitArg::Spin => Wait::Spin,
+            WaitArg::Hybrid => Wait::Hybrid { spin_us: a.spin_us },
+        },
+        uavs_per_agent: a.uavs_per_agent.min(n),
+        agents: match h.agents {
+            AgentsArg::Spawn => Agents::Spawn { exe },
+            AgentsArg::External => Agents::External,
+        },
+        space: space.clone(),
+        tick_timeout: Duration::from_millis(a.tick_timeout_ms),
+        ready_timeout: Duration::from_secs_f64(ready),
+    };
+    if let Some(dir) = &a.out {
+        std::fs::create_dir_all(dir).map_err(|e| bad(format!("--out {}: {e}", dir.display())))?;
+    }
+    if cfg.agents == Agents::External {
+        eprintln!("columba host: run id {} waiting for {n_agents} agents, e.g.", space.run_id);
+        eprintln!("  columba agent --run {} --uav 0", space.run_id);
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone()).map_err(Failure::runtime)?;
+    }
+    let mut trace = match &a.out {
+        Some(dir) => {
+            let f = std::fs::File::create(dir.join("trajectory.csv")).map_err(Failure::runtime)?;
+            Some(CsvTrace::new(std::io::BufWriter::new(f)).map_err(Failure::runtime)?)
+        }
+        None => None,
+    };
+    let mut io_err = None;
+    let report = columba_host::run(&cfg, stop, |w| {
+        if let Some(t) = trace.as_mut()
+            && let Err(e) = t.write(w)
+        {
+            io_err.get_or_insert(e);
+        }
+    })
+    .map_err(Failure::runtime)?;
+    if let Some(e) = io_err {
+        return Err(Failure::runtime(e));
+    }
+    let json = serde_json::to_string(&report).map_err(Failure::runtime)?;
+    if let (Some(t), Some(dir)) = (trace, &a.out) {
+        t.finish().map_err(Failure::runtime)?;
+        let pretty = serde_json::to_string_pretty(&report).map_err(Failure::runtime)?;
+        std::fs::write(dir.join("summary.json"), pretty + "\n").map_err(Failure::runtime)?;
+    }
+    if a.json {
+        println!("{json}");
+    } else {
+        print_human(&report);
+    }
+    if report.interrupted {
+        return Ok(130);
+    }
+    let faulty = !report.faults.losses.is_empty() || report.faults.rejected.values().any(|&v| v > 0);
+    Ok(if report.summary.clean && !faulty { EXIT_OK } else { EXIT_INCOMPLETE })
+}
+
+fn print_human(r: &HostReport) {
+    super::sim::print_human(&r.summary);
+    println!(
+        "  {} agents over {} ({} mode, {} waits), {:.0} ticks/s",
+        r.agents.len(),
+        r.transport,
+        r.mode,
+        r.wait,
+        r.ticks_per_s
+    );
+    let l = &r.latency;
+    for (name, p) in [
+        ("downlink", l.downlink),
+        ("compute", l.compute),
+        ("uplink", l.uplink),
+        ("round trip", l.round_trip),
+        ("tick", l.tick),
+    ] {
+        println!(
+            "  {name:<10} p50 {:>8.1} µs  p99 {:>8.1} µs  p99.9 {:>8.1} µs  max {:>8.1} µs",
+            p.p50_us, p.p99_us, p.p999_us, p.max_us
+        );
+    }
+    if let Some(rt) = &r.realtime {
+        println!(
+            "  realtime: {} deadline misses, command age mean {:.2} max {} ticks, {} overruns",
+            rt.deadline_misses, rt.command_age_mean_ticks, rt.command_age_max_ticks, rt.overruns
+        );
+    }
+    for l in &r.faults.losses {
+        println!("  lost UAV {} at t = {:.1} s ({}, detected in {:.0} ms)", l.uav, l.t_s, l.path, l.detection_ms);
+    }
+    for (why, n) in &r.faults.rejected {
+        println!("  rejected {n} commands: {why}");
+    }
+    if r.interrupted {
+        println!("  interrupted");
+    }
+}

@@ -1,0 +1,190 @@
+//! The iceoryx2 namespace of one run, shared by the host and its agents: the configuration
+//! (a prefix and a root path unique to the run, so two runs never meet), the service and node
+//! names, dead-node cleanup and the removal of every file the run created.
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+use std::path::PathBuf;
+
+/// The iceoryx2 service flavour used everywhere (inter-process, single-threaded ports).
+pub type Svc = ipc::Service;
+
+/// [`crate::wire::Command::tick`] of the hello an agent sends once its ports exist.
+pub const READY_TICK: u64 = u64::MAX;
+/// [`crate::wire::View::tick`] of the view that tells an agent to exit.
+pub const STOP_TICK: u64 = u64::MAX;
+/// How a process waits for its next message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wait {
+    /// Block in a WaitSet on an event listener.
+    Block,
+    /// Busy-poll, yielding the core between polls (pure busy-waiting starves a peer that shares
+    /// the core).
+    Spin,
+    /// Spin for a bounded time, then block.
+    Hybrid { spin_us: u64 },
+}
+
+impl Wait {
+    pub fn name(self) -> &'static str {
+        match self {
+            Wait::Block => "block",
+            Wait::Spin => "spin",
+            Wait::Hybrid { .. } => "hybrid",
+        }
+    }
+    /// Whether senders notify the peer's event listener (everyone but pure spinners).
+    pub fn notifies(self) -> bool {
+        self != Wait::Spin
+    }
+    /// The spin budget before blocking (µs); unlimited for `Spin`.
+    pub fn spin_budget(self) -> Option<std::time::Duration> {
+        match self {
+            Wait::Block => Some(std::time::Duration::ZERO),
+            Wait::Spin => None,
+            Wait::Hybrid { spin_us } => Some(std::time::Duration::from_micros(spin_us)),
+        }
+    }
+}
+
+/// Node name of the host.
+pub const HOST_NODE: &str = "columba-host";
+
+/// Where a run's shared memory and files live.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunSpace {
+    pub run_id: String,
+    /// Prefix of every shared-memory object (`/dev/shm/<prefix>…`).
+    pub prefix: String,
+    /// iceoryx2 root path (node and service files); on tmpfs, it is much faster than disk.
+    pub root: PathBuf,
+}
+
+impl RunSpace {
+    /// The namespace of run `run_id` (letters, digits, `-`, `_`; at most 40).
+    pub fn new(run_id: &str) -> Result<RunSpace, String> {
+        let ok = !run_id.is_empty()
+            && run_id.len() <= 40
+            && run_id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+        if !ok {
+            return Err(format!("invalid run id `{run_id}`: use 1 to 40 letters, digits, `-` or `_`"));
+        }
+        Ok(RunSpace {
+            run_id: run_id.to_string(),
+            prefix: format!("columba_{run_id}_"),
+            root: PathBuf::from(format!("/dev/shm/columba_{run_id}.d/")),
+        })
+    }
+
+    /// A fresh run id from the pid and the clock.
+    pub fn generate() -> RunSpace {
+        let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+        let id = format!("{:x}-{:x}", std::process::id(), (t as u64) & 0xff_ffff);
+        RunSpace::new(&id).expect("generated ids are valid")
+    }
+
+    /// The iceoryx2 configuration of this run (defaults otherwise; no config file is read).
+    pub fn config(&self) -> Config {
+        let mut cfg = Config::default();
+        cfg.global.prefix = FileName::new(self.prefix.as_bytes()).expect("valid prefix");
+        let root = self.root.to_string_lossy();
+        cfg.global.set_root_path(&Path::new(root.as_bytes()).expect("valid root path"));
+        cfg
+    }
+
+    pub fn view_service(&self, uav: usize) -> String {
+        format!("columba/{}/uav/{uav}/view", self.run_id)
+    }
+    pub fn cmd_service(&self, uav: usize) -> String {
+        format!("columba/{}/uav/{uav}/cmd", self.run_id)
+    }
+    /// Host → agent wake-up after the agent's views of a tick are published.
+    pub fn wake_service(&self, agent: usize) -> String {
+        format!("columba/{}/agent/{agent}/wake", self.run_id)
+    }
+    /// Agent → host wake-up after the agent's commands of a tick are sent.
+    pub fn done_service(&self, agent: usize) -> String {
+        format!("columba/{}/agent/{agent}/done", self.run_id)
+    }
+    pub fn agent_node(agent: usize) -> String {
+        format!("columba-agent-{agent}")
+    }
+
+    /// Files of this run still on disk: `/dev/shm/<prefix>*` and the root directory's entries.
+    pub fn leftovers(&self) -> Vec<PathBuf> {
+        let mut out = Vec::new();
+        if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+            for e in rd.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&self.prefix) {
+                    out.push(e.path());
+                }
+            }
+        }
+        if self.root.exists() {
+            out.push(self.root.clone());
+        }
+        out
+    }
+
+    /// Removes every file of the run. Only call when no process of the run is alive.
+    pub fn remove_files(&self) {
+        let _ = std::fs::remove_dir_all(&self.root);
+        for p in self.leftovers() {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+/// Removes the stale resources of every dead node of the run; returns the names cleaned.
+pub fn cleanup_dead_nodes(cfg: &Config) -> Vec<String> {
+    let mut cleaned = Vec::new();
+    let _ = Node::<Svc>::list(cfg, |st| {
+        if let NodeState::Dead(view) = st {
+            let name = view.details().as_ref().map(|d| d.name().as_str().to_string()).unwrap_or_default();
+            if view.try_remove_stale_resources().is_ok() {
+                cleaned.push(name);
+            }
+        }
+        CallbackProgression::Continue
+    });
+    cleaned
+}
+
+/// Liveness of the nodes with a given name: (alive, dead) counts.
+pub fn node_liveness(cfg: &Config, name: &str) -> (usize, usize) {
+    let (mut alive, mut dead) = (0, 0);
+    let _ = Node::<Svc>::list(cfg, |st| {
+        let named = |d: &Option<iceoryx2::node::NodeDetails>| d.as_ref().is_some_and(|d| d.name().as_str() == name);
+        match &st {
+            NodeState::Alive(v) if named(v.details()) => alive += 1,
+            NodeState::Dead(v) if named(v.details()) => dead += 1,
+            _ => {}
+        }
+        CallbackProgression::Continue
+    });
+    (alive, dead)
+}
+
+/// CLOCK_MONOTONIC in nanoseconds: one clock for every process on the machine, so stamps taken
+/// by the host and by an agent can be subtracted.
+pub fn mono_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_ids_are_validated_and_names_are_namespaced() {
+        assert!(RunSpace::new("").is_err());
+        assert!(RunSpace::new("a/b").is_err());
+        assert!(RunSpace::new(&"x".repeat(41)).is_err());
+        let s = RunSpace::new("t-1").unwrap();
+        assert_eq!(s.view_service(3), "columba/t-1/uav/3/view");
+        assert!(s.prefix.starts_with("columba_t-1_"));
+        assert_ne!(RunSpace::generate().run_id, "");
+    }
+}
