@@ -45,6 +45,8 @@ struct Port {
 
 /// Runs the agent until the host says stop or disappears.
 pub fn run(cfg: &AgentConfig) -> Result<AgentExit> {
+    // iceoryx2 logs warnings (e.g. harmless config notes while many nodes exit at once) to stderr.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let icfg = cfg.space.config();
     let node = NodeBuilder::new()
         .name(&NodeName::new(&RunSpace::agent_node(cfg.agent))?)

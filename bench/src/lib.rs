@@ -1,4 +1,6 @@
 //! Benchmarks that print figures (never timed tests). Inputs are generated from seeds outside
 //! the timed region.
+pub mod pingpong;
+pub mod runtime;
 pub mod scaled;
 pub mod sim_speed;

@@ -44,6 +44,8 @@ pub struct IoxHost {
 impl IoxHost {
     /// Creates the host node and every service of `n_uavs` UAVs and `n_agents` agents.
     pub fn create(space: &RunSpace, n_uavs: usize, n_agents: usize) -> Result<IoxHost> {
+        // iceoryx2 logs warnings (e.g. harmless config notes while many nodes exit at once) to stderr.
+        iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
         let cfg = space.config();
         let node = NodeBuilder::new()
             .name(&NodeName::new(columba_core::ipc::HOST_NODE)?)

@@ -62,6 +62,8 @@ pub struct HostConfig {
     pub tick_timeout: Duration,
     /// How long to wait for every agent's hello.
     pub ready_timeout: Duration,
+    /// Ticks excluded from `ticks_per_s` and the latency histograms (benchmarks).
+    pub warmup_ticks: u64,
 }
 
 /// One agent as reported in the result.
@@ -239,7 +241,7 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
         Mode::Lockstep => None,
         Mode::Realtime { factor } => Some(Duration::from_secs_f64(dt_ctrl / factor)),
     };
-    let loop_start = Instant::now();
+    let mut loop_start = Instant::now();
     let mut next_tick_at = loop_start;
     let mut woke_agents = vec![false; n_agents];
 
@@ -249,6 +251,10 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
             break;
         }
         let tick = world.tick();
+        if tick == cfg.warmup_ticks && tick > 0 {
+            loop_start = Instant::now();
+            lat = Latencies::default();
+        }
         world.prepare_tick();
         let first_pub = mono_ns();
         for i in 0..n {
@@ -411,7 +417,7 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
         rt.command_age_mean_ticks = age_sum as f64 / age_count as f64;
     }
     Ok(HostReport {
-        ticks_per_s: summary.ticks as f64 / loop_s.max(1e-9),
+        ticks_per_s: summary.ticks.saturating_sub(cfg.warmup_ticks) as f64 / loop_s.max(1e-9),
         summary,
         run_id: cfg.space.run_id.clone(),
         mode: cfg.mode.name().into(),

@@ -25,10 +25,40 @@ pub enum What {
         #[arg(long)]
         json: bool,
     },
+    /// Distributed lockstep throughput (host + agent processes, blocking waits) for
+    /// N = 10 and 100 (one UAV per agent) and 1000 (50 per agent), beside a raw iceoryx2
+    /// ping-pong measured in the same run.
+    Runtime {
+        /// Configurations N:K (K UAVs per agent).
+        #[arg(long, value_delimiter = ',', default_value = "10:1,100:1,1000:50")]
+        configs: Vec<String>,
+        /// Timed ticks per configuration (after 50 warm-up ticks).
+        #[arg(long, default_value_t = 500)]
+        ticks: u64,
+        /// block, spin or hybrid.
+        #[arg(long, default_value = "block")]
+        wait: String,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The ping-pong peer process (internal).
+    #[command(hide = true)]
+    Peer {
+        #[arg(long)]
+        run: String,
+        #[arg(long)]
+        spin: bool,
+    },
 }
 
 pub fn run(a: Args) -> Result<u8, Failure> {
     match a.what {
+        What::Peer { run, spin } => {
+            columba_bench::pingpong::peer(&run, spin).map_err(Failure::runtime)?;
+            Ok(EXIT_OK)
+        }
+        What::Runtime { configs, ticks, wait, json } => runtime(configs, ticks, &wait, json),
         What::Sim { n, ticks, repeats, json } => {
             if n.is_empty() || n.contains(&0) || ticks == 0 || repeats == 0 {
                 return Err(Failure::bad_input(anyhow::anyhow!("--n, --ticks and --repeats must be positive")));
@@ -51,4 +81,71 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             Ok(EXIT_OK)
         }
     }
+}
+
+fn parse_wait(w: &str) -> Result<columba_core::ipc::Wait, Failure> {
+    use columba_core::ipc::Wait;
+    match w {
+        "block" => Ok(Wait::Block),
+        "spin" => Ok(Wait::Spin),
+        "hybrid" => Ok(Wait::Hybrid { spin_us: 50 }),
+        _ => Err(Failure::bad_input(anyhow::anyhow!("--wait {w}: expected block, spin or hybrid"))),
+    }
+}
+
+fn runtime(configs: Vec<String>, ticks: u64, wait: &str, json: bool) -> Result<u8, Failure> {
+    use columba_bench::{pingpong, runtime};
+    let wait = parse_wait(wait)?;
+    let mut parsed = Vec::new();
+    for c in &configs {
+        let (n, k) = c.split_once(':').unwrap_or((c, "1"));
+        match (n.parse::<usize>(), k.parse::<usize>()) {
+            (Ok(n), Ok(k)) if n > 0 && k > 0 => parsed.push((n, k)),
+            _ => return Err(Failure::bad_input(anyhow::anyhow!("--configs {c}: expected N:K with N, K > 0"))),
+        }
+    }
+    if ticks == 0 {
+        return Err(Failure::bad_input(anyhow::anyhow!("--ticks must be positive")));
+    }
+    let exe = std::env::current_exe().map_err(Failure::runtime)?;
+    let floor_block = pingpong::iceoryx2_pingpong(&exe, false, 5000, None).map_err(Failure::runtime)?;
+    let floor_spin = pingpong::iceoryx2_pingpong(&exe, true, 5000, Some((0, 1))).map_err(Failure::runtime)?;
+    let mut rows = Vec::new();
+    for (n, k) in parsed {
+        let (row, _) = runtime::measure(&exe, n, k, wait, 50, ticks).map_err(Failure::runtime)?;
+        rows.push(row);
+    }
+    if json {
+        let v = serde_json::json!({
+            "floor": { "iceoryx2_block_one_way": floor_block, "iceoryx2_spin_one_way": floor_spin },
+            "results": rows,
+        });
+        println!("{v}");
+        return Ok(EXIT_OK);
+    }
+    println!(
+        "raw iceoryx2 ping-pong, one way: blocking p50 {:.1} µs p99 {:.1} µs; spinning (cores 0/1) p50 {:.1} µs p99 {:.1} µs",
+        floor_block.p50_us, floor_block.p99_us, floor_spin.p50_us, floor_spin.p99_us
+    );
+    println!(
+        "{:>6} {:>4} {:>7} {:>10} {:>14} {:>11} {:>11} {:>11} {:>11} {:>15}",
+        "N", "K", "agents", "ticks/s", "UAV-upd/s", "tick p50", "tick p99", "rtt p50", "rtt p99", "tick/pingpong"
+    );
+    for r in &rows {
+        println!(
+            "{:>6} {:>4} {:>7} {:>10.0} {:>14.0} {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>14.1}x",
+            r.n,
+            r.uavs_per_agent,
+            r.agents,
+            r.ticks_per_s,
+            r.uav_updates_per_s,
+            r.tick_p50_us,
+            r.tick_p99_us,
+            r.round_trip_p50_us,
+            r.round_trip_p99_us,
+            r.tick_p50_us / (2.0 * floor_block.p50_us)
+        );
+    }
+    println!("(tick/pingpong: median tick latency over one raw blocking round trip)");
+    Ok(EXIT_OK)
 }

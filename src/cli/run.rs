@@ -136,6 +136,7 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         space: space.clone(),
         tick_timeout: Duration::from_millis(a.tick_timeout_ms),
         ready_timeout: Duration::from_secs_f64(ready),
+        warmup_ticks: 0,
     };
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir).map_err(|e| bad(format!("--out {}: {e}", dir.display())))?;

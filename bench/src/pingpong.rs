@@ -1,0 +1,263 @@
+//! The machine floor: a raw iceoryx2 publish-subscribe ping-pong between two processes (no
+//! runtime, a 64-byte payload), and a pipe ping-pong between two threads pinned to the same core
+//! or to different cores. One-way latency = round trip / 2.
+use anyhow::{Context, Result, anyhow};
+use columba_core::ipc::{RunSpace, Svc, mono_ns};
+use iceoryx2::prelude::*;
+use serde::Serialize;
+use std::os::unix::process::CommandExt;
+use std::time::{Duration, Instant};
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("columba.bench.Ping.v1")]
+pub struct Ping {
+    pub seq: u64,
+    pub stamp: u64,
+    pub pad: [u64; 6],
+}
+
+/// One-way latency figures (µs).
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct OneWay {
+    pub round_trips: usize,
+    pub p50_us: f64,
+    pub p99_us: f64,
+}
+
+fn one_way(mut rtt_ns: Vec<u64>) -> OneWay {
+    rtt_ns.sort_unstable();
+    let q = |p: f64| rtt_ns[((rtt_ns.len() - 1) as f64 * p).round() as usize] as f64 / 2000.0;
+    OneWay { round_trips: rtt_ns.len(), p50_us: q(0.5), p99_us: q(0.99) }
+}
+
+/// `spin` = busy poll with a yield per poll; otherwise block in a WaitSet.
+fn services(
+    node: &Node<Svc>,
+    space: &RunSpace,
+    create: bool,
+) -> Result<(
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, Ping, ()>,
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, Ping, ()>,
+    iceoryx2::service::port_factory::event::PortFactory<Svc>,
+    iceoryx2::service::port_factory::event::PortFactory<Svc>,
+)> {
+    let n = |s: &str| ServiceName::new(&format!("columba/{}/bench/{s}", space.run_id)).map_err(|e| anyhow!("{e:?}"));
+    let ps = |s: &str| -> Result<_> {
+        let b = node.service_builder(&n(s)?).publish_subscribe::<Ping>();
+        Ok(if create {
+            b.max_publishers(1)
+                .max_subscribers(1)
+                .history_size(0)
+                .subscriber_max_buffer_size(1)
+                .enable_safe_overflow(true)
+                .create()
+                .map_err(|e| anyhow!("{e:?}"))?
+        } else {
+            open_retry(|| b.clone().open())?
+        })
+    };
+    let ev = |s: &str| -> Result<_> {
+        let b = node.service_builder(&n(s)?).event();
+        Ok(if create { b.create().map_err(|e| anyhow!("{e:?}"))? } else { open_retry(|| b.clone().open())? })
+    };
+    Ok((ps("ping")?, ps("pong")?, ev("ping-ev")?, ev("pong-ev")?))
+}
+
+fn open_retry<T, E: std::fmt::Debug>(mut f: impl FnMut() -> Result<T, E>) -> Result<T> {
+    let until = Instant::now() + Duration::from_secs(10);
+    loop {
+        match f() {
+            Ok(v) => return Ok(v),
+            Err(e) if Instant::now() > until => return Err(anyhow!("{e:?}")),
+            Err(_) => std::thread::sleep(Duration::from_millis(10)),
+        }
+    }
+}
+
+fn node(space: &RunSpace, name: &str) -> Result<Node<Svc>> {
+    NodeBuilder::new()
+        .name(&NodeName::new(name)?)
+        .config(&space.config())
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| anyhow!("{e:?}"))
+}
+
+/// Receives one sample from `sub`, spinning or blocking on `listener`.
+fn recv(
+    sub: &iceoryx2::port::subscriber::Subscriber<Svc, Ping, ()>,
+    listener: &iceoryx2::port::listener::Listener<Svc>,
+    spin: bool,
+) -> Result<Ping> {
+    loop {
+        if let Some(s) = sub.receive().map_err(|e| anyhow!("{e:?}"))? {
+            return Ok(*s.payload());
+        }
+        if spin {
+            std::thread::yield_now();
+        } else {
+            listener.timed_wait(|_| {}, Duration::from_secs(5)).map_err(|e| anyhow!("{e:?}"))?;
+        }
+    }
+}
+
+fn send(p: &iceoryx2::port::publisher::Publisher<Svc, Ping, ()>, v: Ping) -> Result<()> {
+    p.loan_uninit().map_err(|e| anyhow!("{e:?}"))?.write_payload(v).send().map_err(|e| anyhow!("{e:?}"))?;
+    Ok(())
+}
+
+/// The peer process (`columba bench peer`): echoes every ping until seq = u64::MAX.
+pub fn peer(run_id: &str, spin: bool) -> Result<()> {
+    let space = RunSpace::new(run_id).map_err(|e| anyhow!(e))?;
+    let node = node(&space, "bench-peer")?;
+    let (ping, pong, ping_ev, pong_ev) = services(&node, &space, false)?;
+    let sub = ping.subscriber_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+    let publ = pong.publisher_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+    let listener = ping_ev.listener_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+    let notifier = pong_ev.notifier_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+    send(&publ, Ping { seq: u64::MAX - 1, stamp: 0, pad: [0; 6] })?;
+    notifier.notify().map_err(|e| anyhow!("{e:?}"))?;
+    loop {
+        let m = recv(&sub, &listener, spin)?;
+        if m.seq == u64::MAX {
+            return Ok(());
+        }
+        send(&publ, m)?;
+        if !spin {
+            notifier.notify().map_err(|e| anyhow!("{e:?}"))?;
+        }
+    }
+}
+
+/// Raw iceoryx2 ping-pong with a peer process; `cpus` pins (host, peer) when given.
+pub fn iceoryx2_pingpong(
+    exe: &std::path::Path,
+    spin: bool,
+    round_trips: usize,
+    cpus: Option<(usize, usize)>,
+) -> Result<OneWay> {
+    let space = RunSpace::generate();
+    let result = (|| {
+        let node = node(&space, "bench-host")?;
+        let (ping, pong, ping_ev, pong_ev) = services(&node, &space, true)?;
+        let publ = ping.publisher_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+        let sub = pong.subscriber_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+        let notifier = ping_ev.notifier_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+        let listener = pong_ev.listener_builder().create().map_err(|e| anyhow!("{e:?}"))?;
+        let mut cmd = std::process::Command::new(exe);
+        cmd.args(["bench", "peer", "--run", &space.run_id]);
+        if spin {
+            cmd.arg("--spin");
+        }
+        let peer_cpu = cpus.map(|c| c.1);
+        // SAFETY: async-signal-safe calls only.
+        unsafe {
+            cmd.pre_exec(move || {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+                libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, libc::CLOSE_RANGE_CLOEXEC);
+                if let Some(c) = peer_cpu {
+                    pin_current(c);
+                }
+                Ok(())
+            });
+        }
+        let mut child = cmd.spawn().context("spawning the ping-pong peer")?;
+        if let Some((h, _)) = cpus {
+            pin_current(h);
+        }
+        let hello = recv(&sub, &listener, false)?;
+        anyhow::ensure!(hello.seq == u64::MAX - 1, "unexpected hello");
+        let mut rtt = Vec::with_capacity(round_trips);
+        let warmup = round_trips / 10;
+        for seq in 0..(round_trips + warmup) as u64 {
+            let t0 = mono_ns();
+            send(&publ, Ping { seq, stamp: t0, pad: [0; 6] })?;
+            if !spin {
+                notifier.notify().map_err(|e| anyhow!("{e:?}"))?;
+            }
+            let m = recv(&sub, &listener, spin)?;
+            anyhow::ensure!(m.seq == seq, "out of order pong");
+            if seq as usize >= warmup {
+                rtt.push(mono_ns() - t0);
+            }
+        }
+        send(&publ, Ping { seq: u64::MAX, stamp: 0, pad: [0; 6] })?;
+        notifier.notify().map_err(|e| anyhow!("{e:?}"))?;
+        let _ = child.wait();
+        unpin_current();
+        Ok(one_way(rtt))
+    })();
+    space.remove_files();
+    result
+}
+
+/// Pins the calling thread to one CPU.
+pub fn pin_current(cpu: usize) {
+    // SAFETY: a zeroed cpu_set_t filled with CPU_SET, passed to sched_setaffinity for this thread.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
+/// Lets the calling thread run on every CPU again.
+pub fn unpin_current() {
+    // SAFETY: as in pin_current.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for c in 0..libc::CPU_SETSIZE as usize {
+            libc::CPU_SET(c, &mut set);
+        }
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
+/// Pipe ping-pong of one byte between two threads pinned to `cpus`.
+pub fn pipe_pingpong(round_trips: usize, cpus: (usize, usize)) -> Result<OneWay> {
+    let mut a = [0i32; 2];
+    let mut b = [0i32; 2];
+    // SAFETY: pipe(2) into arrays we own.
+    unsafe {
+        anyhow::ensure!(libc::pipe(a.as_mut_ptr()) == 0 && libc::pipe(b.as_mut_ptr()) == 0, "pipe failed");
+    }
+    let (a_r, a_w, b_r, b_w) = (a[0], a[1], b[0], b[1]);
+    let total = round_trips + round_trips / 10;
+    let echo = std::thread::spawn(move || {
+        pin_current(cpus.1);
+        let mut byte = [0u8; 1];
+        for _ in 0..total {
+            // SAFETY: reads/writes of one byte on our pipe ends.
+            unsafe {
+                if libc::read(a_r, byte.as_mut_ptr().cast(), 1) != 1 {
+                    return;
+                }
+                libc::write(b_w, byte.as_ptr().cast(), 1);
+            }
+        }
+    });
+    pin_current(cpus.0);
+    let mut rtt = Vec::with_capacity(round_trips);
+    let mut byte = [7u8; 1];
+    for k in 0..total {
+        let t0 = mono_ns();
+        // SAFETY: as above.
+        unsafe {
+            libc::write(a_w, byte.as_ptr().cast(), 1);
+            libc::read(b_r, byte.as_mut_ptr().cast(), 1);
+        }
+        if k >= round_trips / 10 {
+            rtt.push(mono_ns() - t0);
+        }
+    }
+    unpin_current();
+    let _ = echo.join();
+    // SAFETY: closing the fds we opened.
+    unsafe {
+        for fd in [a_r, a_w, b_r, b_w] {
+            libc::close(fd);
+        }
+    }
+    Ok(one_way(rtt))
+}

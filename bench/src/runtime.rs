@@ -1,0 +1,65 @@
+//! Throughput of the distributed runtime: lockstep ticks per second of a host and its agent
+//! processes, for a swarm size and a packing, over a fixed number of ticks after a warm-up.
+use columba_core::ipc::{RunSpace, Wait};
+use columba_core::world::Variant;
+use columba_host::{Agents, HostConfig, HostReport, Mode};
+use serde::Serialize;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RuntimeRow {
+    pub n: usize,
+    pub uavs_per_agent: usize,
+    pub agents: usize,
+    pub wait: String,
+    pub ticks: u64,
+    pub ticks_per_s: f64,
+    pub uav_updates_per_s: f64,
+    pub tick_p50_us: f64,
+    pub tick_p99_us: f64,
+    pub round_trip_p50_us: f64,
+    pub round_trip_p99_us: f64,
+}
+
+/// Runs `ticks` lockstep ticks (after `warmup`) of the scaled swarm of `n` UAVs.
+pub fn measure(
+    exe: &std::path::Path,
+    n: usize,
+    uavs_per_agent: usize,
+    wait: Wait,
+    warmup: u64,
+    ticks: u64,
+) -> anyhow::Result<(RuntimeRow, HostReport)> {
+    let mut scn = crate::scaled::scaled_swarm(n)?;
+    scn.mission.t_max = (warmup + ticks) as f64 * scn.params.dt_ctrl;
+    let cfg = HostConfig {
+        seed: 1,
+        scenario: scn,
+        variant: Variant::Pigeon,
+        mode: Mode::Lockstep,
+        wait,
+        uavs_per_agent,
+        agents: Agents::Spawn { exe: exe.to_path_buf() },
+        space: RunSpace::generate(),
+        tick_timeout: Duration::from_secs(10),
+        ready_timeout: Duration::from_secs(60),
+        warmup_ticks: warmup,
+    };
+    let r = columba_host::run(&cfg, Arc::new(AtomicBool::new(false)), |_| {})?;
+    let row = RuntimeRow {
+        n,
+        uavs_per_agent,
+        agents: r.agents.len(),
+        wait: wait.name().into(),
+        ticks,
+        ticks_per_s: r.ticks_per_s,
+        uav_updates_per_s: r.ticks_per_s * n as f64,
+        tick_p50_us: r.latency.tick.p50_us,
+        tick_p99_us: r.latency.tick.p99_us,
+        round_trip_p50_us: r.latency.round_trip.p50_us,
+        round_trip_p99_us: r.latency.round_trip.p99_us,
+    };
+    Ok((row, r))
+}
