@@ -31,17 +31,15 @@ fn one_way(mut rtt_ns: Vec<u64>) -> OneWay {
     OneWay { round_trips: rtt_ns.len(), p50_us: q(0.5), p99_us: q(0.99) }
 }
 
+type PingService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, Ping, ()>;
+type EventService = iceoryx2::service::port_factory::event::PortFactory<Svc>;
+
 /// `spin` = busy poll with a yield per poll; otherwise block in a WaitSet.
 fn services(
     node: &Node<Svc>,
     space: &RunSpace,
     create: bool,
-) -> Result<(
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, Ping, ()>,
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, Ping, ()>,
-    iceoryx2::service::port_factory::event::PortFactory<Svc>,
-    iceoryx2::service::port_factory::event::PortFactory<Svc>,
-)> {
+) -> Result<(PingService, PingService, EventService, EventService)> {
     let n = |s: &str| ServiceName::new(&format!("columba/{}/bench/{s}", space.run_id)).map_err(|e| anyhow!("{e:?}"));
     let ps = |s: &str| -> Result<_> {
         let b = node.service_builder(&n(s)?).publish_subscribe::<Ping>();
