@@ -342,5 +342,16 @@ mod tests {
         assert_eq!(offset_of!(View, own), 48);
         assert_eq!(offset_of!(Command, v_c), 24);
         assert_eq!(offset_of!(Command, state), 96);
+        assert_eq!(size_of::<ControllerParams>(), 344);
+        assert_eq!(size_of::<View>(), 13136);
+        assert_eq!(size_of::<Command>(), 1424);
+        assert_eq!(offset_of!(View, params), 200);
+        assert_eq!(offset_of!(View, state), 544);
+        assert_eq!(offset_of!(View, neighbours), 1872);
+        assert_eq!(offset_of!(View, extra_leaders), 4432);
+        assert_eq!(offset_of!(View, obstacles), 9552);
+        assert_eq!(offset_of!(ControllerState, stall_hist), 48);
+        assert_eq!(offset_of!(ControllerState, sensed_prev), 1072);
+        assert_eq!(offset_of!(ControllerParams, rules), 328);
     }
 }
