@@ -60,18 +60,19 @@ pub struct RunSpace {
 }
 
 impl RunSpace {
-    /// The namespace of run `run_id` (letters, digits, `-`, `_`; at most 40).
+    /// The namespace of run `run_id` (letters, digits, `-`, `_`; at most 24: iceoryx2 puts a
+    /// unix socket per listener under the root, and socket paths are limited to 107 bytes).
     pub fn new(run_id: &str) -> Result<RunSpace, String> {
         let ok = !run_id.is_empty()
-            && run_id.len() <= 40
+            && run_id.len() <= 24
             && run_id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
         if !ok {
-            return Err(format!("invalid run id `{run_id}`: use 1 to 40 letters, digits, `-` or `_`"));
+            return Err(format!("invalid run id `{run_id}`: use 1 to 24 letters, digits, `-` or `_`"));
         }
         Ok(RunSpace {
             run_id: run_id.to_string(),
-            prefix: format!("columba_{run_id}_"),
-            root: PathBuf::from(format!("/dev/shm/columba_{run_id}.d/")),
+            prefix: format!("cb_{run_id}_"),
+            root: PathBuf::from(format!("/dev/shm/cb-{run_id}/")),
         })
     }
 
@@ -181,10 +182,10 @@ mod tests {
     fn run_ids_are_validated_and_names_are_namespaced() {
         assert!(RunSpace::new("").is_err());
         assert!(RunSpace::new("a/b").is_err());
-        assert!(RunSpace::new(&"x".repeat(41)).is_err());
+        assert!(RunSpace::new(&"x".repeat(25)).is_err());
         let s = RunSpace::new("t-1").unwrap();
         assert_eq!(s.view_service(3), "columba/t-1/uav/3/view");
-        assert!(s.prefix.starts_with("columba_t-1_"));
+        assert!(s.prefix.starts_with("cb_t-1_"));
         assert_ne!(RunSpace::generate().run_id, "");
     }
 }

@@ -35,7 +35,7 @@ fn leftovers(id: &str) -> Vec<String> {
     let mut out = vec![];
     for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
         let name = e.file_name().to_string_lossy().to_string();
-        if name.starts_with(&format!("columba_{id}_")) || name == format!("columba_{id}.d") {
+        if name.starts_with(&format!("cb_{id}_")) || name == format!("cb-{id}") {
             out.push(name);
         }
     }
@@ -96,7 +96,7 @@ fn every_wait_strategy_gives_the_same_trajectory_in_lockstep() {
     let scn = short_paper(dir.path(), 15.0);
     let expect = sim_hash(&scn);
     for (wait, k) in [("block", "1"), ("spin", "5"), ("hybrid", "2")] {
-        let id = run_id(&format!("wait-{wait}"));
+        let id = run_id(&format!("w-{wait}"));
         let out = columba()
             .args(["run", "--json", "--wait", wait, "--uavs-per-agent", k, "--run-id", &id, "--scenario"])
             .arg(&scn)
@@ -170,7 +170,7 @@ fn external_agents_started_by_hand_fly_the_run() {
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 10.0);
     let expect = sim_hash(&scn);
-    let id = run_id("external");
+    let id = run_id("ext");
     let host = columba()
         .args(["host", "--agents", "external", "--json", "--run-id", &id, "--ready-timeout-s", "30", "--scenario"])
         .arg(&scn)

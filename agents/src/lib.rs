@@ -1,6 +1,8 @@
 //! The agent process (`columba agent`): opens only its own UAVs' services, reads each view from
 //! shared memory, runs the pigeon controller and writes the command back in place. It knows
 //! nothing global; everything it needs is in its views.
+pub mod misbehave;
+
 use anyhow::{Context, Result, bail};
 use columba_core::ipc::{HOST_NODE, READY_TICK, RunSpace, STOP_TICK, Svc, Wait, mono_ns, node_liveness};
 use columba_core::model::control;
@@ -10,6 +12,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+pub use misbehave::Misbehave;
 use std::time::{Duration, Instant};
 
 /// What an agent runs.
@@ -26,6 +29,8 @@ pub struct AgentConfig {
     pub open_timeout: Duration,
     /// Idle time after which the agent checks that its host is still alive.
     pub watchdog: Duration,
+    /// A test double's failure mode (never set in real runs).
+    pub misbehave: Option<Misbehave>,
 }
 
 /// Why the agent stopped.
@@ -54,6 +59,14 @@ pub fn run(cfg: &AgentConfig) -> Result<AgentExit> {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .context("creating the agent node")?;
+    let bad = cfg.misbehave;
+    if bad == Some(Misbehave::CrashAtStart) {
+        std::process::exit(1);
+    }
+    if bad == Some(Misbehave::IgnoreSigterm) {
+        // SAFETY: setting a signal disposition to SIG_IGN.
+        unsafe { libc::signal(libc::SIGTERM, libc::SIG_IGN) };
+    }
     let deadline = Instant::now() + cfg.open_timeout;
     let mut ports = Vec::with_capacity(cfg.uavs.len());
     let name = |s: String| ServiceName::new(&s).map_err(|e| anyhow::anyhow!("service name {s}: {e:?}"));
@@ -90,6 +103,11 @@ pub fn run(cfg: &AgentConfig) -> Result<AgentExit> {
         })?;
     }
     notifier.notify()?;
+    // Misbehaviour: grab the next UAV's command service too (after the first view, when every
+    // agent of the run is up), if it lets us.
+    let mut foreign: Option<(u32, Publisher<Svc, Command, ()>)> = None;
+    let mut tried_foreign = false;
+    let mut served_ticks = 0u64;
 
     let ppid = unsafe { libc::getppid() };
     let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>()?;
@@ -103,14 +121,45 @@ pub fn run(cfg: &AgentConfig) -> Result<AgentExit> {
                 let recv = mono_ns();
                 let view: &View = sample.payload();
                 if view.tick == STOP_TICK {
+                    if bad == Some(Misbehave::IgnoreSigterm) {
+                        loop {
+                            std::thread::sleep(Duration::from_secs(1));
+                        }
+                    }
                     return Ok(AgentExit::Stopped);
+                }
+                if bad == Some(Misbehave::HangAfterFirstTick) && served_ticks >= 1 {
+                    loop {
+                        std::thread::sleep(Duration::from_secs(1));
+                    }
+                }
+                if bad == Some(Misbehave::Late) {
+                    std::thread::sleep(Duration::from_millis(2500));
                 }
                 send_cmd(&p.cmd, |c| {
                     control(view, c);
                     c.incarnation = cfg.incarnation;
                     c.recv_stamp_ns = recv;
+                    match bad {
+                        Some(Misbehave::Nan) => c.v_c = f64::NAN,
+                        Some(Misbehave::OutOfLimits) => c.v_c = 2.0 * view.own_params.v_max,
+                        Some(Misbehave::WrongTick) => c.tick = view.tick + 5,
+                        _ => {}
+                    }
                     c.send_stamp_ns = mono_ns();
                 })?;
+                if bad == Some(Misbehave::OtherUavService) && !tried_foreign {
+                    tried_foreign = true;
+                    foreign = grab_command_service(&node, &cfg.space, p.uav + 1);
+                }
+                if let Some((j, fp)) = &foreign {
+                    send_cmd(fp, |c| {
+                        control(view, c);
+                        c.uav = *j;
+                        c.v_c = view.own_params.v_min;
+                    })?;
+                }
+                served_ticks += 1;
                 served = true;
             }
         }
@@ -153,6 +202,19 @@ pub fn run(cfg: &AgentConfig) -> Result<AgentExit> {
             },
             cfg.watchdog,
         )?;
+    }
+}
+
+/// Misbehaviour: opens another UAV's command service and tries to become its publisher.
+fn grab_command_service(node: &Node<Svc>, space: &RunSpace, j: usize) -> Option<(u32, Publisher<Svc, Command, ()>)> {
+    let name = ServiceName::new(&space.cmd_service(j)).ok()?;
+    let svc = node.service_builder(&name).publish_subscribe::<Command>().open().ok()?;
+    match svc.publisher_builder().create() {
+        Ok(p) => Some((j as u32, p)),
+        Err(e) => {
+            eprintln!("columba agent (misbehaving): UAV {j}'s command service refused us: {e:?}");
+            None
+        }
     }
 }
 

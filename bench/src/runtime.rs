@@ -46,6 +46,10 @@ pub fn measure(
         tick_timeout: Duration::from_secs(10),
         ready_timeout: Duration::from_secs(60),
         warmup_ticks: warmup,
+        kills: vec![],
+        chaos: None,
+        restart: Default::default(),
+        misbehave: vec![],
     };
     let r = columba_host::run(&cfg, Arc::new(AtomicBool::new(false)), |_| {})?;
     let row = RuntimeRow {

@@ -128,10 +128,10 @@ impl IoxHost {
         Ok(())
     }
 
-    /// Calls `f` with every command waiting for UAV `i`.
-    pub fn drain(&self, i: usize, mut f: impl FnMut(&Command)) -> Result<()> {
+    /// Calls `f(command, publisher id)` with every command waiting for UAV `i`.
+    pub fn drain(&self, i: usize, mut f: impl FnMut(&Command, u128)) -> Result<()> {
         while let Some(s) = self.uavs[i].cmd.receive().map_err(|e| anyhow::anyhow!("receive command: {e:?}"))? {
-            f(s.payload());
+            f(s.payload(), s.header().publisher_id().value());
         }
         Ok(())
     }

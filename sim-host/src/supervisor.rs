@@ -86,6 +86,16 @@ impl Supervisor {
         }
     }
 
+    /// Waits for agent `k` to exit (after a SIGKILL) and records its status.
+    pub fn wait_exit(&mut self, k: usize) {
+        let a = &mut self.agents[k];
+        if let Some(c) = a.child.as_mut()
+            && a.exit.is_none()
+        {
+            a.exit = c.wait().ok();
+        }
+    }
+
     /// Waits up to `grace` for every agent to exit by itself, then SIGTERM, then SIGKILL.
     pub fn stop_all(&mut self, grace: Duration) {
         let wait_all = |s: &mut Supervisor, d: Duration| {

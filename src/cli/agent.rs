@@ -33,6 +33,10 @@ pub struct Args {
     /// Started by the host (internal).
     #[arg(long, hide = true)]
     pub spawned: bool,
+    /// Test double: misbehave on purpose (crash-at-start, hang-after-first-tick, late, nan,
+    /// out-of-limits, wrong-tick, other-uav-service, ignore-sigterm).
+    #[arg(long, hide = true)]
+    pub misbehave: Option<String>,
 }
 
 pub fn run(a: Args) -> Result<u8, Failure> {
@@ -60,7 +64,12 @@ pub fn run(a: Args) -> Result<u8, Failure> {
     if !(a.open_timeout_s.is_finite() && a.open_timeout_s > 0.0) {
         return Err(bad("--open-timeout-s must be positive".into()));
     }
+    let misbehave = match &a.misbehave {
+        Some(m) => Some(m.parse::<columba_agent::Misbehave>().map_err(bad)?),
+        None => None,
+    };
     let cfg = AgentConfig {
+        misbehave,
         space,
         agent,
         uavs,

@@ -72,6 +72,31 @@ pub struct RunArgs {
     /// How long to wait for every agent's hello (s; default 10 + 0.05 per agent, 600 for external agents).
     #[arg(long)]
     pub ready_timeout_s: Option<f64>,
+    /// SIGKILL the agent of UAV at simulated time T (s); repeatable: `--kill 3@20`.
+    #[arg(long = "kill", value_name = "UAV@T")]
+    pub kills: Vec<String>,
+    /// Kill random live agents as a seeded Poisson process: `rate=R,seed=S,max=M` (R per simulated s).
+    #[arg(long)]
+    pub chaos: Option<String>,
+    /// Restart lost agents: never, on-failure, always.
+    #[arg(long, value_enum, default_value = "never")]
+    pub restart: RestartArg,
+    /// At most this many restarts per agent.
+    #[arg(long, default_value_t = 3)]
+    pub max_restarts: u32,
+    /// Delay before a restart (ms), doubled at each further restart of the same agent.
+    #[arg(long, default_value_t = 100)]
+    pub restart_backoff_ms: u64,
+    /// Test double: start agent A misbehaving (`A:KIND`; see `columba agent --misbehave`).
+    #[arg(long, hide = true, value_name = "A:KIND")]
+    pub misbehave: Vec<String>,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq)]
+pub enum RestartArg {
+    Never,
+    OnFailure,
+    Always,
 }
 
 #[derive(clap::Args)]
@@ -114,8 +139,43 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
     if !(ready.is_finite() && ready > 0.0) {
         return Err(bad("--ready-timeout-s must be positive".into()));
     }
+    let mut kills = Vec::new();
+    for k in &a.kills {
+        let kill: columba_host::Kill = k.parse().map_err(bad)?;
+        if kill.uav >= n {
+            return Err(bad(format!("--kill {k}: UAV {} out of range (the swarm has {n})", kill.uav)));
+        }
+        kills.push(kill);
+    }
+    let chaos = match &a.chaos {
+        Some(c) => Some(c.parse::<columba_host::Chaos>().map_err(bad)?),
+        None => None,
+    };
+    if h.agents == AgentsArg::External && (!kills.is_empty() || chaos.is_some()) {
+        return Err(bad("--kill and --chaos need agents spawned by the host".into()));
+    }
+    let mut misbehave = Vec::new();
+    for m in &a.misbehave {
+        let (ag, kind) = m.split_once(':').ok_or_else(|| bad(format!("--misbehave {m}: expected AGENT:KIND")))?;
+        let ag: usize = ag.parse().map_err(|_| bad(format!("--misbehave {m}: bad agent index")))?;
+        kind.parse::<columba_agent::Misbehave>().map_err(bad)?;
+        misbehave.push((ag, kind.to_string()));
+    }
+    let restart = columba_host::Restart {
+        policy: match a.restart {
+            RestartArg::Never => columba_host::RestartPolicy::Never,
+            RestartArg::OnFailure => columba_host::RestartPolicy::OnFailure,
+            RestartArg::Always => columba_host::RestartPolicy::Always,
+        },
+        max_restarts: a.max_restarts,
+        backoff: Duration::from_millis(a.restart_backoff_ms),
+    };
     let exe = std::env::current_exe().map_err(Failure::runtime)?;
     let cfg = HostConfig {
+        kills,
+        chaos,
+        restart,
+        misbehave,
         seed: a.seed.unwrap_or(scn.seed),
         scenario: scn,
         variant: a.controller.variant(),

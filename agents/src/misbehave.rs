@@ -1,0 +1,53 @@
+//! Misbehaving agents: test doubles, one per failure mode, that prove the host detects, reports
+//! and survives it (`columba agent --misbehave KIND`, hidden; the host passes it with
+//! `--misbehave AGENT:KIND`). Each variant says what it proves.
+use std::str::FromStr;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Misbehave {
+    /// Exits with status 1 before its hello: proves a crash at start is detected (process exit)
+    /// and the run goes on without it, or restarts it by policy.
+    CrashAtStart,
+    /// Answers the first tick, then stops answering while staying alive: proves the deadline
+    /// path (the process and its node are alive, only the tick deadline can tell).
+    HangAfterFirstTick,
+    /// Sleeps past the tick deadline before every answer: proves late commands are detected
+    /// (deadline) and rejected as late, never applied to a later lockstep tick.
+    Late,
+    /// Sends NaN setpoints: proves non-finite commands are rejected and the agent is marked
+    /// faulty after repeated ones.
+    Nan,
+    /// Commands twice its type's maximum speed: proves the limits of the UAV type are enforced.
+    OutOfLimits,
+    /// Answers with a tick five ahead of the view's: proves commands for the wrong tick are
+    /// rejected and repeated ones make the agent faulty.
+    WrongTick,
+    /// Also tries to publish on the next UAV's command service: proves the service refuses a
+    /// second publisher (or the host rejects the foreign publisher), so that UAV is unaffected.
+    OtherUavService,
+    /// Ignores SIGTERM and the host's stop: proves the host escalates to SIGKILL and leaves no
+    /// process behind.
+    IgnoreSigterm,
+}
+
+impl FromStr for Misbehave {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Ok(match s {
+            "crash-at-start" => Misbehave::CrashAtStart,
+            "hang-after-first-tick" => Misbehave::HangAfterFirstTick,
+            "late" => Misbehave::Late,
+            "nan" => Misbehave::Nan,
+            "out-of-limits" => Misbehave::OutOfLimits,
+            "wrong-tick" => Misbehave::WrongTick,
+            "other-uav-service" => Misbehave::OtherUavService,
+            "ignore-sigterm" => Misbehave::IgnoreSigterm,
+            _ => {
+                return Err(format!(
+                    "unknown misbehaviour `{s}` (crash-at-start, hang-after-first-tick, late, nan, out-of-limits, \
+                     wrong-tick, other-uav-service, ignore-sigterm)"
+                ));
+            }
+        })
+    }
+}
