@@ -4,3 +4,4 @@ pub mod pingpong;
 pub mod runtime;
 pub mod scaled;
 pub mod sim_speed;
+pub mod soak;

@@ -42,6 +42,25 @@ pub enum What {
         #[arg(long)]
         json: bool,
     },
+    /// Fault soak: seeded chaos runs (random kills, restarts on) as real `columba run`
+    /// processes; counts hangs, orphans, leaked shared-memory files and undetected kills.
+    Soak {
+        /// Number of runs (seeds 1..=runs).
+        #[arg(long, default_value_t = 100)]
+        runs: usize,
+        /// Scenario of each run.
+        #[arg(long, default_value = "paper")]
+        scenario: String,
+        /// Simulated seconds of each run.
+        #[arg(long, default_value_t = 20.0)]
+        t_max: f64,
+        /// A run that takes longer than this (s) counts as a hang.
+        #[arg(long, default_value_t = 120.0)]
+        timeout_s: f64,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// The ping-pong peer process (internal).
     #[command(hide = true)]
     Peer {
@@ -59,6 +78,39 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             Ok(EXIT_OK)
         }
         What::Runtime { configs, ticks, wait, json } => runtime(configs, ticks, &wait, json),
+        What::Soak { runs, scenario, t_max, timeout_s, json } => {
+            let positive = |v: f64| v.is_finite() && v > 0.0;
+            if runs == 0 || !positive(timeout_s) || !positive(t_max) {
+                return Err(Failure::bad_input(anyhow::anyhow!("--runs, --t-max and --timeout-s must be positive")));
+            }
+            let mut scn = columba_core::scenario::load(&scenario).map_err(Failure::bad_input)?;
+            scn.mission.t_max = t_max;
+            let exe = std::env::current_exe().map_err(Failure::runtime)?;
+            let r = columba_bench::soak::soak(&exe, &scn, runs, std::time::Duration::from_secs_f64(timeout_s))
+                .map_err(Failure::runtime)?;
+            if json {
+                println!("{}", serde_json::to_string(&r).map_err(Failure::runtime)?);
+            } else {
+                println!(
+                    "fault soak: {} chaos runs of {scenario} ({t_max} s; rate 0.15/s, max 3 kills, restart on-failure, realtime x10)",
+                    r.runs
+                );
+                println!(
+                    "  completed {}  hangs {}  orphan processes {}  leaked shm files {}",
+                    r.completed, r.hangs, r.orphan_processes, r.leaked_files
+                );
+                println!(
+                    "  injected kills {}  detected {}  restarts {}",
+                    r.injected_kills, r.detected_kills, r.restarts
+                );
+                println!("  losses by detection path: {:?}", r.losses_by_path);
+                println!(
+                    "  detection mean {:.1} ms  max {:.1} ms  ({:.0} s wall)",
+                    r.detection_ms_mean, r.detection_ms_max, r.wall_s
+                );
+            }
+            Ok(EXIT_OK)
+        }
         What::Sim { n, ticks, repeats, json } => {
             if n.is_empty() || n.contains(&0) || ticks == 0 || repeats == 0 {
                 return Err(Failure::bad_input(anyhow::anyhow!("--n, --ticks and --repeats must be positive")));
