@@ -1,9 +1,10 @@
 //! The in-process simulator (`columba sim`): the whole swarm in one process, deterministically,
 //! running exactly the host's world code and the agents' controller code.
 use crate::model::control;
+use crate::model::controller::control_on_state;
 use crate::scenario::{Scenario, ScenarioError};
 use crate::wire::{Command, View};
-use crate::world::{Summary, Variant, World};
+use crate::world::{Summary, Variant, World, copy_state_head};
 use std::io::Write;
 use std::time::Instant;
 
@@ -26,7 +27,39 @@ pub fn run(
 }
 
 /// One control tick in process: every view, every controller, every command, then dynamics.
+///
+/// The same arithmetic as [`World::fill_view`] → [`control`] → [`World::apply_command`] per UAV
+/// ([`tick_reference`]), with the buffers reused: after the first UAV, only what differs from the
+/// previous UAV's view is written. The long part of the controller state (`stall_hist`,
+/// `sensed_prev`) is touched only by informed UAVs' controllers, so it stays as initialised
+/// (zero) for the others and is copied only around informed UAVs.
 pub fn tick(world: &mut World, view: &mut View, cmd: &mut Command) {
+    world.prepare_tick();
+    // Whether the view's and the command's states hold the untouched (initial) tail.
+    let mut tails_initial = false;
+    for i in 0..world.n_uavs() {
+        let informed = world.is_informed(i);
+        if i == 0 {
+            world.fill_view(i, view);
+            cmd.state = view.state;
+        } else {
+            let tail = informed || !tails_initial;
+            world.refill_view(i, view, tail);
+            if tail {
+                cmd.state = view.state;
+            } else {
+                copy_state_head(&mut cmd.state, &view.state);
+            }
+        }
+        control_on_state(view, cmd);
+        world.apply_command_head(i, cmd, informed);
+        tails_initial = !informed;
+    }
+    world.step();
+}
+
+/// [`tick`] the plain way: a full view, the controller and the command for every UAV.
+pub fn tick_reference(world: &mut World, view: &mut View, cmd: &mut Command) {
     world.prepare_tick();
     for i in 0..world.n_uavs() {
         world.fill_view(i, view);
@@ -97,5 +130,26 @@ mod tests {
         assert_eq!(a.trajectory_hash, b.trajectory_hash);
         assert_ne!(a.trajectory_hash, c.trajectory_hash);
         assert_eq!(a.ticks, 200);
+    }
+
+    #[test]
+    fn reused_buffers_give_the_plain_ticks_bits() {
+        for (name, variant) in
+            [("paper", Variant::Pigeon), ("forest", Variant::NoTempTargets), ("swarm30", Variant::Pigeon)]
+        {
+            let s = crate::scenario::load(name).unwrap();
+            let mut a = World::new(&s, 2, variant).unwrap();
+            let mut b = World::new(&s, 2, variant).unwrap();
+            let (mut va, mut ca) = (View::boxed(), Box::new(Command::zeroed()));
+            let (mut vb, mut cb) = (View::boxed(), Box::new(Command::zeroed()));
+            for _ in 0..400 {
+                tick(&mut a, &mut va, &mut ca);
+                tick_reference(&mut b, &mut vb, &mut cb);
+                for i in 0..a.n_uavs() {
+                    assert_eq!(a.controller_state(i), b.controller_state(i), "{name}: UAV {i} at tick {}", a.tick());
+                }
+                assert_eq!(a.trajectory_hash(), b.trajectory_hash(), "{name}");
+            }
+        }
     }
 }

@@ -17,6 +17,14 @@ use crate::wire::{
 /// state) into `cmd`. Pure: the same view gives the same command, bit for bit. Stamps and the
 /// incarnation are left to the caller.
 pub fn control(view: &View, cmd: &mut Command) {
+    cmd.state = view.state;
+    control_on_state(view, cmd);
+}
+
+/// [`control`] for a `cmd` whose `state` already equals `view.state` (the in-process simulator
+/// reuses its buffers and copies only the part of the state that differs). Of the state, only an
+/// informed UAV's controller touches `stall_hist` and `sensed_prev` (MODEL.md §4).
+pub(crate) fn control_on_state(view: &View, cmd: &mut Command) {
     let p = &view.params;
     let me = &view.own;
     let own = &view.own_params;
@@ -26,7 +34,6 @@ pub fn control(view: &View, cmd: &mut Command) {
     let vh = horizontal(me.vel);
     let h = Vec2::new(me.heading.cos(), me.heading.sin());
     let informed = own.informed != 0;
-    cmd.state = view.state;
     let st = &mut cmd.state;
 
     // Sensed obstacles (within R_sense of their surface, 3-D).

@@ -140,14 +140,27 @@ pub fn obstacle_tangent(f_o: Vec2, h: Vec2, reference: Vec2, gain: f64) -> Vec2 
 /// 3-D distance R_safe, D clamped below by ρ_min. `others` = (X^j − X^i) in 3-D.
 pub fn collision_force(others: impl Iterator<Item = Vec3>, k_c: f64, r_safe: f64, rho_min: f64) -> Vec2 {
     let mut f = Vec2::zeros();
+    // |r|² ≥ fl(R_safe²) implies |r| ≥ R_safe (sqrt is monotone and sqrt(fl(x²)) = x without
+    // underflow), so the square root is taken only for the few within reach.
+    let r_safe2 = square_bound(r_safe);
     for r in others {
-        let d3 = r.norm();
+        let n2 = r.norm_squared();
+        if n2 >= r_safe2 {
+            continue;
+        }
+        let d3 = n2.sqrt();
         if d3 < r_safe {
             let dc = d3.max(rho_min);
             f -= Vec2::new(r.x, r.y) * (k_c * (1.0 / dc - 1.0 / r_safe) / dc);
         }
     }
     f
+}
+
+/// fl(x²) as a bound b with |r|² ≥ b ⇒ |r| ≥ x, or +∞ (no bound) where x² could underflow.
+#[inline]
+fn square_bound(x: f64) -> f64 {
+    if x > 1e-150 { x * x } else { f64::INFINITY }
 }
 
 /// One neighbour for the collision look-ahead: relative position and velocity.
@@ -172,9 +185,12 @@ pub fn collision_lookahead_force(
     floor: f64,
 ) -> Vec2 {
     let mut f = Vec2::zeros();
+    // As in collision_force: |r|² ≥ fl(range²) implies |r| ≥ range.
+    let range2 = square_bound(range);
     for a in others {
         let r = Vec2::new(a.rel.x, a.rel.y);
-        if r.norm() >= range {
+        let n2 = r.norm_squared();
+        if n2 >= range2 || n2.sqrt() >= range {
             continue;
         }
         let w = a.dv;

@@ -1,9 +1,17 @@
 //! A uniform grid over horizontal positions, rebuilt every tick without allocating, so finding
 //! each UAV's neighbours costs O(k) instead of O(N).
+//!
+//! Cells are a fraction of the query radius and a query visits, row by row, only the run of
+//! cells that can meet the disc, so it reads little more than the disc's own points. The
+//! points of a row run are contiguous (cell order), stored as structure of arrays.
+
+/// Cells per query radius: a query scans about the disc plus a band of one cell around it.
+pub const CELLS_PER_RADIUS: f64 = 2.0;
 
 #[derive(Debug, Default, Clone)]
 pub struct Grid {
     cell: f64,
+    inv_cell: f64,
     x0: f64,
     y0: f64,
     nx: i64,
@@ -14,6 +22,8 @@ pub struct Grid {
     /// Positions in `items` order, so a query reads memory sequentially.
     px: Vec<f64>,
     py: Vec<f64>,
+    /// A caller's key per point, in `items` order.
+    keys: Vec<u32>,
     cell_of: Vec<u32>,
     fill: Vec<u32>,
 }
@@ -21,9 +31,15 @@ pub struct Grid {
 impl Grid {
     /// Rebuilds the grid over `pts` with square cells of side `cell`.
     pub fn rebuild(&mut self, pts: impl ExactSizeIterator<Item = [f64; 2]> + Clone, cell: f64) {
+        self.rebuild_keyed(pts.map(|p| (p, 0)), cell);
+    }
+
+    /// Rebuilds the grid over `pts` (position, key) with square cells of side `cell`; the key
+    /// of each point is handed back by [`Grid::for_each_run_within`].
+    pub fn rebuild_keyed(&mut self, pts: impl ExactSizeIterator<Item = ([f64; 2], u32)> + Clone, cell: f64) {
         let n = pts.len();
         let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
-        for p in pts.clone() {
+        for (p, _) in pts.clone() {
             x0 = x0.min(p[0]);
             y0 = y0.min(p[1]);
             x1 = x1.max(p[0]);
@@ -41,13 +57,14 @@ impl Grid {
         if span * span > cap * cap {
             self.cell = (x1 - x0).max(y1 - y0).max(1.0) / (cap as f64 - 1.0);
         }
-        self.nx = ((x1 - x0) / self.cell).floor() as i64 + 1;
-        self.ny = ((y1 - y0) / self.cell).floor() as i64 + 1;
+        self.inv_cell = 1.0 / self.cell;
+        self.nx = ((x1 - x0) * self.inv_cell) as i64 + 1;
+        self.ny = ((y1 - y0) * self.inv_cell) as i64 + 1;
         let cells = (self.nx * self.ny) as usize;
         self.start.clear();
         self.start.resize(cells + 1, 0);
         self.cell_of.clear();
-        for p in pts.clone() {
+        for (p, _) in pts.clone() {
             let c = self.cell_index(p);
             self.cell_of.push(c as u32);
             self.start[c + 1] += 1;
@@ -61,33 +78,36 @@ impl Grid {
         self.px.resize(n, 0.0);
         self.py.clear();
         self.py.resize(n, 0.0);
+        self.keys.clear();
+        self.keys.resize(n, 0);
         self.fill.clear();
         self.fill.extend_from_slice(&self.start[..cells]);
-        for (i, (&c, p)) in self.cell_of.iter().zip(pts).enumerate() {
+        for (i, (&c, (p, key))) in self.cell_of.iter().zip(pts).enumerate() {
             let slot = self.fill[c as usize] as usize;
             self.items[slot] = i as u32;
             self.px[slot] = p[0];
             self.py[slot] = p[1];
+            self.keys[slot] = key;
             self.fill[c as usize] += 1;
         }
     }
 
-    fn coords(&self, p: [f64; 2]) -> (i64, i64) {
-        let cx = ((p[0] - self.x0) / self.cell).floor() as i64;
-        let cy = ((p[1] - self.y0) / self.cell).floor() as i64;
-        (cx, cy)
+    /// The clamped cell coordinate of `v` (truncation is the floor for t ≥ 0; t < 0 clamps to 0).
+    #[inline]
+    fn coord(&self, v: f64, v0: f64, n: i64) -> i64 {
+        let t = (v - v0) * self.inv_cell;
+        if t < 0.0 { 0 } else { (t as i64).min(n - 1) }
     }
 
     fn cell_index(&self, p: [f64; 2]) -> usize {
-        let (cx, cy) = self.coords(p);
-        (cy.clamp(0, self.ny - 1) * self.nx + cx.clamp(0, self.nx - 1)) as usize
+        (self.coord(p[1], self.y0, self.ny) * self.nx + self.coord(p[0], self.x0, self.nx)) as usize
     }
 
     /// Calls `f(index, dx, dy, d²)` for every point within `radius` of `p` (strictly), with
     /// (dx, dy) = point − p.
     pub fn for_each_within(&self, p: [f64; 2], radius: f64, mut f: impl FnMut(u32, f64, f64, f64)) {
         let r2 = radius * radius;
-        self.for_each_run(p, radius, |items, xs, ys| {
+        self.for_each_run_within(p, radius, |items, xs, ys, _| {
             for k in 0..items.len() {
                 let (dx, dy) = (xs[k] - p[0], ys[k] - p[1]);
                 let d2 = dx * dx + dy * dy;
@@ -98,28 +118,44 @@ impl Grid {
         });
     }
 
-    /// Calls `f` with every point index in the cells within `radius` of `p` (a superset of the
-    /// points within `radius`).
+    /// Calls `f` with every point index in the cells that may hold points within `radius` of
+    /// `p` (a superset of the points within `radius`).
     pub fn for_each_near(&self, p: [f64; 2], radius: f64, mut f: impl FnMut(u32)) {
-        self.for_each_run(p, radius, |items, _, _| items.iter().for_each(|&i| f(i)));
+        self.for_each_run_within(p, radius, |items, _, _, _| items.iter().for_each(|&i| f(i)));
     }
 
-    fn for_each_run(&self, p: [f64; 2], radius: f64, mut f: impl FnMut(&[u32], &[f64], &[f64])) {
+    /// Calls `f(indices, xs, ys, keys)` with runs of points that together hold every point
+    /// within `radius` of `p` (and some farther ones): one run per grid row that meets the disc,
+    /// clipped to the cells of that row that can meet it.
+    #[inline]
+    pub fn for_each_run_within(&self, p: [f64; 2], radius: f64, mut f: impl FnMut(&[u32], &[f64], &[f64], &[u32])) {
         if self.nx == 0 {
             return;
         }
-        let r = (radius / self.cell).ceil() as i64;
-        let (cx, cy) = self.coords(p);
-        let (xa, xb) = ((cx - r).max(0), (cx + r).min(self.nx - 1));
-        let (ya, yb) = ((cy - r).max(0), (cy + r).min(self.ny - 1));
+        // A little slack so rounding in the cell bounds can only widen the runs.
+        let slack = 1e-6 * (self.cell + radius) + 1e-9;
+        let rs = radius + slack;
+        let r2 = rs * rs;
+        let ya = self.coord(p[1] - rs, self.y0, self.ny);
+        let yb = self.coord(p[1] + rs, self.y0, self.ny);
         for y in ya..=yb {
-            let row = y * self.nx;
-            if xa > xb {
+            // Vertical gap from p to the row's band (edge rows are open to the outside).
+            let lo = if y == 0 { f64::NEG_INFINITY } else { self.y0 + y as f64 * self.cell - slack };
+            let hi = if y == self.ny - 1 { f64::INFINITY } else { self.y0 + (y + 1) as f64 * self.cell + slack };
+            let gap = (lo - p[1]).max(p[1] - hi).max(0.0);
+            let rest = r2 - gap * gap;
+            if rest < 0.0 {
                 continue;
             }
+            let half = rest.sqrt() + slack;
+            let xa = self.coord(p[0] - half, self.x0, self.nx);
+            let xb = self.coord(p[0] + half, self.x0, self.nx);
+            let row = y * self.nx;
             let a = self.start[(row + xa) as usize] as usize;
             let b = self.start[(row + xb + 1) as usize] as usize;
-            f(&self.items[a..b], &self.px[a..b], &self.py[a..b]);
+            if a < b {
+                f(&self.items[a..b], &self.px[a..b], &self.py[a..b], &self.keys[a..b]);
+            }
         }
     }
 }
@@ -128,10 +164,13 @@ impl Grid {
 mod tests {
     use super::*;
 
+    fn pts() -> Vec<[f64; 2]> {
+        (0..500).map(|k| [((k * 7919) % 1000) as f64 * 3.1, ((k * 104729) % 997) as f64 * 2.7]).collect()
+    }
+
     #[test]
     fn finds_every_point_within_the_radius() {
-        let pts: Vec<[f64; 2]> =
-            (0..500).map(|k| [((k * 7919) % 1000) as f64 * 3.1, ((k * 104729) % 997) as f64 * 2.7]).collect();
+        let pts = pts();
         let mut g = Grid::default();
         g.rebuild(pts.iter().copied(), 250.0);
         for q in [[0.0, 0.0], [1500.0, 1300.0], [3100.0, 2700.0], [-400.0, 800.0]] {
@@ -142,6 +181,32 @@ mod tests {
                 if d < 250.0 {
                     assert!(found.contains(&(i as u32)), "missed {i} at {d}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn small_cells_find_exactly_the_disc() {
+        let pts = pts();
+        for cell in [250.0 / CELLS_PER_RADIUS, 17.0, 1000.0] {
+            let mut g = Grid::default();
+            g.rebuild_keyed(pts.iter().enumerate().map(|(i, p)| (*p, 7 * i as u32)), cell);
+            for q in [[0.0, 0.0], [1500.0, 1300.0], [3100.0, 2700.0], [-400.0, 800.0], [62.5, 125.0]] {
+                let mut found = vec![];
+                g.for_each_within(q, 250.0, |i, _, _, _| found.push(i));
+                found.sort();
+                let want: Vec<u32> = (0..pts.len() as u32)
+                    .filter(|&i| {
+                        let p = pts[i as usize];
+                        (p[0] - q[0]) * (p[0] - q[0]) + (p[1] - q[1]) * (p[1] - q[1]) < 250.0 * 250.0
+                    })
+                    .collect();
+                assert_eq!(found, want, "cell {cell} at {q:?}");
+                g.for_each_run_within(q, 250.0, |items, _, _, keys| {
+                    for (i, k) in items.iter().zip(keys) {
+                        assert_eq!(*k, 7 * i);
+                    }
+                });
             }
         }
     }

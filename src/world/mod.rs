@@ -79,8 +79,15 @@ pub struct World {
     scratch_pairs: Vec<(u32, u32)>,
     scratch_obs: Vec<(u32, u32)>,
     scratch_parent: Vec<u32>,
-    scratch_leaders: Vec<(u32, u32)>,
-    scratch_cands: Vec<(f64, u32)>,
+    /// Per UAV: its rank, or u32::MAX when lost (as seen this tick).
+    key_of: Vec<u32>,
+    /// The UAVs within R_comm of the UAV at hand.
+    scratch_cands: Vec<Cand>,
+    scratch_sort: Vec<Cand>,
+    /// Ranks of the leaders within R_comm (when more than max_leaders).
+    scratch_leaders: Vec<u32>,
+    /// rank << 32 | id of the leaders outside the neighbours.
+    scratch_extra: Vec<u64>,
     hasher: xxhash_rust::xxh3::Xxh3,
     outcome: Option<Outcome>,
     effort_tick: f64,
@@ -187,8 +194,11 @@ impl World {
             scratch_pairs: Vec::new(),
             scratch_obs: Vec::new(),
             scratch_parent: Vec::new(),
-            scratch_leaders: Vec::new(),
+            key_of: Vec::new(),
             scratch_cands: Vec::new(),
+            scratch_sort: Vec::new(),
+            scratch_leaders: Vec::new(),
+            scratch_extra: Vec::new(),
             hasher: xxhash_rust::xxh3::Xxh3::new(),
             outcome: None,
             effort_tick: 0.0,
@@ -273,74 +283,97 @@ impl World {
         }
         let seen: &[Body] = if delay > 0 { &self.history[0] } else { &self.current };
         let r_comm = self.scenario.params.r_comm;
-        self.grid.rebuild(seen.iter().map(|b| [b.pos[0], b.pos[1]]), r_comm);
+        // A leader is a better-ranked UAV that is not lost: key = rank, or u32::MAX when lost.
+        self.key_of.clear();
+        self.key_of.extend(seen.iter().map(|b| if b.flags & FLAG_LOST != 0 { u32::MAX } else { b.rank }));
+        self.grid.rebuild_keyed(
+            seen.iter().zip(&self.key_of).map(|(b, &k)| ([b.pos[0], b.pos[1]], k)),
+            r_comm / grid::CELLS_PER_RADIUS,
+        );
         let k_max = (self.scenario.params.k_max as usize).min(MAX_NEIGHBOURS);
         let max_leaders = (self.scenario.rules.max_leaders as usize).min(MAX_LEADERS);
         let leaders_in_range = self.scenario.rules.leaders_in_range;
         let loss = self.scenario.comm.loss;
-        let mut best: [(f64, u32); MAX_NEIGHBOURS] = [(0.0, 0); MAX_NEIGHBOURS];
+        let r2 = r_comm * r_comm;
+        let (seed, tick) = (self.seed, self.tick);
+        // Room for every point a query can return, so the scan writes without branching.
+        self.scratch_cands.clear();
+        self.scratch_cands.resize(self.n + 1, Cand::default());
         for i in 0..self.n {
             let me = &self.current[i];
             let (xi, yi) = (me.pos[0], me.pos[1]);
             let my_rank = me.rank;
-            let leaders = &mut self.scratch_leaders;
-            leaders.clear();
-            let (seed, tick) = (self.seed, self.tick);
             let cands = &mut self.scratch_cands;
-            cands.clear();
-            self.grid.for_each_within([xi, yi], r_comm, |j, _, _, d2| {
-                if j as usize != i && !(loss > 0.0 && link_dropped(seed, tick, i as u32, j, loss)) {
-                    cands.push((d2, j));
-                }
-            });
-            if leaders_in_range {
-                for &(_, j) in cands.iter() {
-                    let b = &seen[j as usize];
-                    if b.rank < my_rank && b.flags & FLAG_LOST == 0 {
-                        leaders.push((b.rank, j));
+            // Everyone within R_comm (horizontal, strictly) that this UAV hears, with d² as its
+            // bits (d² ≥ +0, so the bits order like the values), and how many are leaders.
+            let mut nc = 0usize;
+            let mut n_lead = 0usize;
+            if loss > 0.0 {
+                self.grid.for_each_run_within([xi, yi], r_comm, |ids, xs, ys, keys| {
+                    for k in 0..ids.len() {
+                        let (dx, dy) = (xs[k] - xi, ys[k] - yi);
+                        let d2 = dx * dx + dy * dy;
+                        let j = ids[k];
+                        if d2 < r2 && j as usize != i && !link_dropped(seed, tick, i as u32, j, loss) {
+                            cands[nc] = Cand::new(d2, j, keys[k]);
+                            nc += 1;
+                            n_lead += (keys[k] < my_rank) as usize;
+                        }
                     }
-                }
+                });
+            } else {
+                self.grid.for_each_run_within([xi, yi], r_comm, |ids, xs, ys, keys| {
+                    for k in 0..ids.len() {
+                        let (dx, dy) = (xs[k] - xi, ys[k] - yi);
+                        let d2 = dx * dx + dy * dy;
+                        let j = ids[k];
+                        let hit = (d2 < r2) & (j as usize != i);
+                        cands[nc] = Cand::new(d2, j, keys[k]);
+                        nc += hit as usize;
+                        n_lead += (hit & (keys[k] < my_rank)) as usize;
+                    }
+                });
             }
-            // Keep the k_max nearest, ties by id.
-            let by_key = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
-            if cands.len() > k_max {
-                cands.select_nth_unstable_by(k_max - 1, by_key);
-                cands.truncate(k_max);
-            }
-            cands.sort_unstable_by(by_key);
-            let nb = cands.len();
-            best[..nb].copy_from_slice(cands);
+            let cands = &mut cands[..nc];
+            // The k_max nearest first, ties by id; cands[nb..] are the others.
+            let nb = nearest_first(cands, k_max, r2, &mut self.scratch_sort);
             if !leaders_in_range {
-                for &(_, j) in &best[..nb] {
-                    let b = &seen[j as usize];
-                    if b.rank < my_rank && b.flags & FLAG_LOST == 0 {
-                        leaders.push((b.rank, j));
-                    }
-                }
+                n_lead = cands[..nb].iter().filter(|c| c.key() < my_rank).count();
             }
-            leaders.sort_unstable();
-            leaders.truncate(max_leaders);
+            // The leaders kept are the max_leaders best ranked (ranks are distinct).
+            let rank_cut = if n_lead > max_leaders {
+                let pool = if leaders_in_range { &cands[..] } else { &cands[..nb] };
+                let leaders = &mut self.scratch_leaders;
+                leaders.clear();
+                leaders.extend(pool.iter().map(|c| c.key()).filter(|&k| k < my_rank));
+                *leaders.select_nth_unstable(max_leaders - 1).1
+            } else {
+                u32::MAX
+            };
             // Neighbours, flagged when they are leaders; the remaining leaders go to `extra`.
             let base = i * MAX_NEIGHBOURS;
-            for (k, &(_, j)) in best[..nb].iter().enumerate() {
-                let is_leader = leaders.binary_search(&(seen[j as usize].rank, j)).is_ok();
-                self.nbr[base + k] = j | if is_leader { 1 << 31 } else { 0 };
+            for (k, c) in cands[..nb].iter().enumerate() {
+                let key = c.key();
+                let is_leader = key < my_rank && key <= rank_cut;
+                self.nbr[base + k] = c.j() | if is_leader { 1 << 31 } else { 0 };
             }
             self.n_nbr[i] = nb as u8;
             let mut ne = 0usize;
-            let ebase = i * MAX_LEADERS;
-            let last = if nb == k_max { Some(best[nb - 1]) } else { None };
-            for &(_, j) in leaders.iter() {
-                let b = &seen[j as usize];
-                let (dx, dy) = (b.pos[0] - xi, b.pos[1] - yi);
-                let in_nbr = match last {
-                    None => true,
-                    Some(l) => !lt(l, (dx * dx + dy * dy, j)),
-                };
-                if !in_nbr {
-                    self.extra[ebase + ne] = j;
-                    ne += 1;
+            if leaders_in_range && nb == k_max {
+                let extra = &mut self.scratch_extra;
+                extra.clear();
+                for c in &cands[nb..] {
+                    let key = c.key();
+                    if key < my_rank && key <= rank_cut {
+                        extra.push((key as u64) << 32 | c.j() as u64);
+                    }
                 }
+                extra.sort_unstable();
+                let ebase = i * MAX_LEADERS;
+                for (k, &e) in extra.iter().enumerate() {
+                    self.extra[ebase + k] = e as u32;
+                }
+                ne = extra.len();
             }
             self.n_extra[i] = ne as u8;
             // Sensed obstacles, nearest first.
@@ -407,6 +440,65 @@ impl World {
         v.n_obstacles = ns as u32;
     }
 
+    /// [`World::fill_view`] into a buffer that already holds the view of another UAV of this
+    /// tick (written by `fill_view` or this method after this tick's `prepare_tick`): the fields
+    /// that are the same for every UAV of a tick are left as they are, and of the controller state
+    /// only the head is written unless `tail` (then also `stall_hist` and `sensed_prev`).
+    pub(crate) fn refill_view(&self, i: usize, v: &mut View, tail: bool) {
+        let delay = self.scenario.comm.delay_ticks as usize;
+        let seen: &[Body] = if delay > 0 { &self.history[0] } else { &self.current };
+        v.uav = i as u32;
+        v.own = self.current[i];
+        v.own_params = self.own[i];
+        if tail {
+            v.state = self.ctrl[i];
+        } else {
+            copy_state_head(&mut v.state, &self.ctrl[i]);
+        }
+        let nb = self.n_nbr[i] as usize;
+        for (slot, &e) in v.neighbours[..nb].iter_mut().zip(&self.nbr[i * MAX_NEIGHBOURS..]) {
+            let mut b = seen[(e & !(1 << 31)) as usize];
+            if e & (1 << 31) != 0 {
+                b.flags |= FLAG_LEADER;
+            }
+            *slot = b;
+        }
+        v.n_neighbours = nb as u32;
+        let ne = self.n_extra[i] as usize;
+        for (slot, &j) in v.extra_leaders[..ne].iter_mut().zip(&self.extra[i * MAX_LEADERS..]) {
+            let mut b = seen[j as usize];
+            b.flags |= FLAG_LEADER;
+            *slot = b;
+        }
+        v.n_extra_leaders = ne as u32;
+        let ns = self.n_sensed[i] as usize;
+        for k in 0..ns {
+            v.obstacles[k] = self.obstacle_wire[self.sensed[i * MAX_OBSTACLES + k].1 as usize];
+        }
+        v.n_obstacles = ns as u32;
+    }
+
+    /// [`World::apply_command`] that stores only the head of the controller state unless `tail`
+    /// (for a UAV whose `stall_hist` and `sensed_prev` the command left as they were).
+    pub(crate) fn apply_command_head(&mut self, i: usize, c: &Command, tail: bool) {
+        let h = &mut self.held[i];
+        if self.point_mass {
+            h.u = c.u;
+            self.effort_tick += Vec3::from(c.u).norm();
+        } else {
+            h.v_c = c.v_c;
+            h.psi_c = c.psi_c;
+            h.h_c = c.h_c;
+        }
+        if tail {
+            self.ctrl[i] = c.state;
+        } else {
+            copy_state_head(&mut self.ctrl[i], &c.state);
+        }
+        self.mode_h[i] = c.state.mode_h != 0;
+        self.metrics.activations += c.activated as u64;
+    }
+
     /// Holds UAV `i`'s command until the next tick and keeps its controller state for the echo.
     pub fn apply_command(&mut self, i: usize, c: &Command) {
         let h = &mut self.held[i];
@@ -452,13 +544,17 @@ impl World {
         self.scratch_pairs.clear();
         self.scratch_obs.clear();
         let reach = p.r_collision + CHECK_REACH;
+        // Square roots only where needed: min √ = √ min (√ is monotone), and |d|² ≥ fl(reach²)
+        // implies |d| ≥ reach (√fl(x²) = x).
+        let reach2 = if reach > 1e-150 { reach * reach } else { f64::INFINITY };
+        let mut min_sep2 = f64::INFINITY;
         for i in 0..self.n {
             let xi = Vec3::from(self.current[i].pos);
             for k in 0..self.n_nbr[i] as usize {
                 let j = (self.nbr[i * MAX_NEIGHBOURS + k] & !(1 << 31)) as usize;
-                let d = (Vec3::from(self.current[j].pos) - xi).norm();
-                m.min_separation = m.min_separation.min(d);
-                if d < reach {
+                let d2 = (Vec3::from(self.current[j].pos) - xi).norm_squared();
+                min_sep2 = min_sep2.min(d2);
+                if d2 < reach2 && d2.sqrt() < reach {
                     self.scratch_pairs.push((i.min(j) as u32, i.max(j) as u32));
                 }
             }
@@ -473,6 +569,7 @@ impl World {
                 }
             }
         }
+        m.min_separation = m.min_separation.min(min_sep2.sqrt());
         self.scratch_pairs.sort_unstable();
         self.scratch_pairs.dedup();
         if self.tick.is_multiple_of(10) {
@@ -589,8 +686,91 @@ impl World {
     }
 }
 
+/// Copies every field of a controller state but the long `stall_hist` and `sensed_prev`.
+#[inline]
+pub(crate) fn copy_state_head(dst: &mut ControllerState, src: &ControllerState) {
+    dst.mode_h = src.mode_h;
+    dst.temp_active = src.temp_active;
+    dst.temp_blocked = src.temp_blocked;
+    dst.n_sensed_prev = src.n_sensed_prev;
+    dst.t_last_trigger = src.t_last_trigger;
+    dst.stall_window_start = src.stall_window_start;
+    dst.temp_target = src.temp_target;
+}
+
 fn finite_or(v: f64, d: f64) -> f64 {
     if v.is_finite() { v } else { d }
+}
+
+/// A UAV within R_comm, packed as d² bits (d² ≥ +0, so the bits order like the values) : id :
+/// key (rank, or u32::MAX when lost), so integer order is the view's order of neighbours (by d²,
+/// ties by id) and a comparison cannot mispredict.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord)]
+struct Cand(u128);
+
+impl Cand {
+    #[inline]
+    fn new(d2: f64, j: u32, key: u32) -> Cand {
+        Cand((d2.to_bits() as u128) << 64 | (j as u128) << 32 | key as u128)
+    }
+    #[inline]
+    fn d2(self) -> f64 {
+        f64::from_bits((self.0 >> 64) as u64)
+    }
+    #[inline]
+    fn j(self) -> u32 {
+        (self.0 >> 32) as u32
+    }
+    #[inline]
+    fn key(self) -> u32 {
+        self.0 as u32
+    }
+}
+
+/// Buckets of d² for [`nearest_first`].
+const D2_BUCKETS: usize = 64;
+
+/// Moves the `k` smallest candidates (by d², then id) to the front in order and returns how many
+/// that is (min(k, len)); the others follow in no particular order. Every d² is below `r2`.
+/// A counting sort on d² buckets (monotone in d², so it never misorders two candidates) puts them
+/// nearly in order; an insertion sort then finishes the prefix that holds the k smallest.
+fn nearest_first(c: &mut [Cand], k: usize, r2: f64, scratch: &mut Vec<Cand>) -> usize {
+    let n = c.len();
+    let kk = k.min(n);
+    if n <= 16 {
+        c.sort_unstable();
+        return kk;
+    }
+    let scale = D2_BUCKETS as f64 / r2;
+    let bucket = |c: &Cand| ((c.d2() * scale) as u32 as usize).min(D2_BUCKETS - 1);
+    let mut counts = [0u32; D2_BUCKETS + 1];
+    for x in c.iter() {
+        counts[bucket(x) + 1] += 1;
+    }
+    for b in 0..D2_BUCKETS {
+        counts[b + 1] += counts[b];
+    }
+    // The prefix to sort: up to the end of the bucket that holds the k-th smallest.
+    let end = counts[1..].iter().find(|&&e| e as usize >= kk).map_or(n, |&e| e as usize);
+    // Scatter by bucket, then sort the prefix (nearly sorted already).
+    scratch.clear();
+    scratch.resize(n, Cand::default());
+    for x in c.iter() {
+        let b = bucket(x);
+        scratch[counts[b] as usize] = *x;
+        counts[b] += 1;
+    }
+    for q in 1..end {
+        let x = scratch[q];
+        let mut p = q;
+        while p > 0 && x < scratch[p - 1] {
+            scratch[p] = scratch[p - 1];
+            p -= 1;
+        }
+        scratch[p] = x;
+    }
+    c.copy_from_slice(scratch);
+    kk
 }
 
 #[inline]
