@@ -106,6 +106,11 @@ impl RunSpace {
     pub fn done_service(&self, agent: usize) -> String {
         format!("columba/{}/agent/{agent}/done", self.run_id)
     }
+    /// The Unix socket of the `uds` baseline transport (under the run's prefix, so leftover
+    /// checks see it).
+    pub fn uds_socket(&self) -> PathBuf {
+        PathBuf::from(format!("/dev/shm/{}uds.sock", self.prefix))
+    }
     pub fn agent_node(agent: usize) -> String {
         format!("columba-agent-{agent}")
     }

@@ -6,10 +6,12 @@
 //! - [`wire`]: the `#[repr(C)]` view and command payloads exchanged with agents.
 //! - [`sim`]: the in-process simulator (`columba sim`), which runs the same code as host + agents.
 pub mod compare;
+pub mod frame;
 pub mod geometry;
 pub mod ipc;
 pub mod math;
 pub mod model;
+pub mod record;
 pub mod scenario;
 pub mod sim;
 pub mod wire;

@@ -5,7 +5,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bumped whenever a layout below changes; also part of the type names.
-pub const WIRE_VERSION: u32 = 1;
+pub const WIRE_VERSION: u32 = 2;
 /// Capacity of [`View::neighbours`] (the K_max nearest within R_comm).
 pub const MAX_NEIGHBOURS: usize = 32;
 /// Capacity of [`View::extra_leaders`] (leaders that are not among the neighbours).
@@ -101,6 +101,8 @@ pub const VARIANT_EGALITARIAN: u32 = 1;
 pub const VARIANT_HIERARCHICAL: u32 = 2;
 /// The full switch without temporary targets.
 pub const VARIANT_NO_TEMP_TARGETS: u32 = 3;
+/// The Olfati-Saber (2006) flocking baseline, algorithm 3 (`model::olfati`).
+pub const VARIANT_OLFATI_SABER: u32 = 4;
 
 /// [`ControllerParams::dynamics`] / [`Command::kind`]: fixed-wing autopilot setpoints.
 pub const DYNAMICS_FIXED_WING: u32 = 0;
@@ -110,7 +112,7 @@ pub const DYNAMICS_POINT_MASS: u32 = 1;
 /// The swarm-wide model parameters (MODEL.md §7), as the controller uses them (angles in rad).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("columba.ControllerParams.v1")]
+#[type_name("columba.ControllerParams.v2")]
 pub struct ControllerParams {
     pub mass: f64,
     pub damping: f64,
@@ -161,6 +163,39 @@ pub struct ControllerParams {
     pub dynamics: u32,
     /// Ticks in the Stalled window: round(t_stall / dt_ctrl) ≤ STALL_SLOTS.
     pub stall_ticks: u32,
+    /// The parameters of the Olfati-Saber baseline (used when `variant` is VARIANT_OLFATI_SABER).
+    pub olfati: OlfatiParams,
+}
+
+/// The parameters of the Olfati-Saber (2006) flocking baseline (the `[olfati_saber]` table of a
+/// scenario; lengths in m, the σ-norm ones converted by the controller).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("columba.OlfatiParams.v1")]
+pub struct OlfatiParams {
+    /// ε of the σ-norm.
+    pub epsilon: f64,
+    /// h of the bump function ρ_h for α-agents (adjacency and φ_α).
+    pub h_alpha: f64,
+    /// h of the bump function ρ_h for β-agents.
+    pub h_beta: f64,
+    /// a, b of the uneven sigmoid φ (0 < a ≤ b).
+    pub a: f64,
+    pub b: f64,
+    /// d: the desired α-α distance (m).
+    pub d: f64,
+    /// r: the α-α interaction range (m).
+    pub r: f64,
+    /// d': the desired distance to a β-agent (m).
+    pub d_beta: f64,
+    /// r': the β interaction range (m).
+    pub r_beta: f64,
+    pub c1_alpha: f64,
+    pub c2_alpha: f64,
+    pub c1_beta: f64,
+    pub c2_beta: f64,
+    pub c1_gamma: f64,
+    pub c2_gamma: f64,
 }
 
 /// Controller state that persists between ticks. The agent returns it in every command and the
@@ -192,7 +227,7 @@ pub struct ControllerState {
 /// Host → agent, one per UAV per tick: everything the controller may know.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("columba.View.v1")]
+#[type_name("columba.View.v2")]
 pub struct View {
     /// WIRE_VERSION.
     pub version: u32,
@@ -225,7 +260,7 @@ pub struct View {
 /// Agent → host, one per UAV per tick.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("columba.Command.v1")]
+#[type_name("columba.Command.v2")]
 pub struct Command {
     pub version: u32,
     pub uav: u32,
@@ -248,6 +283,9 @@ pub struct Command {
     pub activated: u32,
     pub _pad: u32,
     pub state: ControllerState,
+    /// The commanded force Σf (N) the controller computed, before the mapping to setpoints
+    /// (control effort, a metric; the host does not act on it).
+    pub force: [f64; 3],
 }
 
 macro_rules! zeroed_ctor {
@@ -261,7 +299,7 @@ macro_rules! zeroed_ctor {
         }
     )*};
 }
-zeroed_ctor!(Body, ObstacleWire, OwnParams, ControllerParams, ControllerState, View, Command);
+zeroed_ctor!(Body, ObstacleWire, OwnParams, OlfatiParams, ControllerParams, ControllerState, View, Command);
 
 impl Body {
     pub fn has(&self, flag: u32) -> bool {
@@ -342,14 +380,17 @@ mod tests {
         assert_eq!(offset_of!(View, own), 48);
         assert_eq!(offset_of!(Command, v_c), 24);
         assert_eq!(offset_of!(Command, state), 96);
-        assert_eq!(size_of::<ControllerParams>(), 344);
-        assert_eq!(size_of::<View>(), 13136);
-        assert_eq!(size_of::<Command>(), 1424);
+        assert_eq!(size_of::<OlfatiParams>(), 120);
+        assert_eq!(size_of::<ControllerParams>(), 464);
+        assert_eq!(offset_of!(ControllerParams, olfati), 344);
+        assert_eq!(size_of::<View>(), 13256);
+        assert_eq!(size_of::<Command>(), 1448);
+        assert_eq!(offset_of!(Command, force), 1424);
         assert_eq!(offset_of!(View, params), 200);
-        assert_eq!(offset_of!(View, state), 544);
-        assert_eq!(offset_of!(View, neighbours), 1872);
-        assert_eq!(offset_of!(View, extra_leaders), 4432);
-        assert_eq!(offset_of!(View, obstacles), 9552);
+        assert_eq!(offset_of!(View, state), 664);
+        assert_eq!(offset_of!(View, neighbours), 1992);
+        assert_eq!(offset_of!(View, extra_leaders), 4552);
+        assert_eq!(offset_of!(View, obstacles), 9672);
         assert_eq!(offset_of!(ControllerState, stall_hist), 48);
         assert_eq!(offset_of!(ControllerState, sensed_prev), 1072);
         assert_eq!(offset_of!(ControllerParams, rules), 328);

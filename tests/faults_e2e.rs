@@ -304,7 +304,8 @@ fn an_agent_that_ignores_sigterm_is_killed_and_nothing_is_left() {
 fn an_external_agent_killed_is_lost_by_its_dead_node() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
-    let scn = short_paper(dir.path(), 6.0);
+    // Realtime at wall rate: the deadline (two 100 ms periods) is slower than the node check.
+    let scn = short_paper(dir.path(), 3.0);
     let id = run_id("nodedead");
     let host = columba()
         .args([
@@ -315,7 +316,7 @@ fn an_external_agent_killed_is_lost_by_its_dead_node() {
             "--mode",
             "realtime",
             "--realtime-factor",
-            "3",
+            "1",
             "--run-id",
             &id,
             "--scenario",

@@ -51,7 +51,7 @@ fn alive(pid: u64) -> bool {
 }
 
 fn assert_clean_exit(v: &serde_json::Value, id: &str) {
-    for a in v["agents"].as_array().unwrap() {
+    for a in v["agents"].as_array().unwrap().iter().filter(|a| a["exit"] != "thread") {
         let pid = a["pid"].as_u64().unwrap();
         assert!(!alive(pid), "agent pid {pid} still alive");
     }
@@ -258,4 +258,49 @@ fn children_of(pid: u32) -> Vec<u32> {
         }
     }
     out
+}
+
+#[test]
+fn every_transport_and_wait_strategy_flies_the_same_trajectory() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 12.0);
+    let expect = sim_hash(&scn);
+    for transport in ["iceoryx2", "uds", "inproc"] {
+        for wait in ["block", "spin", "hybrid"] {
+            let id = run_id(&format!("{}-{wait}", &transport[..3]));
+            let out = columba()
+                .args(["run", "--json", "--transport", transport, "--wait", wait, "--run-id", &id, "--scenario"])
+                .arg(&scn)
+                .output()
+                .unwrap();
+            let v = json(&out);
+            assert_eq!(v["transport"], transport);
+            assert_eq!(v["trajectory_hash"].as_str().unwrap(), expect, "{transport}/{wait}");
+            assert_eq!(v["agents"].as_array().unwrap().len(), 10);
+            assert!(v["latency"]["round_trip"]["p50_us"].as_f64().unwrap() > 0.0);
+            assert_clean_exit(&v, &id);
+        }
+    }
+}
+
+#[test]
+fn realtime_and_packed_agents_work_over_every_transport() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 4.0);
+    for transport in ["uds", "inproc"] {
+        let id = run_id(&format!("rt-{transport}"));
+        let out = columba()
+            .args(["run", "--json", "--transport", transport, "--mode", "realtime", "--realtime-factor", "10"])
+            .args(["--uavs-per-agent", "3", "--run-id", &id, "--scenario"])
+            .arg(&scn)
+            .output()
+            .unwrap();
+        let v = json(&out);
+        assert_eq!(v["ticks"], 40, "{transport}");
+        assert_eq!(v["agents"].as_array().unwrap().len(), 4);
+        assert!(v["realtime"]["command_age_mean_ticks"].as_f64().is_some());
+        assert_clean_exit(&v, &id);
+    }
 }

@@ -2,7 +2,7 @@
 //! processes, for a swarm size and a packing, over a fixed number of ticks after a warm-up.
 use columba_core::ipc::{RunSpace, Wait};
 use columba_core::world::Variant;
-use columba_host::{Agents, HostConfig, HostReport, Mode};
+use columba_host::{Agents, HostConfig, HostReport, Mode, Transport};
 use serde::Serialize;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -10,6 +10,7 @@ use std::time::Duration;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct RuntimeRow {
+    pub transport: String,
     pub n: usize,
     pub uavs_per_agent: usize,
     pub agents: usize,
@@ -26,11 +27,27 @@ pub struct RuntimeRow {
 /// Runs `ticks` lockstep ticks (after `warmup`) of the scaled swarm of `n` UAVs.
 pub fn measure(
     exe: &std::path::Path,
+    transport: Transport,
     n: usize,
     uavs_per_agent: usize,
     wait: Wait,
     warmup: u64,
     ticks: u64,
+) -> anyhow::Result<(RuntimeRow, HostReport)> {
+    measure_with(exe, transport, n, uavs_per_agent, wait, warmup, ticks, |_, _| {})
+}
+
+/// As [`measure`], calling `on_tick(world, agent pids)` after every tick.
+#[allow(clippy::too_many_arguments)]
+pub fn measure_with(
+    exe: &std::path::Path,
+    transport: Transport,
+    n: usize,
+    uavs_per_agent: usize,
+    wait: Wait,
+    warmup: u64,
+    ticks: u64,
+    mut on_tick: impl FnMut(&columba_core::world::World, &[u32]),
 ) -> anyhow::Result<(RuntimeRow, HostReport)> {
     let mut scn = crate::scaled::scaled_swarm(n)?;
     scn.mission.t_max = (warmup + ticks) as f64 * scn.params.dt_ctrl;
@@ -40,6 +57,7 @@ pub fn measure(
         variant: Variant::Pigeon,
         mode: Mode::Lockstep,
         wait,
+        transport,
         uavs_per_agent,
         agents: Agents::Spawn { exe: exe.to_path_buf() },
         space: RunSpace::generate(),
@@ -51,8 +69,16 @@ pub fn measure(
         restart: Default::default(),
         misbehave: vec![],
     };
-    let r = columba_host::run(&cfg, Arc::new(AtomicBool::new(false)), |_| {})?;
+    let needle = cfg.space.run_id.clone();
+    let mut pids: Vec<u32> = Vec::new();
+    let r = columba_host::run(&cfg, Arc::new(AtomicBool::new(false)), |w| {
+        if w.tick() == warmup {
+            pids = crate::soak::processes_mentioning(&needle);
+        }
+        on_tick(w, &pids)
+    })?;
     let row = RuntimeRow {
+        transport: transport.name().into(),
         n,
         uavs_per_agent,
         agents: r.agents.len(),

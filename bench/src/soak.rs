@@ -23,8 +23,8 @@ pub struct SoakReport {
     pub wall_s: f64,
 }
 
-/// Processes alive whose command line mentions `needle`.
-pub fn processes_mentioning(needle: &str) -> Vec<u32> {
+/// Processes alive with an argument equal to `arg` (e.g. a run id).
+pub fn processes_mentioning(arg: &str) -> Vec<u32> {
     let mut out = vec![];
     let Ok(rd) = std::fs::read_dir("/proc") else { return out };
     for e in rd.flatten() {
@@ -34,7 +34,7 @@ pub fn processes_mentioning(needle: &str) -> Vec<u32> {
             .unwrap_or(true);
         if let Ok(cmd) = std::fs::read(format!("/proc/{p}/cmdline"))
             && !zombie
-            && String::from_utf8_lossy(&cmd).contains(needle)
+            && cmd.split(|b| *b == 0).any(|a| a == arg.as_bytes())
         {
             out.push(p);
         }
@@ -98,7 +98,7 @@ pub fn soak(
             r.restarts += f["restarts"].as_array().map_or(0, |a| a.len() as u64);
         }
         std::thread::sleep(Duration::from_millis(100));
-        let orphans = processes_mentioning(&format!("--run {}", space.run_id));
+        let orphans = processes_mentioning(&space.run_id);
         r.orphan_processes += orphans.len();
         for p in orphans {
             // SAFETY: kill(2) of a leftover process, so the soak itself leaves nothing behind.

@@ -2,15 +2,17 @@
 //! agents on three paths (deadline, process exit, dead iceoryx2 node), loss policy, restarts,
 //! command validation, fault injection, and a stop that leaves nothing behind.
 use crate::faults::{ChaosProcess, RestartPolicy, reject_reason};
-use crate::iox::{DoneWaiter, IoxHost};
+use crate::iox::{DoneWaiter, IoxHost, IoxLink};
 use crate::latency::Latencies;
+use crate::link::HostLink;
 use crate::supervisor::Supervisor;
-use crate::{AgentInfo, Agents, Faults, HostConfig, HostReport, Loss, Mode, Outcome, Realtime, RestartEvent};
+use crate::{
+    AgentInfo, Agents, Faults, HostConfig, HostReport, Loss, Mode, Outcome, Realtime, RestartEvent, Transport,
+};
 use anyhow::{Context, Result, anyhow};
-use columba_core::ipc::{READY_TICK, RunSpace, STOP_TICK, Svc, Wait, cleanup_dead_nodes, mono_ns};
+use columba_core::ipc::{READY_TICK, RunSpace, Svc, Wait, cleanup_dead_nodes, mono_ns};
 use columba_core::wire::Command;
 use columba_core::world::World;
-use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -76,11 +78,10 @@ impl Drop for FilesGuard {
     }
 }
 
-struct Host<'a, 'w> {
+struct Host<'a> {
     cfg: &'a HostConfig,
     world: World,
-    iox: &'a IoxHost,
-    waiter: &'w DoneWaiter<'a>,
+    link: &'a mut dyn HostLink,
     sup: Supervisor,
     agents: Vec<AgentSlot>,
     uavs: Vec<UavSlot>,
@@ -118,17 +119,58 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
     // Stale resources of dead nodes of this namespace (a previous crashed run with this id).
     cleanup_dead_nodes(&cfg.space.config());
     let _files = FilesGuard(cfg.space.clone());
-    let iox = IoxHost::create(&cfg.space, n, n_agents)?;
-    let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>()?;
-    let waiter = DoneWaiter::new(&waitset, &iox)?;
+    let uav_agent: Vec<usize> = (0..n).map(|i| i / k).collect();
+    match cfg.transport {
+        Transport::Iceoryx2 => {
+            let iox = IoxHost::create(&cfg.space, n, n_agents)?;
+            let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>()?;
+            let waiter = DoneWaiter::new(&waitset, &iox)?;
+            let mut link = IoxLink { host: &iox, waiter, config: cfg.space.config() };
+            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick)
+        }
+        Transport::Uds => {
+            let mut link = crate::uds::UdsHost::create(&cfg.space, n, n_agents, uav_agent)?;
+            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick)
+        }
+        Transport::Inproc => {
+            let configs = (0..n_agents)
+                .map(|a| columba_agent::AgentConfig {
+                    space: cfg.space.clone(),
+                    agent: a,
+                    uavs: (a * k..((a + 1) * k).min(n)).collect(),
+                    wait: cfg.wait,
+                    incarnation: 0,
+                    open_timeout: Duration::from_secs(10),
+                    watchdog: Duration::from_millis(250),
+                    misbehave: None,
+                })
+                .collect();
+            let mut link = crate::inproc::InprocHost::start(configs, n)?;
+            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick)
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn fly_over(
+    cfg: &HostConfig,
+    link: &mut dyn HostLink,
+    world: World,
+    own: Vec<columba_core::wire::OwnParams>,
+    stop: Arc<AtomicBool>,
+    t_start: Instant,
+    on_tick: &mut impl FnMut(&World),
+) -> Result<HostReport> {
+    let n = cfg.scenario.n_uavs();
+    let k = cfg.uavs_per_agent.clamp(1, n);
+    let n_agents = n.div_ceil(k);
     let reaped = Arc::new(AtomicBool::new(false));
     let sigchld = signal_hook::flag::register(signal_hook::consts::SIGCHLD, reaped.clone())?;
     let now = Instant::now();
     let mut h = Host {
         cfg,
         world,
-        iox: &iox,
-        waiter: &waiter,
+        link,
         sup: Supervisor::default(),
         agents: (0..n_agents)
             .map(|a| {
@@ -174,16 +216,20 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
         last_cmd_ns: 0,
         own,
     };
-    let result = h.fly(&stop, t_start, &mut on_tick);
+    let result = h.fly(&stop, t_start, on_tick);
     // Whatever happened: stop every agent, then the files go with `_files`.
     h.stop_agents();
     signal_hook::low_level::unregister(sigchld);
     result
 }
 
-impl Host<'_, '_> {
+impl Host<'_> {
     fn spawn(&mut self, a: usize) -> Result<()> {
         let Agents::Spawn { exe } = &self.cfg.agents else { return Ok(()) };
+        if !self.link.processes() {
+            // In-process agents are threads started with the transport.
+            return Ok(());
+        }
         let slot = &self.agents[a];
         let r = slot.uavs.clone();
         let mut args = vec![
@@ -198,6 +244,8 @@ impl Host<'_, '_> {
             self.cfg.wait.name().into(),
             "--incarnation".into(),
             slot.incarnation.to_string(),
+            "--transport".into(),
+            self.link.name().into(),
             "--spawned".into(),
         ];
         if let Wait::Hybrid { spin_us } = self.cfg.wait {
@@ -237,7 +285,7 @@ impl Host<'_, '_> {
                     (0..self.agents.len()).filter(|&a| self.agents[a].status != Status::Live).take(10).collect();
                 anyhow::bail!("agents {missing:?} not ready after {:?}", self.cfg.ready_timeout);
             }
-            self.waiter.wait(Duration::from_millis(10), &mut self.woken)?;
+            self.link.wait(Duration::from_millis(10), &mut self.woken)?;
             self.poll_all(u64::MAX)?;
             self.supervise()?;
         }
@@ -279,7 +327,7 @@ impl Host<'_, '_> {
                 self.uavs[i].sent_ns = stamp;
                 let inc = self.agents[self.uavs[i].agent].incarnation;
                 let world = &self.world;
-                self.iox.publish(i, |v| {
+                self.link.publish(i, &mut |v| {
                     world.fill_view(i, v);
                     v.send_stamp_ns = stamp;
                     v.incarnation = inc;
@@ -288,7 +336,7 @@ impl Host<'_, '_> {
             if self.cfg.wait.notifies() {
                 for a in 0..self.agents.len() {
                     if self.agents[a].status == Status::Live {
-                        self.iox.wake(a)?;
+                        self.link.wake(a)?;
                     }
                 }
             }
@@ -310,7 +358,7 @@ impl Host<'_, '_> {
                 }
                 if spin_until.is_none_or(|t| now < t) || !self.cfg.wait.notifies() {
                     for i in 0..self.uavs.len() {
-                        if !self.uavs[i].answered && self.iox.has_command(i) {
+                        if !self.uavs[i].answered && self.link.has_command(i) {
                             self.poll_uav(i, tick)?;
                         }
                     }
@@ -318,7 +366,7 @@ impl Host<'_, '_> {
                 } else {
                     let left = deadline - now;
                     let timeout = if self.pending == 0 { left } else { left.min(Duration::from_millis(20)) };
-                    self.waiter.wait(timeout, &mut self.woken)?;
+                    self.link.wait(timeout, &mut self.woken)?;
                     let woken = std::mem::take(&mut self.woken);
                     for &a in &woken {
                         for i in self.agents[a].uavs.clone() {
@@ -398,7 +446,7 @@ impl Host<'_, '_> {
         let realtime = matches!(self.cfg.mode, Mode::Realtime { .. });
         let mut events: [Option<(Command, u128)>; 4] = [None; 4];
         let mut n = 0;
-        self.iox.drain(i, |c, p| {
+        self.link.drain(i, &mut |c, p| {
             // The subscriber buffers at most 2; keep the newest few.
             if n == events.len() {
                 events.rotate_left(1);
@@ -562,24 +610,17 @@ impl Host<'_, '_> {
         if self.last_node_check.elapsed() >= NODE_CHECK {
             self.last_node_check = Instant::now();
             let mut dead: Vec<usize> = Vec::new();
-            let _ = Node::<Svc>::list(&self.cfg.space.config(), |st| {
-                if let NodeState::Dead(v) = &st
-                    && let Some(d) = v.details()
-                    && let Some(a) = d.name().as_str().strip_prefix("columba-agent-").and_then(|s| s.parse().ok())
-                {
-                    dead.push(a);
-                }
-                CallbackProgression::Continue
-            });
+            self.link.dead_agents(&mut dead);
             let any = !dead.is_empty();
+            let path = self.link.dead_path();
             for a in dead {
                 if a < self.agents.len() && matches!(self.agents[a].status, Status::Live | Status::Starting) {
-                    self.lose(a, "node-dead");
+                    self.lose(a, path);
                 }
             }
             if any {
                 // Free the dead nodes' ports so a restarted agent can open them again.
-                cleanup_dead_nodes(&self.cfg.space.config());
+                self.link.cleanup_dead();
             }
         }
         let now = Instant::now();
@@ -592,7 +633,7 @@ impl Host<'_, '_> {
                     self.sup.signal(k, libc::SIGKILL);
                     self.sup.wait_exit(k);
                 }
-                cleanup_dead_nodes(&self.cfg.space.config());
+                self.link.cleanup_dead();
                 self.agents[a].incarnation += 1;
                 self.agents[a].restarts += 1;
                 self.spawn(a)?;
@@ -629,19 +670,21 @@ impl Host<'_, '_> {
 
     /// A stop view to every live UAV, then SIGTERM / SIGKILL for whatever is left.
     fn stop_agents(&mut self) {
-        for i in 0..self.uavs.len() {
-            let _ = self.iox.publish(i, |v| {
-                v.uav = i as u32;
-                v.tick = STOP_TICK;
-            });
-        }
-        for a in 0..self.agents.len() {
-            let _ = self.iox.wake(a);
-        }
+        self.link.stop_all(self.uavs.len(), self.agents.len());
         self.sup.stop_all(Duration::from_secs(2));
     }
 
     fn report(&mut self, t_start: Instant, loop_s: f64, realtime: bool, interrupted: bool) -> HostReport {
+        let threads: Vec<AgentInfo> = (0..self.agents.len())
+            .filter(|_| !self.link.processes())
+            .map(|a| AgentInfo {
+                agent: a,
+                pid: std::process::id(),
+                uavs: self.agents[a].uavs.clone().collect(),
+                incarnation: self.agents[a].incarnation,
+                exit: "thread".into(),
+            })
+            .collect();
         let agents = self
             .sup
             .agents
@@ -653,6 +696,7 @@ impl Host<'_, '_> {
                 incarnation: p.incarnation,
                 exit: p.exit.map_or("running".into(), describe_exit),
             })
+            .chain(threads)
             .collect();
         let mut summary = self.world.summary(t_start.elapsed().as_secs_f64());
         let target = columba_core::math::v3(self.cfg.scenario.mission.target);
@@ -681,7 +725,7 @@ impl Host<'_, '_> {
             summary,
             run_id: self.cfg.space.run_id.clone(),
             mode: self.cfg.mode.name().into(),
-            transport: "iceoryx2".into(),
+            transport: self.link.name().into(),
             wait: self.cfg.wait.name().into(),
             agents,
             latency: self.lat.report(),

@@ -108,7 +108,7 @@ impl IoxHost {
     }
 
     /// Writes UAV `i`'s view in place in shared memory and publishes it.
-    pub fn publish(&self, i: usize, fill: impl FnOnce(&mut View)) -> Result<()> {
+    pub fn publish(&self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
         let mut sample = self.uavs[i].view.loan_uninit().map_err(|e| anyhow::anyhow!("loan view: {e:?}"))?;
         let ptr: *mut View = sample.payload_mut().as_mut_ptr();
         // SAFETY: View is plain numbers; zeroing initialises every byte before we take a
@@ -129,7 +129,7 @@ impl IoxHost {
     }
 
     /// Calls `f(command, publisher id)` with every command waiting for UAV `i`.
-    pub fn drain(&self, i: usize, mut f: impl FnMut(&Command, u128)) -> Result<()> {
+    pub fn drain(&self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
         while let Some(s) = self.uavs[i].cmd.receive().map_err(|e| anyhow::anyhow!("receive command: {e:?}"))? {
             f(s.payload(), s.header().publisher_id().value());
         }
@@ -184,5 +184,51 @@ impl<'a> DoneWaiter<'a> {
             )
             .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
         Ok(())
+    }
+}
+
+/// The iceoryx2 transport behind [`crate::link::HostLink`].
+pub struct IoxLink<'a> {
+    pub host: &'a IoxHost,
+    pub waiter: DoneWaiter<'a>,
+    pub config: iceoryx2::config::Config,
+}
+
+impl crate::link::HostLink for IoxLink<'_> {
+    fn name(&self) -> &'static str {
+        "iceoryx2"
+    }
+    fn processes(&self) -> bool {
+        true
+    }
+    fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
+        self.host.publish(i, fill)
+    }
+    fn wake(&mut self, a: usize) -> Result<()> {
+        self.host.wake(a)
+    }
+    fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
+        self.host.drain(i, f)
+    }
+    fn has_command(&mut self, i: usize) -> bool {
+        self.host.has_command(i)
+    }
+    fn wait(&mut self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()> {
+        self.waiter.wait(timeout, woken)
+    }
+    fn dead_agents(&mut self, dead: &mut Vec<usize>) {
+        use iceoryx2::node::NodeView;
+        let _ = Node::<Svc>::list(&self.config, |st| {
+            if let NodeState::Dead(v) = &st
+                && let Some(d) = v.details()
+                && let Some(a) = d.name().as_str().strip_prefix("columba-agent-").and_then(|s| s.parse().ok())
+            {
+                dead.push(a);
+            }
+            CallbackProgression::Continue
+        });
+    }
+    fn cleanup_dead(&mut self) {
+        columba_core::ipc::cleanup_dead_nodes(&self.config);
     }
 }

@@ -4,9 +4,12 @@
 //! iceoryx2 shared memory.
 pub mod faults;
 mod host;
+pub mod inproc;
 pub mod iox;
 pub mod latency;
+pub mod link;
 pub mod supervisor;
+pub mod uds;
 
 use anyhow::Result;
 use columba_core::Scenario;
@@ -38,6 +41,27 @@ impl Mode {
     }
 }
 
+/// How views and commands travel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Transport {
+    /// iceoryx2 zero-copy shared memory (the default).
+    Iceoryx2,
+    /// Unix domain sockets with bincode frames: the copy-through-the-kernel baseline.
+    Uds,
+    /// Agents as threads of the host, crossbeam channels: the no-process-boundary lower bound.
+    Inproc,
+}
+
+impl Transport {
+    pub fn name(self) -> &'static str {
+        match self {
+            Transport::Iceoryx2 => "iceoryx2",
+            Transport::Uds => "uds",
+            Transport::Inproc => "inproc",
+        }
+    }
+}
+
 /// Who starts the agents.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Agents {
@@ -55,6 +79,7 @@ pub struct HostConfig {
     pub variant: Variant,
     pub mode: Mode,
     pub wait: Wait,
+    pub transport: Transport,
     pub uavs_per_agent: usize,
     pub agents: Agents,
     pub space: RunSpace,

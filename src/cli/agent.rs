@@ -30,6 +30,9 @@ pub struct Args {
     /// How long to wait for the host's services (s).
     #[arg(long, default_value_t = 10.0)]
     pub open_timeout_s: f64,
+    /// iceoryx2 (default) or uds (the socket baseline; the host must use the same).
+    #[arg(long, default_value = "iceoryx2")]
+    pub transport: String,
     /// Started by the host (internal).
     #[arg(long, hide = true)]
     pub spawned: bool,
@@ -78,7 +81,12 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         open_timeout: Duration::from_secs_f64(a.open_timeout_s),
         watchdog: Duration::from_millis(250),
     };
-    match columba_agent::run(&cfg) {
+    let result = match a.transport.as_str() {
+        "iceoryx2" => columba_agent::run(&cfg),
+        "uds" => columba_agent::uds::run(&cfg),
+        t => return Err(bad(format!("--transport {t}: expected iceoryx2 or uds"))),
+    };
+    match result {
         Ok(AgentExit::Stopped) => Ok(EXIT_OK),
         Ok(AgentExit::HostGone) => {
             eprintln!("columba agent {}: host gone, exiting", cfg.agent);

@@ -2,10 +2,28 @@
 use super::{EXIT_OK, Failure};
 use columba_bench::sim_speed;
 
+/// Without a subcommand: the transport sweep (transport × wait × N × packing) against the
+/// machine floor, with the target ratios.
 #[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct Args {
     #[command(subcommand)]
-    pub what: What,
+    pub what: Option<What>,
+    /// A subset that finishes in a few minutes (iceoryx2, uds, inproc at N = 50 blocking; N = 1 spinning).
+    #[arg(long)]
+    pub quick: bool,
+    /// Print `{machine, floor, results, ratios}` as JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write the rows as CSV.
+    #[arg(long)]
+    pub csv: Option<std::path::PathBuf>,
+    /// Per-N plot of ticks/s per transport (SVG); default bench-ticks.svg when not --json.
+    #[arg(long)]
+    pub plot: Option<std::path::PathBuf>,
+    /// Timed ticks per configuration (after 30 warm-up ticks).
+    #[arg(long, default_value_t = 200)]
+    pub ticks: u64,
 }
 
 #[derive(clap::Subcommand)]
@@ -61,6 +79,22 @@ pub enum What {
         #[arg(long)]
         json: bool,
     },
+    /// Recording overhead: lockstep ticks/s at N UAVs (one per agent) with and without
+    /// `--record`, alternated in the same run, and the overhead in percent.
+    Record {
+        /// Swarm size.
+        #[arg(short = 'n', long, default_value_t = 100)]
+        n: usize,
+        /// Timed ticks per run (after 50 warm-up ticks).
+        #[arg(long, default_value_t = 1000)]
+        ticks: u64,
+        /// Pairs of runs (the median is reported).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// The ping-pong peer process (internal).
     #[command(hide = true)]
     Peer {
@@ -72,12 +106,16 @@ pub enum What {
 }
 
 pub fn run(a: Args) -> Result<u8, Failure> {
-    match a.what {
+    let Some(what) = a.what else {
+        return sweep(a.quick, a.json, a.csv, a.plot, a.ticks);
+    };
+    match what {
         What::Peer { run, spin } => {
             columba_bench::pingpong::peer(&run, spin).map_err(Failure::runtime)?;
             Ok(EXIT_OK)
         }
         What::Runtime { configs, ticks, wait, json } => runtime(configs, ticks, &wait, json),
+        What::Record { n, ticks, repeats, json } => record(n, ticks, repeats, json),
         What::Soak { runs, scenario, t_max, timeout_s, json } => {
             let positive = |v: f64| v.is_finite() && v > 0.0;
             if runs == 0 || !positive(timeout_s) || !positive(t_max) {
@@ -86,8 +124,16 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             let mut scn = columba_core::scenario::load(&scenario).map_err(Failure::bad_input)?;
             scn.mission.t_max = t_max;
             let exe = std::env::current_exe().map_err(Failure::runtime)?;
+            let bar = super::progress(runs as u64, json, "bench soak");
+            if let Some(b) = &bar {
+                b.set_message(format!("bench soak: {runs} chaos runs"));
+                b.enable_steady_tick(std::time::Duration::from_millis(200));
+            }
             let r = columba_bench::soak::soak(&exe, &scn, runs, std::time::Duration::from_secs_f64(timeout_s))
                 .map_err(Failure::runtime)?;
+            if let Some(b) = bar {
+                b.finish_and_clear();
+            }
             if json {
                 println!("{}", serde_json::to_string(&r).map_err(Failure::runtime)?);
             } else {
@@ -115,7 +161,17 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             if n.is_empty() || n.contains(&0) || ticks == 0 || repeats == 0 {
                 return Err(Failure::bad_input(anyhow::anyhow!("--n, --ticks and --repeats must be positive")));
             }
-            let rows = sim_speed::measure(&n, 20, ticks, repeats).map_err(Failure::runtime)?;
+            let bar = super::progress(n.len() as u64, json, "bench sim");
+            let mut rows = Vec::new();
+            for &k in &n {
+                rows.extend(sim_speed::measure(&[k], 20, ticks, repeats).map_err(Failure::runtime)?);
+                if let Some(b) = &bar {
+                    b.inc(1);
+                }
+            }
+            if let Some(b) = bar {
+                b.finish_and_clear();
+            }
             let k = (rows.len() > 1).then(|| sim_speed::growth_exponent(&rows));
             if json {
                 let v = serde_json::json!({ "rows": rows, "growth_exponent": k });
@@ -163,9 +219,17 @@ fn runtime(configs: Vec<String>, ticks: u64, wait: &str, json: bool) -> Result<u
     let floor_block = pingpong::iceoryx2_pingpong(&exe, false, 5000, None).map_err(Failure::runtime)?;
     let floor_spin = pingpong::iceoryx2_pingpong(&exe, true, 5000, Some((0, 1))).map_err(Failure::runtime)?;
     let mut rows = Vec::new();
+    let bar = super::progress(parsed.len() as u64, json, "bench runtime");
     for (n, k) in parsed {
-        let (row, _) = runtime::measure(&exe, n, k, wait, 50, ticks).map_err(Failure::runtime)?;
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
+        let (row, _) = runtime::measure(&exe, columba_host::Transport::Iceoryx2, n, k, wait, 50, ticks)
+            .map_err(Failure::runtime)?;
         rows.push(row);
+    }
+    if let Some(b) = bar {
+        b.finish_and_clear();
     }
     if json {
         let v = serde_json::json!({
@@ -199,5 +263,156 @@ fn runtime(configs: Vec<String>, ticks: u64, wait: &str, json: bool) -> Result<u
         );
     }
     println!("(tick/pingpong: median tick latency over one raw blocking round trip)");
+    Ok(EXIT_OK)
+}
+
+fn record(n: usize, ticks: u64, repeats: usize, json: bool) -> Result<u8, Failure> {
+    if n == 0 || ticks == 0 || repeats == 0 {
+        return Err(Failure::bad_input(anyhow::anyhow!("-n, --ticks and --repeats must be positive")));
+    }
+    let exe = std::env::current_exe().map_err(Failure::runtime)?;
+    let bar = super::progress(2 * repeats as u64, json, "bench record");
+    let r = columba_bench::record::measure(&exe, n, 50, ticks, repeats, || {
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
+    })
+    .map_err(Failure::runtime)?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    if json {
+        println!("{}", serde_json::to_string(&r).map_err(Failure::runtime)?);
+        return Ok(EXIT_OK);
+    }
+    println!(
+        "recording overhead, lockstep N = {} (one UAV per agent), {} ticks x {} pairs (median)",
+        r.n, r.ticks, r.repeats
+    );
+    println!("  without --record {:>9.0} ticks/s", r.ticks_per_s_plain);
+    println!("  with --record    {:>9.0} ticks/s (incl. {:.0} ms writer drain)", r.ticks_per_s_recorded, r.drain_ms);
+    println!(
+        "  overhead {:.1}%  ({} bytes, {:.1} bytes per UAV-tick)",
+        r.overhead_pct, r.file_bytes, r.bytes_per_uav_tick
+    );
+    Ok(EXIT_OK)
+}
+
+fn sweep(
+    quick: bool,
+    json: bool,
+    csv: Option<std::path::PathBuf>,
+    plot: Option<std::path::PathBuf>,
+    ticks: u64,
+) -> Result<u8, Failure> {
+    use columba_bench::sweep;
+    if ticks == 0 {
+        return Err(Failure::bad_input(anyhow::anyhow!("--ticks must be positive")));
+    }
+    let exe = std::env::current_exe().map_err(Failure::runtime)?;
+    let machine = sweep::machine();
+    let floor = sweep::floor(&exe, 5000).map_err(Failure::runtime)?;
+    let mut results = Vec::new();
+    for c in sweep::configs(quick) {
+        if !json {
+            eprintln!("  {} {} N={} K={} …", c.transport.name(), c.wait.name(), c.n, c.k);
+        }
+        match sweep::measure(&exe, c, 30, ticks) {
+            Ok(r) => results.push(r),
+            Err(e) => eprintln!("  {} {} N={}: {e:#}", c.transport.name(), c.wait.name(), c.n),
+        }
+    }
+    let ratios = sweep::ratios(&results, &floor, machine.cores);
+    if let Some(path) = &csv {
+        let mut out = String::from(
+            "transport,wait,n,uavs_per_agent,agents,ticks,ticks_per_s,uav_updates_per_s,tick_p50_us,tick_p99_us,\
+             round_trip_p50_us,round_trip_p99_us,cpu_us_per_tick,host_rss_mb,agent_rss_mb\n",
+        );
+        for r in &results {
+            out += &format!(
+                "{},{},{},{},{},{},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1}\n",
+                r.transport,
+                r.wait,
+                r.n,
+                r.uavs_per_agent,
+                r.agents,
+                r.ticks,
+                r.ticks_per_s,
+                r.uav_updates_per_s,
+                r.tick_p50_us,
+                r.tick_p99_us,
+                r.round_trip_p50_us,
+                r.round_trip_p99_us,
+                r.cpu_us_per_tick,
+                r.host_rss_mb,
+                r.agent_rss_mb
+            );
+        }
+        std::fs::write(path, out).map_err(Failure::runtime)?;
+    }
+    let plot = plot.or_else(|| (!json).then(|| std::path::PathBuf::from("bench-ticks.svg")));
+    if let Some(p) = &plot {
+        sweep::plot_svg(&results, p).map_err(Failure::runtime)?;
+    }
+    let report = sweep::Report { machine, floor, results, ratios };
+    if json {
+        println!("{}", serde_json::to_string(&report).map_err(Failure::runtime)?);
+        return Ok(EXIT_OK);
+    }
+    let m = &report.machine;
+    let f = &report.floor;
+    println!("machine: {} cores, {}, kernel {}", m.cores, m.model, m.kernel);
+    println!(
+        "floor (one way, p50/p99 µs): iceoryx2 spin {:.1}/{:.1}, iceoryx2 block {:.1}/{:.1}, pipe same core {:.1}/{:.1}, pipe across cores {:.1}/{:.1}",
+        f.iceoryx2_spin_one_way.p50_us,
+        f.iceoryx2_spin_one_way.p99_us,
+        f.iceoryx2_block_one_way.p50_us,
+        f.iceoryx2_block_one_way.p99_us,
+        f.pipe_same_core_one_way.p50_us,
+        f.pipe_same_core_one_way.p99_us,
+        f.pipe_cross_core_one_way.p50_us,
+        f.pipe_cross_core_one_way.p99_us
+    );
+    println!(
+        "{:<9} {:<7} {:>5} {:>3} {:>9} {:>12} {:>9} {:>9} {:>9} {:>9} {:>9} {:>7} {:>7}",
+        "transport",
+        "wait",
+        "N",
+        "K",
+        "ticks/s",
+        "UAV-upd/s",
+        "tick p50",
+        "tick p99",
+        "rtt p50",
+        "rtt p99",
+        "cpu/tick",
+        "host MB",
+        "agentMB"
+    );
+    for r in &report.results {
+        println!(
+            "{:<9} {:<7} {:>5} {:>3} {:>9.0} {:>12.0} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>7.1} {:>7.1}",
+            r.transport,
+            r.wait,
+            r.n,
+            r.uavs_per_agent,
+            r.ticks_per_s,
+            r.uav_updates_per_s,
+            r.tick_p50_us,
+            r.tick_p99_us,
+            r.round_trip_p50_us,
+            r.round_trip_p99_us,
+            r.cpu_us_per_tick,
+            r.host_rss_mb,
+            r.agent_rss_mb
+        );
+    }
+    println!("ratios (this run):");
+    for r in &report.ratios {
+        println!("  {:<78} {:>8.2}  target {:<6} {}", r.what, r.value, r.target, if r.met { "met" } else { "NOT met" });
+    }
+    if let Some(p) = &plot {
+        println!("plot: {}", p.display());
+    }
     Ok(EXIT_OK)
 }

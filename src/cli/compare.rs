@@ -1,7 +1,7 @@
 //! `columba compare`: every controller over seeds 1..K, one table.
 use super::{ControllerArg, EXIT_OK, Failure, ScenarioArgs};
 use clap::ValueEnum;
-use columba_core::compare::{Row, aggregate, run_seeds};
+use columba_core::compare::{Loss, Row, aggregate_with, check_losses, run_seeds_with};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -11,7 +11,8 @@ pub struct Args {
     /// Seeds 1..=K.
     #[arg(long, default_value_t = 20)]
     pub seeds: u64,
-    /// Comma-separated controllers (default: pigeon, egalitarian, hierarchical, no-temp-targets).
+    /// Comma-separated controllers (default: all five: pigeon, egalitarian, hierarchical,
+    /// no-temp-targets, olfati-saber).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub controllers: Vec<ControllerArg>,
     /// Worker threads (default: the number of cores).
@@ -23,6 +24,9 @@ pub struct Args {
     /// Write compare.json and runs.json (every run's summary) into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Lose UAV at time T in every run (its agent gone: it holds its last command); repeatable.
+    #[arg(long = "lose", value_name = "UAV@T")]
+    pub lose: Vec<Loss>,
 }
 
 pub fn run(a: Args) -> Result<u8, Failure> {
@@ -35,12 +39,25 @@ pub fn run(a: Args) -> Result<u8, Failure> {
     let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let seeds: Vec<u64> = (1..=a.seeds).collect();
     let rules = a.scenario.rules.rules();
+    check_losses(&scn, &a.lose).map_err(Failure::bad_input)?;
     let mut rows: Vec<Row> = Vec::new();
     let mut all_runs = Vec::new();
+    let bar = super::progress((controllers.len() * seeds.len()) as u64, a.json, "compare");
     for c in &controllers {
-        let runs = run_seeds(&scn, c.variant(), &seeds, threads).map_err(Failure::bad_input)?;
-        rows.push(aggregate(c.variant(), rules, &runs));
+        if let Some(b) = &bar {
+            b.set_message(format!("compare {}", c.variant().name()));
+        }
+        let tick = |_| {
+            if let Some(b) = &bar {
+                b.inc(1);
+            }
+        };
+        let runs = run_seeds_with(&scn, c.variant(), &seeds, threads, &a.lose, tick).map_err(Failure::bad_input)?;
+        rows.push(aggregate_with(c.variant(), rules, &runs, &a.lose));
         all_runs.extend(runs);
+    }
+    if let Some(b) = bar {
+        b.finish_and_clear();
     }
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir)
@@ -52,9 +69,11 @@ pub fn run(a: Args) -> Result<u8, Failure> {
     if a.json {
         println!("{}", serde_json::to_string(&rows).map_err(Failure::runtime)?);
     } else {
-        println!("{} ({} rules), seeds 1..{}", scn.name, rules.name(), a.seeds);
+        let lost: Vec<String> = a.lose.iter().map(|l| format!("{}@{}", l.uav, l.t)).collect();
+        let lost = if lost.is_empty() { String::new() } else { format!(", lost {}", lost.join(" ")) };
+        println!("{} ({} rules), seeds 1..{}{lost}", scn.name, rules.name(), a.seeds);
         println!(
-            "{:<16} {:>6} {:>7} {:>9} {:>9} {:>9} {:>8} {:>8} {:>7} {:>7}",
+            "{:<16} {:>6} {:>7} {:>9} {:>9} {:>9} {:>8} {:>8} {:>7} {:>7} {:>7}",
             "controller",
             "clean",
             "arrive",
@@ -64,11 +83,12 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             "min sep",
             "min clr",
             "order",
-            "H share"
+            "H share",
+            "|u| N"
         );
         for r in &rows {
             println!(
-                "{:<16} {:>3}/{:<2} {:>6.0}% {:>9} {:>9} {:>9} {:>8.1} {:>8.1} {:>7.3} {:>7.2}",
+                "{:<16} {:>3}/{:<2} {:>6.0}% {:>9} {:>9} {:>9} {:>8.1} {:>8.1} {:>7.3} {:>7.2} {:>7.2}",
                 r.controller,
                 r.clean_runs,
                 r.runs,
@@ -79,7 +99,8 @@ pub fn run(a: Args) -> Result<u8, Failure> {
                 r.min_separation_m,
                 r.min_clearance_m,
                 r.order_mean,
-                r.hierarchical_share
+                r.hierarchical_share,
+                r.control_effort_mean
             );
         }
     }

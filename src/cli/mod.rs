@@ -5,6 +5,9 @@
 mod agent;
 mod bench;
 mod compare;
+mod inspect;
+mod plot;
+mod replay;
 mod run;
 mod sim;
 
@@ -29,6 +32,8 @@ enum Command {
     Sim(sim::Args),
     /// Run controllers over many seeds and print the comparison table.
     Compare(compare::Args),
+    /// Figures (PNG or SVG) from a run directory or a compare directory.
+    Plot(plot::Args),
     /// Start a host and its agent processes and fly the scenario over shared memory.
     Run(run::RunArgs),
     /// The host alone (spawns its agents, or waits for agents started by hand).
@@ -37,6 +42,10 @@ enum Command {
     Agent(agent::Args),
     /// Benchmarks that print figures.
     Bench(bench::Args),
+    /// Print what a recording (--record FILE.mcap) holds: scenario, channels, metrics, faults.
+    Inspect(inspect::Args),
+    /// Re-run a recording's scenario and seed in process and check the trajectory is identical.
+    Replay(replay::Args),
 }
 
 /// A failure with the exit code it maps to.
@@ -67,10 +76,13 @@ pub fn main() -> ExitCode {
     let result = match cli.command {
         Command::Sim(a) => sim::run(a),
         Command::Compare(a) => compare::run(a),
+        Command::Plot(a) => plot::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Run(a) => run::run(a),
         Command::Host(a) => run::host(a),
         Command::Agent(a) => agent::run(a),
+        Command::Inspect(a) => inspect::run(a),
+        Command::Replay(a) => replay::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),
@@ -88,6 +100,8 @@ pub enum ControllerArg {
     Egalitarian,
     Hierarchical,
     NoTempTargets,
+    /// The Olfati-Saber (2006) flocking baseline (algorithm 3).
+    OlfatiSaber,
 }
 
 impl ControllerArg {
@@ -98,6 +112,7 @@ impl ControllerArg {
             ControllerArg::Egalitarian => Variant::Egalitarian,
             ControllerArg::Hierarchical => Variant::Hierarchical,
             ControllerArg::NoTempTargets => Variant::NoTempTargets,
+            ControllerArg::OlfatiSaber => Variant::OlfatiSaber,
         }
     }
 }
@@ -135,4 +150,24 @@ impl ScenarioArgs {
         let s = columba_core::scenario::load(&self.scenario).map_err(Failure::bad_input)?;
         Ok(self.rules.rules().apply(&s))
     }
+}
+
+/// A progress bar on stderr of `len` steps, only when stderr is a terminal and not `--json`.
+pub fn progress(len: u64, json: bool, what: &str) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    if json || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let pb = indicatif::ProgressBar::new(len);
+    let style = indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} {elapsed_precise} (eta {eta})")
+        .map(|s| s.progress_chars("=> "))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+    pb.set_style(style);
+    pb.set_message(what.to_string());
+    Some(pb)
+}
+
+/// Ticks of a scenario's time limit (the length of a run's progress bar).
+pub fn ticks_of(s: &columba_core::Scenario) -> u64 {
+    (s.mission.t_max / s.params.dt_ctrl).round().max(1.0) as u64
 }

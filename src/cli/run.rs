@@ -1,6 +1,7 @@
 //! `columba run` and `columba host`: a host and its agents over iceoryx2 shared memory.
 use super::{ControllerArg, EXIT_INCOMPLETE, EXIT_OK, Failure, ScenarioArgs};
 use columba_core::ipc::{RunSpace, Wait};
+use columba_core::record::{Finish, Recorder, ScenarioRecord};
 use columba_core::sim::CsvTrace;
 use columba_host::{Agents, HostConfig, HostReport, Mode};
 use std::path::PathBuf;
@@ -19,6 +20,16 @@ pub enum WaitArg {
     Block,
     Spin,
     Hybrid,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq)]
+pub enum TransportArg {
+    /// iceoryx2 zero-copy shared memory.
+    Iceoryx2,
+    /// Unix domain sockets with bincode frames (the copy-through-the-kernel baseline).
+    Uds,
+    /// Agents as threads with crossbeam channels (the no-process-boundary lower bound).
+    Inproc,
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq)]
@@ -48,6 +59,9 @@ pub struct RunArgs {
     /// Realtime only: simulated seconds per wall second.
     #[arg(long, default_value_t = 1.0)]
     pub realtime_factor: f64,
+    /// How views and commands travel between host and agents.
+    #[arg(long, value_enum, default_value = "iceoryx2")]
+    pub transport: TransportArg,
     /// How host and agents wait: block (WaitSet), spin (busy poll), hybrid (spin, then block).
     #[arg(long, value_enum, default_value = "block")]
     pub wait: WaitArg,
@@ -63,6 +77,9 @@ pub struct RunArgs {
     /// Print the result as one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Record the run to an MCAP file (open it in Foxglove; `columba inspect`, `columba replay`).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
     /// Run id (namespace of the shared memory); default: generated.
     #[arg(long)]
     pub run_id: Option<String>,
@@ -151,6 +168,18 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         Some(c) => Some(c.parse::<columba_host::Chaos>().map_err(bad)?),
         None => None,
     };
+    let transport = match a.transport {
+        TransportArg::Iceoryx2 => columba_host::Transport::Iceoryx2,
+        TransportArg::Uds => columba_host::Transport::Uds,
+        TransportArg::Inproc => columba_host::Transport::Inproc,
+    };
+    if transport == columba_host::Transport::Inproc
+        && (!kills.is_empty() || chaos.is_some() || h.agents == AgentsArg::External || !a.misbehave.is_empty())
+    {
+        return Err(bad(
+            "--transport inproc runs agents as threads: no --kill, --chaos, --misbehave or external agents".into(),
+        ));
+    }
     if h.agents == AgentsArg::External && (!kills.is_empty() || chaos.is_some()) {
         return Err(bad("--kill and --chaos need agents spawned by the host".into()));
     }
@@ -172,6 +201,7 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
     };
     let exe = std::env::current_exe().map_err(Failure::runtime)?;
     let cfg = HostConfig {
+        transport,
         kills,
         chaos,
         restart,
@@ -216,8 +246,24 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         }
         None => None,
     };
+    let mut recorder = match &a.record {
+        Some(path) => {
+            let rules = a.scenario.rules.rules().name();
+            let mut meta = ScenarioRecord::new(&cfg.scenario, cfg.seed, cfg.variant, rules, cfg.mode.name());
+            meta.run_id = Some(space.run_id.clone());
+            Some(Recorder::create(path, &cfg.scenario, meta).map_err(Failure::bad_input)?)
+        }
+        None => None,
+    };
+    let bar = super::progress(super::ticks_of(&cfg.scenario), a.json, &cfg.scenario.name);
     let mut io_err = None;
     let report = columba_host::run(&cfg, stop, |w| {
+        if let Some(r) = recorder.as_mut() {
+            r.on_tick(w);
+        }
+        if let Some(b) = &bar {
+            b.set_position(w.tick());
+        }
         if let Some(t) = trace.as_mut()
             && let Err(e) = t.write(w)
         {
@@ -225,8 +271,15 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         }
     })
     .map_err(Failure::runtime)?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
     if let Some(e) = io_err {
         return Err(Failure::runtime(e));
+    }
+    if let Some(r) = recorder {
+        let v = serde_json::to_value(&report).map_err(Failure::runtime)?;
+        r.finish(Finish::from_report(v)).map_err(Failure::runtime)?;
     }
     let json = serde_json::to_string(&report).map_err(Failure::runtime)?;
     if let (Some(t), Some(dir)) = (trace, &a.out) {

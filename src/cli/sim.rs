@@ -1,6 +1,7 @@
 //! `columba sim`: the in-process simulator.
 use super::{EXIT_INCOMPLETE, EXIT_OK, Failure};
-use columba_core::sim::{self, CsvTrace};
+use columba_core::record::{Finish, Recorder, ScenarioRecord};
+use columba_core::sim::CsvTrace;
 use columba_core::world::Summary;
 use std::path::PathBuf;
 
@@ -20,6 +21,13 @@ pub struct Args {
     /// Print the summary as one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Lose UAV at time T (its agent gone: it holds its last command, neighbours see it lost);
+    /// repeatable.
+    #[arg(long = "lose", value_name = "UAV@T")]
+    pub lose: Vec<columba_core::compare::Loss>,
+    /// Record the run to an MCAP file (open it in Foxglove; `columba inspect`, `columba replay`).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 pub fn run(a: Args) -> Result<u8, Failure> {
@@ -35,7 +43,24 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         None => None,
     };
     let mut io_err = None;
-    let summary = sim::run(&scn, seed, a.controller.variant(), |w| {
+    columba_core::compare::check_losses(&scn, &a.lose).map_err(Failure::bad_input)?;
+    let mut recorder = match &a.record {
+        Some(path) => {
+            let mut meta =
+                ScenarioRecord::new(&scn, seed, a.controller.variant(), a.scenario.rules.rules().name(), "sim");
+            meta.losses = a.lose.iter().map(|&l| l.into()).collect();
+            Some(Recorder::create(path, &scn, meta).map_err(Failure::bad_input)?)
+        }
+        None => None,
+    };
+    let bar = super::progress(super::ticks_of(&scn), a.json, &scn.name);
+    let summary = columba_core::compare::run_one(&scn, seed, a.controller.variant(), &a.lose, |w| {
+        if let Some(r) = recorder.as_mut() {
+            r.on_tick(w);
+        }
+        if let Some(b) = &bar {
+            b.set_position(w.tick());
+        }
         if let Some(t) = trace.as_mut()
             && let Err(e) = t.write(w)
         {
@@ -43,13 +68,23 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         }
     })
     .map_err(Failure::bad_input)?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
     if let Some(e) = io_err {
         return Err(Failure::runtime(e));
+    }
+    if let Some(r) = recorder {
+        let summary = serde_json::to_value(&summary).map_err(Failure::runtime)?;
+        r.finish(Finish { summary, ..Default::default() }).map_err(Failure::runtime)?;
     }
     if let (Some(t), Some(dir)) = (trace, &a.out) {
         t.finish().map_err(Failure::runtime)?;
         let js = serde_json::to_string_pretty(&summary).map_err(Failure::runtime)?;
         std::fs::write(dir.join("summary.json"), js + "\n").map_err(Failure::runtime)?;
+        // The scenario as flown (rules applied), so `columba plot DIR` can draw its obstacles.
+        let toml = toml::to_string(&scn).map_err(Failure::runtime)?;
+        std::fs::write(dir.join("scenario.toml"), toml).map_err(Failure::runtime)?;
     }
     if a.json {
         println!("{}", serde_json::to_string(&summary).map_err(Failure::runtime)?);

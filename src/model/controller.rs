@@ -10,7 +10,7 @@ use crate::geometry::Obstacle;
 use crate::math::{Vec2, Vec3, horizontal, v3, wrap_angle};
 use crate::wire::{
     Body, Command, DYNAMICS_POINT_MASS, FLAG_LEADER, FLAG_LOST, FLAG_MODE_H, MAX_OBSTACLES, VARIANT_EGALITARIAN,
-    VARIANT_HIERARCHICAL, VARIANT_NO_TEMP_TARGETS, View, WIRE_VERSION, rule,
+    VARIANT_HIERARCHICAL, VARIANT_NO_TEMP_TARGETS, VARIANT_OLFATI_SABER, View, WIRE_VERSION, rule,
 };
 
 /// Runs the pigeon controller on `view` and writes the command (with the updated controller
@@ -25,6 +25,9 @@ pub fn control(view: &View, cmd: &mut Command) {
 /// reuses its buffers and copies only the part of the state that differs). Of the state, only an
 /// informed UAV's controller touches `stall_hist` and `sensed_prev` (MODEL.md §4).
 pub(crate) fn control_on_state(view: &View, cmd: &mut Command) {
+    if view.params.variant == VARIANT_OLFATI_SABER {
+        return super::olfati::control_olfati(view, cmd);
+    }
     let p = &view.params;
     let me = &view.own;
     let own = &view.own_params;
@@ -196,6 +199,7 @@ pub(crate) fn control_on_state(view: &View, cmd: &mut Command) {
     cmd.recv_stamp_ns = 0;
     cmd.send_stamp_ns = 0;
     cmd._pad = 0;
+    cmd.force = [force.x, force.y, force.z];
     if p.dynamics == DYNAMICS_POINT_MASS {
         let u = point_mass_input(force, v, p.damping);
         cmd.u = [u.x, u.y, u.z];

@@ -30,9 +30,14 @@ pub struct Scenario {
     pub start: StartBox,
     pub params: Params,
     pub rules: ScaleRules,
+    /// The parameters of the Olfati-Saber (2006) baseline controller (`--controller olfati-saber`).
+    pub olfati_saber: OlfatiSaber,
     pub types: std::collections::BTreeMap<String, UavType>,
     #[serde(default)]
     pub comm: Comm,
+    /// What a UAV does when its agent is lost.
+    #[serde(default)]
+    pub faults: FaultSettings,
     #[serde(default, rename = "cylinder")]
     pub cylinders: Vec<Cylinder>,
     #[serde(default, rename = "box")]
@@ -226,6 +231,33 @@ pub struct ScaleRules {
     pub collision_lookahead_floor: f64,
 }
 
+/// The Olfati-Saber (2006) flocking baseline, algorithm 3 (src/model/olfati.rs). Lengths in m.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct OlfatiSaber {
+    /// ε of the σ-norm (the paper: 0.1).
+    pub epsilon: f64,
+    /// h of the bump function for α-agents (0.2) and for β-agents (0.9).
+    pub h_alpha: f64,
+    pub h_beta: f64,
+    /// a, b of the uneven sigmoid of φ_α, 0 < a ≤ b (5, 5).
+    pub a: f64,
+    pub b: f64,
+    /// Desired distance d and interaction range r of α-agents (the paper: r = 1.2 d).
+    pub d: f64,
+    pub r: f64,
+    /// Desired distance d' and range r' of β-agents (obstacles).
+    pub d_beta: f64,
+    pub r_beta: f64,
+    /// Gains of the gradient (c1) and velocity (c2) terms for α-, β- and γ-agents.
+    pub c1_alpha: f64,
+    pub c2_alpha: f64,
+    pub c1_beta: f64,
+    pub c2_beta: f64,
+    pub c1_gamma: f64,
+    pub c2_gamma: f64,
+}
+
 /// A UAV type (MODEL.md §7).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -237,6 +269,25 @@ pub struct UavType {
     /// ż_max (m/s).
     pub climb_max: f64,
     pub r_sense: f64,
+}
+
+/// What a UAV does when its agent is lost (`[faults]`).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FaultSettings {
+    #[serde(default)]
+    pub loss_policy: LossPolicy,
+}
+
+/// The loss policy of MODEL.md's runtime: `hold` the last command, `loiter` (circle in place at
+/// V_min and the current altitude), or `land` (V_min, straight on, descend to the ground and stop).
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum LossPolicy {
+    #[default]
+    Hold,
+    Loiter,
+    Land,
 }
 
 /// The communication model between the world and each view.

@@ -86,6 +86,7 @@ pub(crate) fn validate(s: &Scenario) -> Check {
     start(s)?;
     params(s)?;
     rules(s)?;
+    olfati_saber(s)?;
     types(s)?;
     comm(s)?;
     obstacles(s)?;
@@ -195,6 +196,43 @@ fn rules(s: &Scenario) -> Check {
     toggle("rules.collision_lookahead", r.collision_lookahead, non_negative)?;
     positive("rules.collision_lookahead_range", r.collision_lookahead_range)?;
     positive("rules.collision_lookahead_floor", r.collision_lookahead_floor)
+}
+
+fn olfati_saber(s: &Scenario) -> Check {
+    let o = &s.olfati_saber;
+    positive("olfati_saber.epsilon", o.epsilon)?;
+    for (f, h) in [("olfati_saber.h_alpha", o.h_alpha), ("olfati_saber.h_beta", o.h_beta)] {
+        finite(f, h)?;
+        if !(0.0..1.0).contains(&h) {
+            return fail(f, format!("the bump function needs 0 <= h < 1, not {h}"));
+        }
+    }
+    positive("olfati_saber.a", o.a)?;
+    positive("olfati_saber.b", o.b)?;
+    positive("olfati_saber.d", o.d)?;
+    positive("olfati_saber.r", o.r)?;
+    positive("olfati_saber.d_beta", o.d_beta)?;
+    positive("olfati_saber.r_beta", o.r_beta)?;
+    for (f, c) in [
+        ("olfati_saber.c1_alpha", o.c1_alpha),
+        ("olfati_saber.c2_alpha", o.c2_alpha),
+        ("olfati_saber.c1_beta", o.c1_beta),
+        ("olfati_saber.c2_beta", o.c2_beta),
+        ("olfati_saber.c1_gamma", o.c1_gamma),
+        ("olfati_saber.c2_gamma", o.c2_gamma),
+    ] {
+        non_negative(f, c)?;
+    }
+    if o.a > o.b {
+        return fail("olfati_saber.a", format!("the uneven sigmoid needs 0 < a <= b, not {} > {}", o.a, o.b));
+    }
+    if o.r <= o.d {
+        return fail("olfati_saber.r", format!("must exceed d (the paper: r = 1.2 d), not {} <= {}", o.r, o.d));
+    }
+    if o.r_beta < o.d_beta {
+        return fail("olfati_saber.r_beta", format!("must be at least d_beta, not {} < {}", o.r_beta, o.d_beta));
+    }
+    Ok(())
 }
 
 fn types(s: &Scenario) -> Check {

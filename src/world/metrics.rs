@@ -17,8 +17,11 @@ pub struct Metrics {
     pub mean_distance_sum: f64,
     pub components_max: u32,
     pub components_last: u32,
-    /// Σ over ticks of the mean |u| (control effort, the magnitude of the commanded force).
+    /// Σ |Σf| over every applied command (control effort: the magnitude of the commanded force
+    /// the controller computed, whatever the dynamics).
     pub effort_sum: f64,
+    /// Commands counted in `effort_sum`.
+    pub effort_commands: u64,
 }
 
 impl Default for Metrics {
@@ -37,7 +40,25 @@ impl Default for Metrics {
             components_max: 0,
             components_last: 0,
             effort_sum: 0.0,
+            effort_commands: 0,
         }
+    }
+}
+
+impl Metrics {
+    /// Counts one command's force Σf (a non-finite one, which the host rejects anyway, is skipped).
+    #[inline]
+    pub fn add_effort(&mut self, force: [f64; 3]) {
+        let f = (force[0] * force[0] + force[1] * force[1] + force[2] * force[2]).sqrt();
+        if f.is_finite() {
+            self.effort_sum += f;
+            self.effort_commands += 1;
+        }
+    }
+
+    /// Mean |Σf| per UAV per control tick (N).
+    pub fn effort_mean(&self) -> f64 {
+        self.effort_sum / self.effort_commands.max(1) as f64
     }
 }
 
@@ -63,6 +84,9 @@ pub struct Summary {
     pub order_min: f64,
     pub hierarchical_share: f64,
     pub temp_target_activations: u64,
+    /// Control effort: mean |Σf| (N, the commanded force per UAV per tick, every controller).
+    #[serde(default)]
+    pub control_effort_mean: f64,
     pub mean_distance_m: f64,
     pub components_max: u32,
     pub components_final: u32,

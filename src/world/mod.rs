@@ -9,7 +9,7 @@ pub mod setup;
 
 use crate::geometry::Obstacle;
 use crate::math::{Vec2, Vec3};
-use crate::scenario::{Dynamics, Scenario, ScenarioError, generate_starts};
+use crate::scenario::{Dynamics, LossPolicy, Scenario, ScenarioError, generate_starts};
 use crate::wire::{
     Body, Command, ControllerParams, ControllerState, FLAG_INFORMED, FLAG_LEADER, FLAG_LOST, FLAG_MODE_H, MAX_LEADERS,
     MAX_NEIGHBOURS, MAX_OBSTACLES, ObstacleWire, OwnParams, View, WIRE_VERSION,
@@ -90,7 +90,6 @@ pub struct World {
     scratch_extra: Vec<u64>,
     hasher: xxhash_rust::xxh3::Xxh3,
     outcome: Option<Outcome>,
-    effort_tick: f64,
 }
 
 impl World {
@@ -201,7 +200,6 @@ impl World {
             scratch_extra: Vec::new(),
             hasher: xxhash_rust::xxh3::Xxh3::new(),
             outcome: None,
-            effort_tick: 0.0,
             scenario: s,
         })
     }
@@ -243,6 +241,35 @@ impl World {
     /// Marks a UAV's agent lost: its UAV holds its last command; others avoid it, never follow it.
     pub fn set_lost(&mut self, i: usize, lost: bool) {
         self.lost[i] = lost;
+    }
+
+    /// Whether a lost UAV under the `land` policy has reached the ground.
+    pub fn is_landed(&self, i: usize) -> bool {
+        self.lost[i] && self.scenario.faults.loss_policy == LossPolicy::Land && self.state[i].pos[2] <= 0.0
+    }
+
+    /// The command a lost UAV flies under the scenario's loss policy (`None`: hold the last one).
+    fn loss_policy_command(&self, i: usize) -> Option<Held> {
+        let s = &self.state[i];
+        let lim = &self.limits[i];
+        match self.scenario.faults.loss_policy {
+            LossPolicy::Hold => None,
+            // Circle in place: the slowest speed, a heading command a quarter turn ahead (the
+            // turn rate limit makes it the tightest circle), the current altitude.
+            LossPolicy::Loiter => Some(Held {
+                v_c: lim.v_min,
+                psi_c: crate::math::wrap_angle(s.heading + std::f64::consts::FRAC_PI_2),
+                h_c: s.pos[2],
+                u: loiter_force(s, self.scenario.params.damping),
+            }),
+            // Descend at the type's climb limit (the altitude command stays one horizon below).
+            LossPolicy::Land => Some(Held {
+                v_c: lim.v_min,
+                psi_c: s.heading,
+                h_c: s.pos[2] - lim.climb_max * self.scenario.params.t_h,
+                u: [0.0, 0.0, -self.scenario.params.mass * lim.climb_max],
+            }),
+        }
     }
 
     /// Snapshots the bodies, applies the communication model and computes every UAV's
@@ -401,7 +428,6 @@ impl World {
             }
             self.n_sensed[i] = ns as u8;
         }
-        self.effort_tick = 0.0;
     }
 
     /// Writes UAV `i`'s view of this tick into `v` (every field the controller reads).
@@ -484,7 +510,6 @@ impl World {
         let h = &mut self.held[i];
         if self.point_mass {
             h.u = c.u;
-            self.effort_tick += Vec3::from(c.u).norm();
         } else {
             h.v_c = c.v_c;
             h.psi_c = c.psi_c;
@@ -497,6 +522,7 @@ impl World {
         }
         self.mode_h[i] = c.state.mode_h != 0;
         self.metrics.activations += c.activated as u64;
+        self.metrics.add_effort(c.force);
     }
 
     /// Holds UAV `i`'s command until the next tick and keeps its controller state for the echo.
@@ -504,7 +530,6 @@ impl World {
         let h = &mut self.held[i];
         if self.point_mass {
             h.u = c.u;
-            self.effort_tick += Vec3::from(c.u).norm();
         } else {
             h.v_c = c.v_c;
             h.psi_c = c.psi_c;
@@ -513,6 +538,7 @@ impl World {
         self.ctrl[i] = c.state;
         self.mode_h[i] = c.state.mode_h != 0;
         self.metrics.activations += c.activated as u64;
+        self.metrics.add_effort(c.force);
     }
 
     /// Records the tick, integrates dt_ctrl in dt_sim steps, checks penetrations and collisions
@@ -539,7 +565,6 @@ impl World {
         m.order_sum += order;
         m.order_min = m.order_min.min(order);
         m.mean_distance_sum += dsum / self.n as f64;
-        m.effort_sum += self.effort_tick / self.n as f64;
         // Candidates for the dynamics-step checks, and separation / clearance at the tick.
         self.scratch_pairs.clear();
         self.scratch_obs.clear();
@@ -581,10 +606,26 @@ impl World {
             self.metrics.components_max = self.metrics.components_max.max(c);
             self.metrics.components_last = c;
         }
+        // Lost UAVs follow the loss policy.
+        for i in 0..self.n {
+            if self.lost[i]
+                && let Some(h) = self.loss_policy_command(i)
+            {
+                self.held[i] = h;
+            }
+        }
         // Dynamics.
         let dt = self.dt_sim;
         for k in 0..self.nsub {
             for i in 0..self.n {
+                if self.lost[i] && self.state[i].pos[2] <= 0.0 && self.scenario.faults.loss_policy == LossPolicy::Land {
+                    // Landed: it stays where it touched down.
+                    self.state[i].pos[2] = 0.0;
+                    self.state[i].zdot = 0.0;
+                    self.state[i].speed = 0.0;
+                    self.state[i].vel_pm = [0.0; 3];
+                    continue;
+                }
                 let h = self.held[i];
                 if self.point_mass {
                     point_mass_step(&mut self.state[i], h.u, p.mass, p.damping, dt);
@@ -675,6 +716,7 @@ impl World {
             order_min: m.order_min,
             hierarchical_share: m.h_share_sum / ticks,
             temp_target_activations: m.activations,
+            control_effort_mean: m.effort_mean(),
             mean_distance_m: m.mean_distance_sum / ticks,
             components_max: m.components_max,
             components_final: m.components_last,
@@ -696,6 +738,13 @@ pub(crate) fn copy_state_head(dst: &mut ControllerState, src: &ControllerState) 
     dst.t_last_trigger = src.t_last_trigger;
     dst.stall_window_start = src.stall_window_start;
     dst.temp_target = src.temp_target;
+}
+
+/// Point mass loitering: cancel the damping and turn the velocity at a constant rate.
+fn loiter_force(s: &UavState, damping: f64) -> [f64; 3] {
+    let v = s.vel_pm;
+    let omega = 0.2;
+    [damping * v[0] - omega * v[1], damping * v[1] + omega * v[0], damping * v[2] - v[2]]
 }
 
 fn finite_or(v: f64, d: f64) -> f64 {
@@ -840,5 +889,49 @@ impl ObstacleCells {
             return &self.empty;
         }
         &self.cells[(cy * self.nx + cx) as usize]
+    }
+}
+
+#[cfg(test)]
+mod loss_policy_tests {
+    use super::*;
+    use crate::wire::View;
+
+    fn fly(policy: LossPolicy, ticks: usize) -> (World, [f64; 3]) {
+        let mut s = crate::scenario::load("paper").unwrap();
+        s.faults.loss_policy = policy;
+        let mut w = World::new(&s, 1, Variant::Pigeon).unwrap();
+        let mut v = View::boxed();
+        let mut c = Box::new(Command::zeroed());
+        crate::sim::tick(&mut w, &mut v, &mut c);
+        w.set_lost(4, true);
+        let start = w.uav_state(4).pos;
+        for _ in 0..ticks {
+            crate::sim::tick(&mut w, &mut v, &mut c);
+        }
+        (w, start)
+    }
+
+    #[test]
+    fn a_lost_uav_lands_and_stays_down() {
+        let (w, _) = fly(LossPolicy::Land, 400);
+        assert_eq!(w.uav_state(4).pos[2], 0.0);
+        assert!(w.is_landed(4));
+        let p = w.uav_state(4).pos;
+        let (w2, _) = fly(LossPolicy::Land, 450);
+        assert_eq!(w2.uav_state(4).pos, p, "landed UAVs do not move");
+    }
+
+    #[test]
+    fn a_loitering_uav_circles_near_where_it_was_lost() {
+        let (w, start) = fly(LossPolicy::Loiter, 600);
+        let p = w.uav_state(4).pos;
+        let d = ((p[0] - start[0]).powi(2) + (p[1] - start[1]).powi(2)).sqrt();
+        // Type B: V_min 12 m/s at 20°/s turns on a circle of about 34 m radius.
+        assert!(d < 120.0, "drifted {d} m");
+        assert!((p[2] - start[2]).abs() < 15.0);
+        let (h, _) = fly(LossPolicy::Hold, 600);
+        let q = h.uav_state(4).pos;
+        assert!(((q[0] - start[0]).powi(2) + (q[1] - start[1]).powi(2)).sqrt() > 500.0, "hold flies on");
     }
 }

@@ -15,6 +15,8 @@ pub enum Variant {
     Hierarchical,
     /// The full switch without temporary targets.
     NoTempTargets,
+    /// The Olfati-Saber (2006) flocking baseline (`model::olfati`).
+    OlfatiSaber,
 }
 
 impl Variant {
@@ -24,6 +26,7 @@ impl Variant {
             Variant::Egalitarian => wire::VARIANT_EGALITARIAN,
             Variant::Hierarchical => wire::VARIANT_HIERARCHICAL,
             Variant::NoTempTargets => wire::VARIANT_NO_TEMP_TARGETS,
+            Variant::OlfatiSaber => wire::VARIANT_OLFATI_SABER,
         }
     }
     pub fn name(self) -> &'static str {
@@ -32,6 +35,7 @@ impl Variant {
             Variant::Egalitarian => "egalitarian",
             Variant::Hierarchical => "hierarchical",
             Variant::NoTempTargets => "no-temp-targets",
+            Variant::OlfatiSaber => "olfati-saber",
         }
     }
 }
@@ -111,6 +115,28 @@ pub fn controller_params(s: &Scenario, variant: Variant) -> ControllerParams {
             crate::scenario::Dynamics::PointMass => wire::DYNAMICS_POINT_MASS,
         },
         stall_ticks: (p.t_stall / p.dt_ctrl).round().clamp(1.0, wire::STALL_SLOTS as f64) as u32,
+        olfati: olfati_params(&s.olfati_saber),
+    }
+}
+
+/// The `[olfati_saber]` table as the baseline controller reads it.
+pub fn olfati_params(o: &crate::scenario::OlfatiSaber) -> wire::OlfatiParams {
+    wire::OlfatiParams {
+        epsilon: o.epsilon,
+        h_alpha: o.h_alpha,
+        h_beta: o.h_beta,
+        a: o.a,
+        b: o.b,
+        d: o.d,
+        r: o.r,
+        d_beta: o.d_beta,
+        r_beta: o.r_beta,
+        c1_alpha: o.c1_alpha,
+        c2_alpha: o.c2_alpha,
+        c1_beta: o.c1_beta,
+        c2_beta: o.c2_beta,
+        c1_gamma: o.c1_gamma,
+        c2_gamma: o.c2_gamma,
     }
 }
 

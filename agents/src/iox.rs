@@ -1,0 +1,202 @@
+//! The agent side of the iceoryx2 transport: opens its UAVs' view and command services and its
+//! wake/done events, receives views in shared memory and writes commands in place.
+use crate::{AgentConfig, AgentLink, Misbehave, Served, stamped};
+use anyhow::{Context, Result, bail};
+use columba_core::ipc::{HOST_NODE, READY_TICK, RunSpace, STOP_TICK, Svc, mono_ns, node_liveness};
+use columba_core::wire::{Command, View, WIRE_VERSION};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::time::{Duration, Instant};
+
+struct Port {
+    uav: usize,
+    view: Subscriber<Svc, View, ()>,
+    cmd: Publisher<Svc, Command, ()>,
+}
+
+pub struct IoxAgent {
+    ports: Vec<Port>,
+    listener: Listener<Svc>,
+    notifier: Notifier<Svc>,
+    icfg: Config,
+    ppid: libc::pid_t,
+    space: RunSpace,
+    misbehave: Option<Misbehave>,
+    foreign: Option<(u32, Publisher<Svc, Command, ()>)>,
+    tried_foreign: bool,
+    // Dropped last: the ports belong to it.
+    node: Node<Svc>,
+}
+
+impl IoxAgent {
+    /// Opens every service of the agent's UAVs and sends the hello.
+    pub fn open(cfg: &AgentConfig) -> Result<IoxAgent> {
+        // iceoryx2 logs warnings (e.g. harmless config notes while many nodes exit at once) to stderr.
+        set_log_level_from_env_or(LogLevel::Error);
+        let icfg = cfg.space.config();
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(&RunSpace::agent_node(cfg.agent))?)
+            .config(&icfg)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Svc>()
+            .context("creating the agent node")?;
+        if cfg.misbehave == Some(Misbehave::CrashAtStart) {
+            std::process::exit(1);
+        }
+        if cfg.misbehave == Some(Misbehave::IgnoreSigterm) {
+            // SAFETY: setting a signal disposition to SIG_IGN.
+            unsafe { libc::signal(libc::SIGTERM, libc::SIG_IGN) };
+        }
+        let deadline = Instant::now() + cfg.open_timeout;
+        let name = |s: String| ServiceName::new(&s).map_err(|e| anyhow::anyhow!("service name {s}: {e:?}"));
+        let mut ports = Vec::with_capacity(cfg.uavs.len());
+        for &i in &cfg.uavs {
+            let vn = name(cfg.space.view_service(i))?;
+            let cn = name(cfg.space.cmd_service(i))?;
+            let view = retry_open(deadline, || node.service_builder(&vn).publish_subscribe::<View>().open())
+                .with_context(|| format!("opening the view service of UAV {i} of run {}", cfg.space.run_id))?;
+            let cmd = retry_open(deadline, || node.service_builder(&cn).publish_subscribe::<Command>().open())
+                .with_context(|| format!("opening the command service of UAV {i}"))?;
+            ports.push(Port {
+                uav: i,
+                view: view.subscriber_builder().create().context("view subscriber")?,
+                cmd: cmd
+                    .publisher_builder()
+                    .create()
+                    .context("command publisher (is another agent running this UAV?)")?,
+            });
+        }
+        let wn = name(cfg.space.wake_service(cfg.agent))?;
+        let dn = name(cfg.space.done_service(cfg.agent))?;
+        let wake =
+            retry_open(deadline, || node.service_builder(&wn).event().open()).context("opening the wake-up service")?;
+        let done =
+            retry_open(deadline, || node.service_builder(&dn).event().open()).context("opening the done service")?;
+        let listener = wake.listener_builder().create().context("wake-up listener")?;
+        let notifier = done.notifier_builder().create().context("done notifier")?;
+        // Hello: one per UAV, so the host knows every subscriber exists before tick 0.
+        for p in &ports {
+            send_cmd(&p.cmd, |c| {
+                c.version = WIRE_VERSION;
+                c.uav = p.uav as u32;
+                c.tick = READY_TICK;
+                c.incarnation = cfg.incarnation;
+                c.send_stamp_ns = mono_ns();
+            })?;
+        }
+        notifier.notify()?;
+        Ok(IoxAgent {
+            ports,
+            listener,
+            notifier,
+            icfg,
+            // SAFETY: getppid has no preconditions.
+            ppid: unsafe { libc::getppid() },
+            space: cfg.space.clone(),
+            misbehave: cfg.misbehave,
+            foreign: None,
+            tried_foreign: false,
+            node,
+        })
+    }
+}
+
+impl AgentLink for IoxAgent {
+    fn serve_ready(&mut self, f: &mut dyn FnMut(&View, &mut Command)) -> Result<Served> {
+        let mut n = 0;
+        for k in 0..self.ports.len() {
+            while let Some(sample) = self.ports[k].view.receive()? {
+                let recv = mono_ns();
+                let view: &View = sample.payload();
+                if view.tick == STOP_TICK {
+                    return Ok(Served::Stop);
+                }
+                send_cmd(&self.ports[k].cmd, |c| stamped(recv, c, view, f))?;
+                n += 1;
+                // Misbehaviour: grab the next UAV's command service too (after the first view, when
+                // every agent of the run is up), if it lets us.
+                if self.misbehave == Some(Misbehave::OtherUavService) && !self.tried_foreign {
+                    self.tried_foreign = true;
+                    self.foreign = grab_command_service(&self.node, &self.space, self.ports[k].uav + 1);
+                }
+                if let Some((j, fp)) = &self.foreign {
+                    send_cmd(fp, |c| {
+                        f(view, c);
+                        c.uav = *j;
+                        c.v_c = view.own_params.v_min;
+                    })?;
+                }
+            }
+        }
+        Ok(Served::Views(n))
+    }
+
+    fn notify_done(&mut self) -> Result<()> {
+        self.notifier.notify()?;
+        Ok(())
+    }
+
+    fn has_views(&mut self) -> bool {
+        self.ports.iter().any(|p| p.view.has_samples().unwrap_or(false))
+    }
+
+    fn block(&mut self, timeout: Duration) -> Result<()> {
+        // One listener, so block on it directly; timed_wait drains every pending event.
+        self.listener.timed_wait(|_| {}, timeout).map_err(|e| anyhow::anyhow!("wake-up listener: {e:?}"))?;
+        Ok(())
+    }
+
+    /// Gone when our parent changed (we were reparented) or no live host node exists.
+    fn host_gone(&mut self) -> bool {
+        // SAFETY: getppid has no preconditions.
+        if unsafe { libc::getppid() } != self.ppid {
+            return true;
+        }
+        node_liveness(&self.icfg, HOST_NODE).0 == 0
+    }
+}
+
+/// Misbehaviour: opens another UAV's command service and tries to become its publisher.
+fn grab_command_service(node: &Node<Svc>, space: &RunSpace, j: usize) -> Option<(u32, Publisher<Svc, Command, ()>)> {
+    let name = ServiceName::new(&space.cmd_service(j)).ok()?;
+    let svc = node.service_builder(&name).publish_subscribe::<Command>().open().ok()?;
+    match svc.publisher_builder().create() {
+        Ok(p) => Some((j as u32, p)),
+        Err(e) => {
+            eprintln!("columba agent (misbehaving): UAV {j}'s command service refused us: {e:?}");
+            None
+        }
+    }
+}
+
+/// Loans a command sample, zeroes it, lets `fill` write it, sends it.
+fn send_cmd(p: &Publisher<Svc, Command, ()>, fill: impl FnOnce(&mut Command)) -> Result<()> {
+    let mut sample = p.loan_uninit()?;
+    let ptr: *mut Command = sample.payload_mut().as_mut_ptr();
+    // SAFETY: the command is plain numbers; zeroing makes every byte initialised before we
+    // take a reference, and `fill` then writes the fields.
+    let sample = unsafe {
+        ptr.write_bytes(0, 1);
+        fill(&mut *ptr);
+        sample.assume_init()
+    };
+    sample.send()?;
+    Ok(())
+}
+
+fn retry_open<T, E: std::fmt::Debug>(deadline: Instant, mut f: impl FnMut() -> Result<T, E>) -> Result<T> {
+    loop {
+        match f() {
+            Ok(v) => return Ok(v),
+            Err(e) => {
+                if Instant::now() >= deadline {
+                    bail!("{e:?}");
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    }
+}

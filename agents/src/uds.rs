@@ -1,0 +1,144 @@
+//! The agent side of the Unix-domain-socket baseline: one stream to the host, views and
+//! commands as bincode frames (`columba_core::frame`), every byte copied through the kernel.
+use crate::{AgentConfig, AgentLink, Served, stamped};
+use anyhow::{Context, Result};
+use columba_core::frame::{Frame, decode_view, encode_command, read_frames, write_frame};
+use columba_core::ipc::mono_ns;
+use columba_core::wire::{Command, View};
+use std::collections::VecDeque;
+use std::io::{Read, Write};
+use std::os::unix::io::AsRawFd;
+use std::os::unix::net::UnixStream;
+use std::time::{Duration, Instant};
+
+pub struct UdsAgent {
+    stream: UnixStream,
+    inbuf: Vec<u8>,
+    outbuf: Vec<u8>,
+    views: VecDeque<(u64, Vec<u8>)>,
+    stop: bool,
+    closed: bool,
+    view: Box<View>,
+    cmd: Box<Command>,
+}
+
+impl UdsAgent {
+    /// Connects to the host's socket and sends one hello per UAV.
+    pub fn connect(cfg: &AgentConfig) -> Result<UdsAgent> {
+        let path = cfg.space.uds_socket();
+        let deadline = Instant::now() + cfg.open_timeout;
+        let stream = loop {
+            match UnixStream::connect(&path) {
+                Ok(s) => break s,
+                Err(e) if Instant::now() >= deadline => {
+                    return Err(e).with_context(|| format!("connecting to {}", path.display()));
+                }
+                Err(_) => std::thread::sleep(Duration::from_millis(20)),
+            }
+        };
+        stream.set_nonblocking(true)?;
+        let mut a = UdsAgent {
+            stream,
+            inbuf: Vec::with_capacity(1 << 16),
+            outbuf: Vec::with_capacity(1 << 14),
+            views: VecDeque::new(),
+            stop: false,
+            closed: false,
+            view: View::boxed(),
+            cmd: Box::new(Command::zeroed()),
+        };
+        for &u in &cfg.uavs {
+            let hello = Frame::Hello { agent: cfg.agent as u32, uav: u as u32, incarnation: cfg.incarnation };
+            write_frame(&hello, &mut a.outbuf);
+        }
+        a.flush()?;
+        Ok(a)
+    }
+
+    fn flush(&mut self) -> Result<()> {
+        while !self.outbuf.is_empty() {
+            match self.stream.write(&self.outbuf) {
+                Ok(0) => anyhow::bail!("host closed the socket"),
+                Ok(n) => {
+                    self.outbuf.drain(..n);
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => self.wait_fd(libc::POLLOUT, 100)?,
+                Err(e) => return Err(e.into()),
+            }
+        }
+        Ok(())
+    }
+
+    fn pump(&mut self) -> Result<()> {
+        let mut chunk = [0u8; 1 << 16];
+        loop {
+            match self.stream.read(&mut chunk) {
+                Ok(0) => {
+                    self.closed = true;
+                    break;
+                }
+                Ok(n) => self.inbuf.extend_from_slice(&chunk[..n]),
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                Err(e) => return Err(e.into()),
+            }
+        }
+        let (views, stop) = (&mut self.views, &mut self.stop);
+        read_frames(&mut self.inbuf, |f| match f {
+            Frame::View(b) => views.push_back((mono_ns(), b)),
+            Frame::Stop => *stop = true,
+            _ => {}
+        })
+        .map_err(anyhow::Error::msg)
+    }
+
+    fn wait_fd(&self, events: i16, timeout_ms: i32) -> Result<()> {
+        let mut p = libc::pollfd { fd: self.stream.as_raw_fd(), events, revents: 0 };
+        // SAFETY: poll on one valid descriptor we own.
+        unsafe { libc::poll(&mut p, 1, timeout_ms) };
+        Ok(())
+    }
+}
+
+impl AgentLink for UdsAgent {
+    fn serve_ready(&mut self, f: &mut dyn FnMut(&View, &mut Command)) -> Result<Served> {
+        self.pump()?;
+        let mut n = 0;
+        while let Some((recv, bytes)) = self.views.pop_front() {
+            *self.view = View::zeroed();
+            decode_view(&bytes, &mut self.view).context("malformed view frame")?;
+            *self.cmd = Command::zeroed();
+            stamped(recv, &mut self.cmd, &self.view, f);
+            write_frame(&Frame::Command(encode_command(&self.cmd)), &mut self.outbuf);
+            n += 1;
+        }
+        self.flush()?;
+        if self.stop {
+            return Ok(Served::Stop);
+        }
+        Ok(Served::Views(n))
+    }
+
+    fn notify_done(&mut self) -> Result<()> {
+        // The command bytes themselves wake the host.
+        Ok(())
+    }
+
+    fn has_views(&mut self) -> bool {
+        self.pump().is_ok() && (!self.views.is_empty() || self.stop || self.closed)
+    }
+
+    fn block(&mut self, timeout: Duration) -> Result<()> {
+        self.wait_fd(libc::POLLIN, timeout.as_millis().min(i32::MAX as u128) as i32)
+    }
+
+    fn host_gone(&mut self) -> bool {
+        let _ = self.pump();
+        self.closed
+    }
+}
+
+/// Runs the agent over the socket until the host says stop or closes it.
+pub fn run(cfg: &AgentConfig) -> Result<crate::AgentExit> {
+    let mut link = UdsAgent::connect(cfg)?;
+    crate::serve(&mut link, cfg)
+}

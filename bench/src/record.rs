@@ -1,0 +1,104 @@
+//! Recording overhead: lockstep ticks/s of host + agent processes with and without an MCAP
+//! recorder on the host's `on_tick` hook, alternated in the same run (median of the repeats).
+//! The recorded rate counts the time the writer needs after the last tick to drain its queue
+//! and close the file, so a writer that falls behind cannot hide in its buffer.
+use columba_core::ipc::{RunSpace, Wait};
+use columba_core::record::{Finish, Recorder, ScenarioRecord};
+use columba_core::world::Variant;
+use columba_host::{Agents, HostConfig, Mode, Transport};
+use serde::Serialize;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordBench {
+    pub n: usize,
+    pub ticks: u64,
+    pub repeats: usize,
+    /// Median lockstep ticks/s without recording.
+    pub ticks_per_s_plain: f64,
+    /// Median ticks/s with recording, including the writer's drain after the last tick.
+    pub ticks_per_s_recorded: f64,
+    /// (plain − recorded) / plain, in percent.
+    pub overhead_pct: f64,
+    /// Median time from the last tick to the closed file (ms).
+    pub drain_ms: f64,
+    /// Size of one recording (bytes) and bytes per UAV-tick.
+    pub file_bytes: u64,
+    pub bytes_per_uav_tick: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Runs `repeats` pairs (plain, recorded) of `ticks` lockstep ticks after `warmup` of the
+/// scaled swarm of `n` UAVs, one UAV per agent; `step` is called after each run.
+pub fn measure(
+    exe: &std::path::Path,
+    n: usize,
+    warmup: u64,
+    ticks: u64,
+    repeats: usize,
+    mut step: impl FnMut(),
+) -> anyhow::Result<RecordBench> {
+    let mut scn = crate::scaled::scaled_swarm(n)?;
+    scn.mission.t_max = (warmup + ticks) as f64 * scn.params.dt_ctrl;
+    let dir = std::env::temp_dir().join(format!("columba-bench-record-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join("bench.mcap");
+    let (mut plain, mut recorded, mut drains) = (vec![], vec![], vec![]);
+    let mut file_bytes = 0;
+    for _ in 0..repeats {
+        for record in [false, true] {
+            let cfg = HostConfig {
+                seed: 1,
+                scenario: scn.clone(),
+                variant: Variant::Pigeon,
+                mode: Mode::Lockstep,
+                wait: Wait::Block,
+                transport: Transport::Iceoryx2,
+                uavs_per_agent: 1,
+                agents: Agents::Spawn { exe: exe.to_path_buf() },
+                space: RunSpace::generate(),
+                tick_timeout: Duration::from_secs(10),
+                ready_timeout: Duration::from_secs(60),
+                warmup_ticks: warmup,
+                kills: vec![],
+                chaos: None,
+                restart: Default::default(),
+                misbehave: vec![],
+            };
+            let stop = Arc::new(AtomicBool::new(false));
+            if record {
+                let meta = ScenarioRecord::new(&cfg.scenario, cfg.seed, cfg.variant, "scale", "lockstep");
+                let mut rec = Recorder::create(&path, &cfg.scenario, meta)?;
+                let r = columba_host::run(&cfg, stop, |w| rec.on_tick(w))?;
+                let t0 = Instant::now();
+                let stats = rec.finish(Finish::from_report(serde_json::to_value(&r)?))?;
+                let drain = t0.elapsed().as_secs_f64();
+                file_bytes = stats.bytes;
+                recorded.push(ticks as f64 / (ticks as f64 / r.ticks_per_s + drain));
+                drains.push(drain * 1e3);
+            } else {
+                plain.push(columba_host::run(&cfg, stop, |_| {})?.ticks_per_s);
+            }
+            step();
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let (p, r) = (median(plain), median(recorded));
+    Ok(RecordBench {
+        n,
+        ticks,
+        repeats,
+        ticks_per_s_plain: p,
+        ticks_per_s_recorded: r,
+        overhead_pct: (p - r) / p * 100.0,
+        drain_ms: median(drains),
+        file_bytes,
+        bytes_per_uav_tick: file_bytes as f64 / ((warmup + ticks) as f64 * n as f64),
+    })
+}

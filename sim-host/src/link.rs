@@ -1,0 +1,42 @@
+//! The host's side of a transport. The control loop (`host.rs`) only talks to this trait, so the
+//! same run goes over iceoryx2 shared memory, Unix domain sockets or in-process channels.
+use anyhow::Result;
+use columba_core::wire::{Command, View};
+use std::time::Duration;
+
+pub trait HostLink {
+    /// `iceoryx2`, `uds` or `inproc`.
+    fn name(&self) -> &'static str;
+    /// Whether agents are separate processes the host spawns (`columba agent --transport NAME`).
+    fn processes(&self) -> bool;
+    /// Writes UAV `i`'s view (`fill` writes every field) and sends it.
+    fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()>;
+    /// Wakes agent `a` after its views of the tick are out.
+    fn wake(&mut self, a: usize) -> Result<()>;
+    /// Calls `f(command, publisher id)` with every command waiting for UAV `i`.
+    fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()>;
+    /// Whether a command is waiting for UAV `i`.
+    fn has_command(&mut self, i: usize) -> bool;
+    /// Blocks until some agent signalled (or `timeout`); `woken` gets those agents.
+    fn wait(&mut self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()>;
+    /// Agents the transport knows to be dead (iceoryx2: dead nodes; uds: closed sockets).
+    fn dead_agents(&mut self, dead: &mut Vec<usize>);
+    /// The loss path reported for [`HostLink::dead_agents`].
+    fn dead_path(&self) -> &'static str {
+        "node-dead"
+    }
+    /// Frees what dead agents left (before a restart reopens their ports).
+    fn cleanup_dead(&mut self) {}
+    /// Tells every agent to exit.
+    fn stop_all(&mut self, n_uavs: usize, n_agents: usize) {
+        for i in 0..n_uavs {
+            let _ = self.publish(i, &mut |v| {
+                v.uav = i as u32;
+                v.tick = columba_core::ipc::STOP_TICK;
+            });
+        }
+        for a in 0..n_agents {
+            let _ = self.wake(a);
+        }
+    }
+}

@@ -1,0 +1,258 @@
+//! The host side of the Unix-domain-socket baseline transport: one listening socket, one stream
+//! per agent, bincode frames (`columba_core::frame`); views and commands are copied into and out
+//! of the kernel. Agents are `columba agent --transport uds` processes.
+use crate::link::HostLink;
+use anyhow::{Context, Result};
+use columba_core::frame::{Frame, decode_command, encode_view, read_frames, write_frame};
+use columba_core::ipc::RunSpace;
+use columba_core::wire::{Command, View};
+use std::collections::VecDeque;
+use std::io::{Read, Write};
+use std::os::unix::io::AsRawFd;
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::time::Duration;
+
+struct Conn {
+    stream: UnixStream,
+    inbuf: Vec<u8>,
+    outbuf: Vec<u8>,
+    closed: bool,
+}
+
+pub struct UdsHost {
+    listener: UnixListener,
+    path: std::path::PathBuf,
+    /// Connections not yet identified by a hello.
+    pending: Vec<Conn>,
+    /// Per agent, once identified.
+    conns: Vec<Option<Conn>>,
+    uav_agent: Vec<usize>,
+    inbox: Vec<VecDeque<Command>>,
+    /// Hellos turned into commands with tick = READY_TICK, per UAV.
+    scratch: Box<View>,
+    bytes: Vec<u8>,
+    dead: Vec<usize>,
+}
+
+impl UdsHost {
+    pub fn create(space: &RunSpace, n_uavs: usize, n_agents: usize, uav_agent: Vec<usize>) -> Result<UdsHost> {
+        let path = space.uds_socket();
+        let _ = std::fs::remove_file(&path);
+        let listener = UnixListener::bind(&path).with_context(|| format!("binding {}", path.display()))?;
+        listener.set_nonblocking(true)?;
+        Ok(UdsHost {
+            listener,
+            path,
+            pending: Vec::new(),
+            conns: (0..n_agents).map(|_| None).collect(),
+            uav_agent,
+            inbox: vec![VecDeque::new(); n_uavs],
+            scratch: View::boxed(),
+            bytes: Vec::with_capacity(1 << 14),
+            dead: Vec::new(),
+        })
+    }
+
+    fn accept(&mut self) {
+        while let Ok((s, _)) = self.listener.accept() {
+            if s.set_nonblocking(true).is_ok() {
+                self.pending.push(Conn { stream: s, inbuf: Vec::new(), outbuf: Vec::new(), closed: false });
+            }
+        }
+    }
+
+    /// Reads everything available from every connection and sorts it into the inboxes.
+    fn pump(&mut self) {
+        self.accept();
+        let mut chunk = [0u8; 1 << 16];
+        let mut identified = Vec::new();
+        for (k, c) in self.pending.iter_mut().enumerate() {
+            read_into(c, &mut chunk);
+            let mut agent = None;
+            let inbox = &mut self.inbox;
+            let _ = read_frames(&mut c.inbuf, |f| push_frame(f, inbox, &mut agent));
+            if let Some(a) = agent {
+                identified.push((k, a));
+            }
+        }
+        for (k, a) in identified.into_iter().rev() {
+            let c = self.pending.swap_remove(k);
+            if a < self.conns.len() {
+                self.conns[a] = Some(c);
+            }
+        }
+        for (a, slot) in self.conns.iter_mut().enumerate() {
+            let Some(c) = slot.as_mut() else { continue };
+            read_into(c, &mut chunk);
+            let inbox = &mut self.inbox;
+            let mut ignored = None;
+            let _ = read_frames(&mut c.inbuf, |f| push_frame(f, inbox, &mut ignored));
+            flush(c);
+            if c.closed {
+                self.dead.push(a);
+                *slot = None;
+            }
+        }
+    }
+}
+
+fn read_into(c: &mut Conn, chunk: &mut [u8]) {
+    loop {
+        match c.stream.read(chunk) {
+            Ok(0) => {
+                c.closed = true;
+                break;
+            }
+            Ok(n) => c.inbuf.extend_from_slice(&chunk[..n]),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+            Err(_) => {
+                c.closed = true;
+                break;
+            }
+        }
+    }
+}
+
+fn flush(c: &mut Conn) {
+    while !c.outbuf.is_empty() {
+        match c.stream.write(&c.outbuf) {
+            Ok(0) => {
+                c.closed = true;
+                break;
+            }
+            Ok(n) => {
+                c.outbuf.drain(..n);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+            Err(_) => {
+                c.closed = true;
+                break;
+            }
+        }
+    }
+}
+
+fn push_frame(f: Frame, inbox: &mut [VecDeque<Command>], agent: &mut Option<usize>) {
+    match f {
+        Frame::Hello { agent: a, uav, incarnation } => {
+            *agent = Some(a as usize);
+            if let Some(q) = inbox.get_mut(uav as usize) {
+                let mut c = Command::zeroed();
+                c.version = columba_core::wire::WIRE_VERSION;
+                c.uav = uav;
+                c.tick = columba_core::ipc::READY_TICK;
+                c.incarnation = incarnation;
+                q.push_back(c);
+            }
+        }
+        Frame::Command(b) => {
+            if let Some(c) = decode_command(&b)
+                && let Some(q) = inbox.get_mut(c.uav as usize)
+            {
+                q.push_back(c);
+            }
+        }
+        _ => {}
+    }
+}
+
+impl HostLink for UdsHost {
+    fn name(&self) -> &'static str {
+        "uds"
+    }
+    fn processes(&self) -> bool {
+        true
+    }
+    fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
+        let a = self.uav_agent[i];
+        let Some(c) = self.conns[a].as_mut() else { return Ok(()) };
+        *self.scratch = View::zeroed();
+        fill(&mut self.scratch);
+        encode_view(&self.scratch, &mut self.bytes);
+        write_frame(&Frame::View(std::mem::take(&mut self.bytes)), &mut c.outbuf);
+        Ok(())
+    }
+    fn wake(&mut self, a: usize) -> Result<()> {
+        if let Some(c) = self.conns[a].as_mut() {
+            flush(c);
+        }
+        Ok(())
+    }
+    fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
+        self.pump();
+        let a = self.uav_agent[i] as u128;
+        while let Some(c) = self.inbox[i].pop_front() {
+            f(&c, a);
+        }
+        Ok(())
+    }
+    fn has_command(&mut self, i: usize) -> bool {
+        if self.inbox[i].is_empty() {
+            self.pump();
+        }
+        !self.inbox[i].is_empty()
+    }
+    fn wait(&mut self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()> {
+        woken.clear();
+        // Commands already read into an inbox (by a drain for another UAV) count first.
+        for (i, q) in self.inbox.iter().enumerate() {
+            let a = self.uav_agent[i];
+            if !q.is_empty() && !woken.contains(&a) {
+                woken.push(a);
+            }
+        }
+        if !woken.is_empty() {
+            return Ok(());
+        }
+        let mut fds: Vec<libc::pollfd> =
+            vec![libc::pollfd { fd: self.listener.as_raw_fd(), events: libc::POLLIN, revents: 0 }];
+        let mut who = vec![usize::MAX];
+        for c in &self.pending {
+            fds.push(libc::pollfd { fd: c.stream.as_raw_fd(), events: libc::POLLIN, revents: 0 });
+            who.push(usize::MAX);
+        }
+        for (a, c) in self.conns.iter().enumerate() {
+            if let Some(c) = c {
+                let events = if c.outbuf.is_empty() { libc::POLLIN } else { libc::POLLIN | libc::POLLOUT };
+                fds.push(libc::pollfd { fd: c.stream.as_raw_fd(), events, revents: 0 });
+                who.push(a);
+            }
+        }
+        let ms = timeout.as_micros().div_ceil(1000).min(i32::MAX as u128) as i32;
+        // SAFETY: poll over descriptors we own, array length passed.
+        unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, ms) };
+        for (p, &a) in fds.iter().zip(&who) {
+            if p.revents != 0 && a != usize::MAX {
+                woken.push(a);
+            }
+        }
+        self.pump();
+        // Every agent with something in an inbox (commands or hellos just identified).
+        for (i, q) in self.inbox.iter().enumerate() {
+            let a = self.uav_agent[i];
+            if !q.is_empty() && !woken.contains(&a) {
+                woken.push(a);
+            }
+        }
+        Ok(())
+    }
+    fn dead_path(&self) -> &'static str {
+        "disconnected"
+    }
+    fn dead_agents(&mut self, dead: &mut Vec<usize>) {
+        self.pump();
+        dead.append(&mut self.dead);
+    }
+    fn stop_all(&mut self, _n_uavs: usize, _n_agents: usize) {
+        for c in self.conns.iter_mut().flatten() {
+            write_frame(&Frame::Stop, &mut c.outbuf);
+            flush(c);
+        }
+    }
+}
+
+impl Drop for UdsHost {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}

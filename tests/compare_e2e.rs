@@ -1,0 +1,151 @@
+//! End-to-end tests of the comparative simulation: `columba compare` (keys of the JSON rows),
+//! `columba plot` (figures from a real run directory and a compare directory), and the
+//! Olfati-Saber baseline flown by real agent processes in lockstep (same bits as `columba sim`).
+use std::process::{Command, Output};
+use std::sync::Mutex;
+
+/// The machine has two cores: run the heavy tests one at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn columba() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_columba"))
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: stdout {:?} stderr {}", out.stdout, String::from_utf8_lossy(&out.stderr)))
+}
+
+/// `paper` with a shorter time limit, as a file.
+fn short_paper(dir: &std::path::Path, t_max: f64) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml")).unwrap();
+    let text = text.replacen("t_max = 300.0", &format!("t_max = {t_max:.1}"), 1);
+    let p = dir.join("short.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+const KEYS: &[&str] = &[
+    "controller",
+    "rules",
+    "scenario",
+    "runs",
+    "clean_rate",
+    "arrival_rate",
+    "arrival_time_mean_s",
+    "arrival_time_sd_s",
+    "collision_runs",
+    "min_separation_m",
+    "penetration_runs",
+    "min_clearance_m",
+    "order_mean",
+    "order_min",
+    "hierarchical_share",
+    "temp_target_activations",
+    "control_effort_mean",
+];
+
+#[test]
+fn compare_json_has_every_key_for_pigeon_and_olfati_saber() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let out = columba()
+        .args(["compare", "--scenario", "paper", "--seeds", "2", "--controllers", "pigeon,olfati-saber", "--json"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let v = json(&out);
+    let rows = v.as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for (row, name) in rows.iter().zip(["pigeon", "olfati-saber"]) {
+        for k in KEYS {
+            assert!(row.get(*k).is_some(), "{name}: no key {k} in {row}");
+        }
+        assert_eq!(row["controller"], name);
+        assert_eq!(row["rules"], "scale");
+        assert_eq!(row["scenario"], "paper");
+        assert_eq!(row["runs"], 2);
+        assert!(row["control_effort_mean"].as_f64().unwrap() > 0.0);
+    }
+    assert_eq!(rows[0]["clean_rate"], 1.0, "pigeon flies paper cleanly on seeds 1 and 2");
+    assert_eq!(rows[1]["hierarchical_share"], 0.0, "the baseline has no modes");
+    // Deterministic whatever the threads.
+    let again = columba()
+        .args(["compare", "--seeds", "2", "--controllers", "pigeon,olfati-saber", "--json", "--threads", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(json(&again), v);
+}
+
+#[test]
+fn compare_lose_option_is_checked_and_recorded() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 40.0);
+    let out = columba()
+        .args(["compare", "--seeds", "1", "--controllers", "pigeon", "--json", "--lose", "0@10", "--scenario"])
+        .arg(&scn)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(json(&out)[0]["lost"], serde_json::json!(["0@10"]));
+    let bad = columba().args(["compare", "--seeds", "1", "--lose", "10@5"]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    let bad = columba().args(["sim", "--lose", "0"]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+}
+
+#[test]
+fn plot_writes_the_pngs_of_a_run_directory_and_of_a_compare_directory() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 60.0);
+    let run = dir.path().join("run");
+    let out =
+        columba().args(["sim", "--lose", "1@30", "--out"]).arg(&run).arg("--scenario").arg(&scn).output().unwrap();
+    assert!(run.join("trajectory.csv").exists(), "{}", String::from_utf8_lossy(&out.stderr));
+    let figs = dir.path().join("figs");
+    let out = columba().args(["plot", "--out"]).arg(&figs).arg(&run).output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    for name in ["trajectories", "distance", "order", "separation"] {
+        let p = figs.join(format!("{name}.png"));
+        let bytes = std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{name} is a PNG");
+        assert!(bytes.len() > 5_000, "{name}: {} bytes", bytes.len());
+    }
+    let cmp = dir.path().join("cmp");
+    let out = columba()
+        .args(["compare", "--seeds", "1", "--controllers", "pigeon,egalitarian", "--out"])
+        .arg(&cmp)
+        .arg("--scenario")
+        .arg(&scn)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = columba().args(["plot", "--format", "svg"]).arg(&cmp).output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let svg = std::fs::read_to_string(cmp.join("compare.svg")).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("pigeon"));
+    let out = columba().args(["plot"]).arg(dir.path()).output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "neither a run nor a compare directory");
+}
+
+#[test]
+fn lockstep_run_of_olfati_saber_matches_sim_bit_for_bit() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 40.0);
+    let id = format!("t{}-olfati", std::process::id());
+    let run = columba()
+        .args(["run", "--controller", "olfati-saber", "--json", "--run-id", &id, "--scenario"])
+        .arg(&scn)
+        .output()
+        .unwrap();
+    let v = json(&run);
+    assert_eq!(v["controller"], "olfati-saber");
+    let sim = json(
+        &columba().args(["sim", "--controller", "olfati-saber", "--json", "--scenario"]).arg(&scn).output().unwrap(),
+    );
+    assert_eq!(v["trajectory_hash"], sim["trajectory_hash"]);
+    assert_eq!(v["ticks"], sim["ticks"]);
+    assert_eq!(v["control_effort_mean"], sim["control_effort_mean"]);
+}

@@ -1,0 +1,223 @@
+//! End-to-end tests of recording (`--record FILE.mcap`), `columba inspect` and `columba replay`:
+//! real files written by the real binary and read back.
+use std::borrow::Cow;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::Mutex;
+
+/// The machine has two cores: run the multi-process tests one at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+const TOPICS: [&str; 8] =
+    ["/scenario", "/uavs", "/metrics", "/latency", "/latency/summary", "/faults", "/summary", "/scene"];
+
+fn columba() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_columba"))
+}
+
+fn run_id(name: &str) -> String {
+    format!("r{}-{name}", std::process::id())
+}
+
+/// `paper` with a shorter time limit, as a file.
+fn short_paper(dir: &Path, t_max: f64) -> PathBuf {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml")).unwrap();
+    let text = text.replacen("t_max = 300.0", &format!("t_max = {t_max:.1}"), 1);
+    let p = dir.join("short.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: stdout {:?} stderr {}", out.stdout, String::from_utf8_lossy(&out.stderr)))
+}
+
+fn stdout(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stdout).to_string()
+}
+
+fn inspect(file: &Path) -> serde_json::Value {
+    let out = columba().args(["inspect", "--json"]).arg(file).output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    json(&out)
+}
+
+fn count(info: &serde_json::Value, topic: &str) -> u64 {
+    info["channels"].as_array().unwrap().iter().find(|c| c["topic"] == topic).unwrap()["messages"].as_u64().unwrap()
+}
+
+fn replay(file: &Path) -> Output {
+    columba().arg("replay").arg(file).output().unwrap()
+}
+
+#[test]
+fn sim_record_is_inspected_and_replays_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 20.0);
+    let file = dir.path().join("sim.mcap");
+    let out = columba().args(["sim", "--json", "--scenario"]).arg(&scn).arg("--record").arg(&file).output().unwrap();
+    assert!(out.status.code().is_some_and(|c| c <= 1), "{}", String::from_utf8_lossy(&out.stderr));
+    let sim = json(&out);
+    let info = inspect(&file);
+    assert_eq!(info["scenario"]["name"], "paper");
+    assert_eq!(info["scenario"]["mode"], "sim");
+    assert_eq!(info["scenario"]["seed"], sim["seed"]);
+    assert_eq!(info["n_uavs"], 10);
+    assert_eq!(info["ticks"], 200);
+    assert!((info["duration_s"].as_f64().unwrap() - 20.0).abs() < 1e-6);
+    let topics: Vec<&str> = info["channels"].as_array().unwrap().iter().map(|c| c["topic"].as_str().unwrap()).collect();
+    for t in TOPICS {
+        assert!(topics.contains(&t), "channel {t} in {topics:?}");
+    }
+    let scene = info["channels"].as_array().unwrap().iter().find(|c| c["topic"] == "/scene").unwrap();
+    assert_eq!(scene["schema"], "foxglove.SceneUpdate");
+    assert_eq!(scene["schema_encoding"], "jsonschema");
+    assert_eq!(scene["message_encoding"], "json");
+    for t in ["/uavs", "/metrics", "/latency", "/scene"] {
+        assert_eq!(count(&info, t), 200, "{t}");
+    }
+    assert_eq!((count(&info, "/scenario"), count(&info, "/summary")), (1, 1));
+    assert_eq!(info["summary"]["trajectory_hash"], sim["trajectory_hash"]);
+    // The text form names the same things.
+    let text = stdout(&columba().arg("inspect").arg(&file).output().unwrap());
+    for s in
+        ["scenario paper", "10 UAVs, 200 ticks", "/scene", "foxglove.SceneUpdate", "trajectory hash", "fault events"]
+    {
+        assert!(text.contains(s), "{s:?} in\n{text}");
+    }
+    let out = replay(&file);
+    assert_eq!(out.status.code(), Some(0), "{}{}", stdout(&out), String::from_utf8_lossy(&out.stderr));
+    assert!(stdout(&out).starts_with("identical: 200 ticks"), "{}", stdout(&out));
+}
+
+#[test]
+fn lockstep_run_record_has_latency_and_replays_identically() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 15.0);
+    let file = dir.path().join("run.mcap");
+    let id = run_id("lock");
+    let out = columba()
+        .args(["run", "--json", "--run-id", &id, "--scenario"])
+        .arg(&scn)
+        .arg("--record")
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "15 s is too short to arrive: {}", String::from_utf8_lossy(&out.stderr));
+    let run = json(&out);
+    let info = inspect(&file);
+    assert_eq!(info["scenario"]["mode"], "lockstep");
+    assert_eq!(info["scenario"]["run_id"], id.as_str());
+    assert_eq!(info["ticks"], 150);
+    assert_eq!(count(&info, "/latency/summary"), 1);
+    assert!(info["latency"]["round_trip"]["p50_us"].as_f64().unwrap() > 0.0);
+    assert_eq!(info["summary"]["trajectory_hash"], run["trajectory_hash"]);
+    assert_eq!(info["summary"]["transport"], run["transport"]);
+    let out = replay(&file);
+    assert_eq!(out.status.code(), Some(0), "{}{}", stdout(&out), String::from_utf8_lossy(&out.stderr));
+    assert!(stdout(&out).contains("identical: 150 ticks"), "{}", stdout(&out));
+    assert!(stdout(&out).contains(run["trajectory_hash"].as_str().unwrap()));
+}
+
+#[test]
+fn lockstep_run_with_a_kill_records_the_fault_events() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 10.0);
+    let file = dir.path().join("kill.mcap");
+    let id = run_id("kill");
+    let out = columba()
+        .args(["run", "--json", "--kill", "3@4", "--tick-timeout-ms", "500", "--run-id", &id, "--scenario"])
+        .arg(&scn)
+        .arg("--record")
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+    let info = inspect(&file);
+    let kinds: Vec<(&str, Option<u64>)> =
+        info["faults"].as_array().unwrap().iter().map(|e| (e["kind"].as_str().unwrap(), e["uav"].as_u64())).collect();
+    assert!(kinds.contains(&("agent-loss", Some(3))), "{kinds:?}");
+    assert!(kinds.contains(&("uav-lost", Some(3))), "{kinds:?}");
+    let text = stdout(&columba().arg("inspect").arg(&file).output().unwrap());
+    assert!(text.contains("agent-loss UAV 3"), "{text}");
+    // The in-process replay has no kill: it differs, and says where.
+    let out = replay(&file);
+    assert_eq!(out.status.code(), Some(1), "{}", stdout(&out));
+    assert!(stdout(&out).starts_with("differs at tick"), "{}", stdout(&out));
+}
+
+/// Copies a recording, adding 1 ulp to `position.x` of `uav` in the `/uavs` message of `tick`.
+fn tamper(src: &Path, dst: &Path, tick: u64, uav: usize) {
+    let data = std::fs::read(src).unwrap();
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(dst).unwrap())).unwrap();
+    let mut changed = false;
+    for m in mcap::MessageStream::new(&data).unwrap() {
+        let mut m = m.unwrap();
+        if m.channel.topic == "/uavs" {
+            let mut v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            if v["tick"] == tick {
+                let x = &mut v["uavs"][uav]["position"]["x"];
+                *x = serde_json::json!(f64::from_bits(x.as_f64().unwrap().to_bits() + 1));
+                m.data = Cow::Owned(serde_json::to_vec(&v).unwrap());
+                changed = true;
+            }
+        }
+        w.write(&m).unwrap();
+    }
+    w.finish().unwrap();
+    assert!(changed);
+}
+
+#[test]
+fn replay_finds_the_first_tampered_tick_and_uav() {
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 10.0);
+    let file = dir.path().join("sim.mcap");
+    let out = columba().args(["sim", "--scenario"]).arg(&scn).arg("--record").arg(&file).output().unwrap();
+    assert!(out.status.code().is_some_and(|c| c <= 1));
+    let bad = dir.path().join("tampered.mcap");
+    tamper(&file, &bad, 37, 4);
+    let out = replay(&bad);
+    assert_eq!(out.status.code(), Some(1), "{}", stdout(&out));
+    assert!(stdout(&out).starts_with("differs at tick 37, UAV 4: position.x"), "{}", stdout(&out));
+    let out = columba().args(["replay", "--json"]).arg(&bad).output().unwrap();
+    let v = json(&out);
+    assert_eq!(v["identical"], false);
+    assert_eq!(v["ticks_matched"], 36);
+    assert_eq!(v["first_difference"]["tick"], 37);
+    assert_eq!(v["first_difference"]["uav"], 4);
+    // The untouched file still replays identically.
+    assert_eq!(replay(&file).status.code(), Some(0));
+}
+
+#[test]
+fn sim_with_scripted_losses_replays_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 12.0);
+    let file = dir.path().join("lose.mcap");
+    let out =
+        columba().args(["sim", "--lose", "2@5", "--scenario"]).arg(&scn).arg("--record").arg(&file).output().unwrap();
+    assert!(out.status.code().is_some_and(|c| c <= 1), "{}", String::from_utf8_lossy(&out.stderr));
+    let info = inspect(&file);
+    assert_eq!(info["scenario"]["losses"][0]["uav"], 2);
+    assert!(info["faults"].as_array().unwrap().iter().any(|e| e["kind"] == "uav-lost" && e["uav"] == 2));
+    let out = replay(&file);
+    assert_eq!(out.status.code(), Some(0), "{}", stdout(&out));
+}
+
+#[test]
+fn bad_record_paths_and_files_are_bad_input() {
+    let out = columba().args(["sim", "--record", "/nonexistent-dir/x.mcap"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let dir = tempfile::tempdir().unwrap();
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"not an mcap file").unwrap();
+    for cmd in ["inspect", "replay"] {
+        let out = columba().arg(cmd).arg(&junk).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{cmd}");
+        assert!(String::from_utf8_lossy(&out.stderr).contains("junk.mcap"), "{cmd}");
+    }
+}
