@@ -221,6 +221,7 @@ pub fn ratios(rows: &[Row], f: &Floor, cores: usize) -> Vec<Ratio> {
 /// Writes the per-N plot of ticks/s per transport (blocking waits, one UAV per agent) as SVG.
 pub fn plot_svg(rows: &[Row], path: &std::path::Path) -> anyhow::Result<()> {
     use plotters::prelude::*;
+    columba_plot::ensure_font()?;
     let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
     root.fill(&WHITE)?;
     let ns = [1usize, 10, 50, 100, 200];

@@ -351,9 +351,16 @@ fn sweep(
         std::fs::write(path, out).map_err(Failure::runtime)?;
     }
     let plot = plot.or_else(|| (!json).then(|| std::path::PathBuf::from("bench-ticks.svg")));
-    if let Some(p) = &plot {
-        sweep::plot_svg(&results, p).map_err(Failure::runtime)?;
-    }
+    let plot = match plot {
+        Some(p) => match sweep::plot_svg(&results, &p) {
+            Ok(()) => Some(p),
+            Err(e) => {
+                eprintln!("columba bench: no plot: {e:#}");
+                None
+            }
+        },
+        None => None,
+    };
     let report = sweep::Report { machine, floor, results, ratios };
     if json {
         println!("{}", serde_json::to_string(&report).map_err(Failure::runtime)?);
