@@ -20,8 +20,10 @@ pub struct RecordBench {
     pub ticks_per_s_plain: f64,
     /// Median ticks/s with recording, including the writer's drain after the last tick.
     pub ticks_per_s_recorded: f64,
-    /// (plain − recorded) / plain, in percent.
+    /// Median over the pairs of (plain − recorded) / plain, in percent.
     pub overhead_pct: f64,
+    /// The writer thread's CPU time per tick (µs): what recording costs, whatever the load.
+    pub writer_cpu_us_per_tick: f64,
     /// Median time from the last tick to the closed file (ms).
     pub drain_ms: f64,
     /// Size of one recording (bytes) and bytes per UAV-tick.
@@ -49,10 +51,13 @@ pub fn measure(
     let dir = std::env::temp_dir().join(format!("columba-bench-record-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("bench.mcap");
-    let (mut plain, mut recorded, mut drains) = (vec![], vec![], vec![]);
+    let (mut plain, mut recorded, mut drains, mut pairs, mut cpu) = (vec![], vec![], vec![], vec![], vec![]);
     let mut file_bytes = 0;
-    for _ in 0..repeats {
-        for record in [false, true] {
+    for k in 0..repeats {
+        // Alternate which goes first so a trend in the machine's load cancels out.
+        let order = if k % 2 == 0 { [false, true] } else { [true, false] };
+        let (mut p, mut r) = (0.0, 0.0);
+        for record in order {
             let cfg = HostConfig {
                 seed: 1,
                 scenario: scn.clone(),
@@ -75,18 +80,22 @@ pub fn measure(
             if record {
                 let meta = ScenarioRecord::new(&cfg.scenario, cfg.seed, cfg.variant, "scale", "lockstep");
                 let mut rec = Recorder::create(&path, &cfg.scenario, meta)?;
-                let r = columba_host::run(&cfg, stop, |w| rec.on_tick(w))?;
+                let rep = columba_host::run(&cfg, stop, |w| rec.on_tick(w))?;
                 let t0 = Instant::now();
-                let stats = rec.finish(Finish::from_report(serde_json::to_value(&r)?))?;
+                let stats = rec.finish(Finish::from_report(serde_json::to_value(&rep)?))?;
                 let drain = t0.elapsed().as_secs_f64();
                 file_bytes = stats.bytes;
-                recorded.push(ticks as f64 / (ticks as f64 / r.ticks_per_s + drain));
+                cpu.push(stats.writer_cpu_s / (warmup + ticks) as f64 * 1e6);
+                r = ticks as f64 / (ticks as f64 / rep.ticks_per_s + drain);
+                recorded.push(r);
                 drains.push(drain * 1e3);
             } else {
-                plain.push(columba_host::run(&cfg, stop, |_| {})?.ticks_per_s);
+                p = columba_host::run(&cfg, stop, |_| {})?.ticks_per_s;
+                plain.push(p);
             }
             step();
         }
+        pairs.push((p - r) / p * 100.0);
     }
     let _ = std::fs::remove_dir_all(&dir);
     let (p, r) = (median(plain), median(recorded));
@@ -96,7 +105,8 @@ pub fn measure(
         repeats,
         ticks_per_s_plain: p,
         ticks_per_s_recorded: r,
-        overhead_pct: (p - r) / p * 100.0,
+        overhead_pct: median(pairs),
+        writer_cpu_us_per_tick: median(cpu),
         drain_ms: median(drains),
         file_bytes,
         bytes_per_uav_tick: file_bytes as f64 / ((warmup + ticks) as f64 * n as f64),

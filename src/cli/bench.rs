@@ -89,7 +89,7 @@ pub enum What {
         #[arg(long, default_value_t = 1000)]
         ticks: u64,
         /// Pairs of runs (the median is reported).
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 5)]
         repeats: usize,
         /// Print JSON instead of text.
         #[arg(long)]
@@ -291,8 +291,9 @@ fn record(n: usize, ticks: u64, repeats: usize, json: bool) -> Result<u8, Failur
     );
     println!("  without --record {:>9.0} ticks/s", r.ticks_per_s_plain);
     println!("  with --record    {:>9.0} ticks/s (incl. {:.0} ms writer drain)", r.ticks_per_s_recorded, r.drain_ms);
+    println!("  writer thread    {:>9.0} µs CPU per tick (off the tick loop)", r.writer_cpu_us_per_tick);
     println!(
-        "  overhead {:.1}%  ({} bytes, {:.1} bytes per UAV-tick)",
+        "  overhead {:.1}% (median of the pairs)  ({} bytes, {:.1} bytes per UAV-tick)",
         r.overhead_pct, r.file_bytes, r.bytes_per_uav_tick
     );
     Ok(EXIT_OK)

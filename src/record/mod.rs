@@ -42,7 +42,10 @@ pub const TOPIC_SCENE: &str = "/scene";
 pub const FORMAT_VERSION: u32 = 1;
 
 /// Frames in flight between the simulation and the writer thread.
-const QUEUE: usize = 64;
+const QUEUE: usize = 128;
+/// The writer thread's nice value: the run's own threads and agents come first; when the
+/// writer falls `QUEUE` ticks behind, the loop waits for it (nothing is dropped).
+const WRITER_NICE: i32 = 10;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
@@ -295,6 +298,16 @@ pub struct RecordStats {
     pub ticks: u64,
     pub messages: u64,
     pub bytes: u64,
+    /// CPU time the writer thread used (s).
+    pub writer_cpu_s: f64,
+}
+
+/// CPU time of the calling thread (s).
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the timespec we pass.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
 enum Msg {
@@ -325,7 +338,13 @@ impl Recorder {
         let w = writer::McapSink::create(path, scenario, &record)?;
         let handle = std::thread::Builder::new()
             .name("columba-record".into())
-            .spawn(move || writer::run(w, rx, recycle_tx))
+            .spawn(move || {
+                // SAFETY: setpriority on this thread's own id only changes its scheduling weight.
+                unsafe { libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, WRITER_NICE) };
+                let mut stats = writer::run(w, rx, recycle_tx)?;
+                stats.writer_cpu_s = thread_cpu_s();
+                Ok(stats)
+            })
             .map_err(|e| RecordError::Io { path: path.display().to_string(), source: e })?;
         Ok(Recorder {
             tx: Some(tx),

@@ -178,6 +178,24 @@ fn v3(x: f64, y: f64, z: f64) -> Vector3 {
     Vector3 { x, y, z }
 }
 
+/// Scene coordinates to the millimetre: shorter JSON, less to write and compress (the exact
+/// states are in `/uavs`).
+fn mm(x: f64) -> f64 {
+    (x * 1000.0).round() / 1000.0
+}
+
+/// Rounded position.
+fn v3r(x: f64, y: f64, z: f64) -> Vector3 {
+    Vector3 { x: mm(x), y: mm(y), z: mm(z) }
+}
+
+impl Quaternion {
+    fn rounded(self) -> Quaternion {
+        let r = |v: f64| (v * 1e5).round() / 1e5;
+        Quaternion { x: r(self.x), y: r(self.y), z: r(self.z), w: r(self.w) }
+    }
+}
+
 fn at(p: Vector3) -> Pose {
     Pose { position: p, orientation: Quaternion::IDENTITY }
 }
@@ -241,7 +259,10 @@ impl SceneBuilder {
                 BLUE
             };
             swarm.arrows.push(Arrow {
-                pose: Pose { position: v3(p.x, p.y, p.z), orientation: Quaternion::yaw_pitch(u.heading, pitch) },
+                pose: Pose {
+                    position: v3r(p.x, p.y, p.z),
+                    orientation: Quaternion::yaw_pitch(u.heading, pitch).rounded(),
+                },
                 shaft_length: 0.7 * a,
                 shaft_diameter: 0.15 * a,
                 head_length: 0.3 * a,
@@ -250,13 +271,13 @@ impl SceneBuilder {
             });
             if u.informed {
                 let d = 0.3 * a;
-                swarm.spheres.push(Sphere { pose: at(v3(p.x, p.y, p.z + 0.3 * a)), size: v3(d, d, d), color: RED });
+                swarm.spheres.push(Sphere { pose: at(v3r(p.x, p.y, p.z + 0.3 * a)), size: v3(d, d, d), color: RED });
             }
             if let Some(tt) = u.temp_target {
                 let d = 0.4 * a;
-                temp.spheres.push(Sphere { pose: at(v3(tt.x, tt.y, p.z)), size: v3(d, d, d), color: YELLOW });
-                line.points.push(v3(p.x, p.y, p.z));
-                line.points.push(v3(tt.x, tt.y, p.z));
+                temp.spheres.push(Sphere { pose: at(v3r(tt.x, tt.y, p.z)), size: v3(d, d, d), color: YELLOW });
+                line.points.push(v3r(p.x, p.y, p.z));
+                line.points.push(v3r(tt.x, tt.y, p.z));
             }
         }
         if !line.points.is_empty() {
