@@ -7,6 +7,7 @@
 //! - [`sim`]: the in-process simulator (`columba sim`), which runs the same code as host + agents.
 pub mod compare;
 pub mod frame;
+pub mod gate;
 pub mod geometry;
 pub mod ipc;
 pub mod math;

@@ -95,16 +95,21 @@ fn every_wait_strategy_gives_the_same_trajectory_in_lockstep() {
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 15.0);
     let expect = sim_hash(&scn);
-    for (wait, k) in [("block", "1"), ("spin", "5"), ("hybrid", "2")] {
-        let id = run_id(&format!("w-{wait}"));
+    // Blocking and hybrid waits over the futex tick gate and over the iceoryx2 event services.
+    let cases = [("block", "1", "gate"), ("block", "3", "events"), ("spin", "5", "gate"), ("hybrid", "2", "gate")];
+    for (wait, k, wake) in cases.into_iter().chain([("hybrid", "1", "events")]) {
+        let id = run_id(&format!("w-{wait}-{wake}"));
         let out = columba()
-            .args(["run", "--json", "--wait", wait, "--uavs-per-agent", k, "--run-id", &id, "--scenario"])
+            .args(["run", "--json", "--wait", wait, "--wake", wake, "--uavs-per-agent", k, "--run-id", &id])
+            .arg("--scenario")
             .arg(&scn)
             .output()
             .unwrap();
         let v = json(&out);
         assert_eq!(v["wait"], wait);
-        assert_eq!(v["trajectory_hash"].as_str().unwrap(), expect, "wait {wait}");
+        // Spinning wakes nobody; the JSON still says which mechanism the run had.
+        assert_eq!(v["wake"], wake, "wait {wait}");
+        assert_eq!(v["trajectory_hash"].as_str().unwrap(), expect, "wait {wait}, wake {wake}");
         assert_eq!(v["ticks"], 150);
         let n_agents = 10usize.div_ceil(k.parse().unwrap());
         assert_eq!(v["agents"].as_array().unwrap().len(), n_agents);
@@ -191,6 +196,7 @@ fn external_agents_started_by_hand_fly_the_run() {
     let out = host.wait_with_output().unwrap();
     let v = json(&out);
     assert_eq!(v["trajectory_hash"].as_str().unwrap(), expect);
+    assert_eq!(v["wake"], "events", "agents started by hand are woken by iceoryx2 events");
     for mut a in agents {
         let st = a.wait().unwrap();
         assert_eq!(st.code(), Some(0), "an external agent exits 0 when the host says stop");

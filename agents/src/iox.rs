@@ -2,6 +2,7 @@
 //! wake/done events, receives views in shared memory and writes commands in place.
 use crate::{AgentConfig, AgentLink, Misbehave, Served, stamped};
 use anyhow::{Context, Result, bail};
+use columba_core::gate::Gate;
 use columba_core::ipc::{HOST_NODE, READY_TICK, RunSpace, STOP_TICK, Svc, mono_ns, node_liveness};
 use columba_core::wire::{Command, View, WIRE_VERSION};
 use iceoryx2::port::listener::Listener;
@@ -27,6 +28,15 @@ pub struct IoxAgent {
     misbehave: Option<Misbehave>,
     foreign: Option<(u32, Publisher<Svc, Command, ()>)>,
     tried_foreign: bool,
+    /// The run's tick gate, when the host made one (it spawned us); else the event services.
+    gate: Option<Gate>,
+    agent: usize,
+    /// The gate word read before the last look for views.
+    seen: u32,
+    /// The tick being answered and for how many of our UAVs so far.
+    answering: (u64, usize),
+    /// A tick answered for all our UAVs, not yet counted down on the gate.
+    answered: Option<u64>,
     // Dropped last: the ports belong to it.
     node: Node<Svc>,
 }
@@ -88,7 +98,13 @@ impl IoxAgent {
             })?;
         }
         notifier.notify()?;
+        let gate = Gate::open(&cfg.space, cfg.agent)?;
         Ok(IoxAgent {
+            gate,
+            agent: cfg.agent,
+            seen: 0,
+            answering: (STOP_TICK, 0),
+            answered: None,
             ports,
             listener,
             notifier,
@@ -107,6 +123,9 @@ impl IoxAgent {
 impl AgentLink for IoxAgent {
     fn serve_ready(&mut self, f: &mut dyn FnMut(&View, &mut Command)) -> Result<Served> {
         let mut n = 0;
+        if let Some(g) = &self.gate {
+            self.seen = g.seen(self.agent);
+        }
         for k in 0..self.ports.len() {
             while let Some(sample) = self.ports[k].view.receive()? {
                 let recv = mono_ns();
@@ -116,6 +135,13 @@ impl AgentLink for IoxAgent {
                 }
                 send_cmd(&self.ports[k].cmd, |c| stamped(recv, c, view, f))?;
                 n += 1;
+                if self.answering.0 != view.tick {
+                    self.answering = (view.tick, 0);
+                }
+                self.answering.1 += 1;
+                if self.answering.1 == self.ports.len() {
+                    self.answered = Some(view.tick);
+                }
                 // Misbehaviour: grab the next UAV's command service too (after the first view, when
                 // every agent of the run is up), if it lets us.
                 if self.misbehave == Some(Misbehave::OtherUavService) && !self.tried_foreign {
@@ -135,7 +161,16 @@ impl AgentLink for IoxAgent {
     }
 
     fn notify_done(&mut self) -> Result<()> {
-        self.notifier.notify()?;
+        match &self.gate {
+            Some(g) => {
+                if let Some(t) = self.answered.take() {
+                    g.done(t);
+                }
+            }
+            None => {
+                self.notifier.notify()?;
+            }
+        }
         Ok(())
     }
 
@@ -144,6 +179,11 @@ impl AgentLink for IoxAgent {
     }
 
     fn block(&mut self, timeout: Duration) -> Result<()> {
+        if let Some(g) = &self.gate {
+            // `seen` was read before serve_ready looked for views: a wake-up since is not lost.
+            g.wait_wake(self.agent, self.seen, timeout);
+            return Ok(());
+        }
         // One listener, so block on it directly; timed_wait drains every pending event.
         self.listener.timed_wait(|_| {}, timeout).map_err(|e| anyhow::anyhow!("wake-up listener: {e:?}"))?;
         Ok(())

@@ -1,5 +1,6 @@
 //! Benchmarks that print figures (never timed tests). Inputs are generated from seeds outside
 //! the timed region.
+pub mod fanout;
 pub mod pingpong;
 pub mod record;
 pub mod runtime;

@@ -65,6 +65,7 @@ pub fn measure(
                 mode: Mode::Lockstep,
                 wait: Wait::Block,
                 transport: Transport::Iceoryx2,
+                wake: columba_host::Wake::Gate,
                 uavs_per_agent: 1,
                 agents: Agents::Spawn { exe: exe.to_path_buf() },
                 space: RunSpace::generate(),

@@ -2,7 +2,7 @@
 //! processes, for a swarm size and a packing, over a fixed number of ticks after a warm-up.
 use columba_core::ipc::{RunSpace, Wait};
 use columba_core::world::Variant;
-use columba_host::{Agents, HostConfig, HostReport, Mode, Transport};
+use columba_host::{Agents, HostConfig, HostReport, Mode, Transport, Wake};
 use serde::Serialize;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -15,6 +15,8 @@ pub struct RuntimeRow {
     pub uavs_per_agent: usize,
     pub agents: usize,
     pub wait: String,
+    /// How agents were woken (`gate`, `events`, `socket`, `channel`).
+    pub wake: String,
     pub ticks: u64,
     pub ticks_per_s: f64,
     pub uav_updates_per_s: f64,
@@ -34,7 +36,7 @@ pub fn measure(
     warmup: u64,
     ticks: u64,
 ) -> anyhow::Result<(RuntimeRow, HostReport)> {
-    measure_with(exe, transport, n, uavs_per_agent, wait, warmup, ticks, |_, _| {})
+    measure_full(exe, transport, Wake::Gate, n, uavs_per_agent, wait, warmup, ticks, |_, _| {})
 }
 
 /// As [`measure`], calling `on_tick(world, agent pids)` after every tick.
@@ -42,6 +44,22 @@ pub fn measure(
 pub fn measure_with(
     exe: &std::path::Path,
     transport: Transport,
+    n: usize,
+    uavs_per_agent: usize,
+    wait: Wait,
+    warmup: u64,
+    ticks: u64,
+    on_tick: impl FnMut(&columba_core::world::World, &[u32]),
+) -> anyhow::Result<(RuntimeRow, HostReport)> {
+    measure_full(exe, transport, Wake::Gate, n, uavs_per_agent, wait, warmup, ticks, on_tick)
+}
+
+/// As [`measure_with`], with the wake-up mechanism of iceoryx2 runs chosen.
+#[allow(clippy::too_many_arguments)]
+pub fn measure_full(
+    exe: &std::path::Path,
+    transport: Transport,
+    wake: Wake,
     n: usize,
     uavs_per_agent: usize,
     wait: Wait,
@@ -58,6 +76,7 @@ pub fn measure_with(
         mode: Mode::Lockstep,
         wait,
         transport,
+        wake,
         uavs_per_agent,
         agents: Agents::Spawn { exe: exe.to_path_buf() },
         space: RunSpace::generate(),
@@ -83,6 +102,7 @@ pub fn measure_with(
         uavs_per_agent,
         agents: r.agents.len(),
         wait: wait.name().into(),
+        wake: r.wake.clone(),
         ticks,
         ticks_per_s: r.ticks_per_s,
         uav_updates_per_s: r.ticks_per_s * n as f64,

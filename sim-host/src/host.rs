@@ -7,9 +7,10 @@ use crate::latency::Latencies;
 use crate::link::HostLink;
 use crate::supervisor::Supervisor;
 use crate::{
-    AgentInfo, Agents, Faults, HostConfig, HostReport, Loss, Mode, Outcome, Realtime, RestartEvent, Transport,
+    AgentInfo, Agents, Faults, HostConfig, HostReport, Loss, Mode, Outcome, Realtime, RestartEvent, Transport, Wake,
 };
 use anyhow::{Context, Result, anyhow};
+use columba_core::gate::Gate;
 use columba_core::ipc::{READY_TICK, RunSpace, Svc, Wait, cleanup_dead_nodes, mono_ns};
 use columba_core::wire::Command;
 use columba_core::world::World;
@@ -24,6 +25,10 @@ const FAULTY_STREAK: u32 = 3;
 const REALTIME_MISSED_PERIODS: u64 = 2;
 /// How often the host asks iceoryx2 for dead agent nodes.
 const NODE_CHECK: Duration = Duration::from_millis(100);
+/// The dead-node check lists every node of the run (iceoryx2 reads and parses a file per node:
+/// about 0.2 ms each here), so it waits at least this many times its own last duration: the
+/// check costs at most 1/NODE_CHECK_DUTY of the host's time whatever the swarm size.
+const NODE_CHECK_DUTY: u32 = 20;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Status {
@@ -94,6 +99,7 @@ struct Host<'a> {
     pending: usize,
     reaped: Arc<AtomicBool>,
     last_node_check: Instant,
+    node_check_every: Duration,
     kills_done: Vec<bool>,
     chaos: Option<ChaosProcess>,
     woken: Vec<usize>,
@@ -125,7 +131,19 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
             let iox = IoxHost::create(&cfg.space, n, n_agents)?;
             let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>()?;
             let waiter = DoneWaiter::new(&waitset, &iox)?;
-            let mut link = IoxLink { host: &iox, waiter, config: cfg.space.config() };
+            let gate = match (&cfg.agents, cfg.wake) {
+                (Agents::Spawn { .. }, Wake::Gate) => Some(Gate::create(&cfg.space, n_agents)?),
+                _ => None,
+            };
+            let mut link = IoxLink {
+                host: &iox,
+                waiter,
+                config: cfg.space.config(),
+                gate,
+                tick: None,
+                done_polled: false,
+                n_agents,
+            };
             fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick)
         }
         Transport::Uds => {
@@ -210,6 +228,7 @@ fn fly_over(
         pending: 0,
         reaped,
         last_node_check: now,
+        node_check_every: NODE_CHECK,
         kills_done: vec![false; cfg.kills.len()],
         chaos: cfg.chaos.map(ChaosProcess::new),
         woken: Vec::new(),
@@ -316,28 +335,32 @@ impl Host<'_> {
             let first_pub = mono_ns();
             self.last_cmd_ns = first_pub;
             self.pending = 0;
-            for i in 0..self.uavs.len() {
-                self.uavs[i].answered = false;
-                self.uavs[i].viewed = self.uavs[i].live;
-                if !self.uavs[i].live {
-                    continue;
-                }
-                self.pending += 1;
-                let stamp = mono_ns();
-                self.uavs[i].sent_ns = stamp;
-                let inc = self.agents[self.uavs[i].agent].incarnation;
-                let world = &self.world;
-                self.link.publish(i, &mut |v| {
-                    world.fill_view(i, v);
-                    v.send_stamp_ns = stamp;
-                    v.incarnation = inc;
-                })?;
-            }
             if self.cfg.wait.notifies() {
-                for a in 0..self.agents.len() {
-                    if self.agents[a].status == Status::Live {
-                        self.link.wake(a)?;
+                let live = self.agents.iter().filter(|a| a.status == Status::Live).count();
+                self.link.begin_tick(tick, live as u32);
+            }
+            // Agent by agent: its views, then its wake-up, so the first agents compute while the
+            // host still publishes to the others.
+            for a in 0..self.agents.len() {
+                for i in self.agents[a].uavs.clone() {
+                    self.uavs[i].answered = false;
+                    self.uavs[i].viewed = self.uavs[i].live;
+                    if !self.uavs[i].live {
+                        continue;
                     }
+                    self.pending += 1;
+                    let stamp = mono_ns();
+                    self.uavs[i].sent_ns = stamp;
+                    let inc = self.agents[a].incarnation;
+                    let world = &self.world;
+                    self.link.publish(i, &mut |v| {
+                        world.fill_view(i, v);
+                        v.send_stamp_ns = stamp;
+                        v.incarnation = inc;
+                    })?;
+                }
+                if self.cfg.wait.notifies() && self.agents[a].status == Status::Live {
+                    self.link.wake(a)?;
                 }
             }
             let deadline = match period {
@@ -607,8 +630,8 @@ impl Host<'_> {
                 }
             }
         }
-        if self.last_node_check.elapsed() >= NODE_CHECK {
-            self.last_node_check = Instant::now();
+        if self.last_node_check.elapsed() >= self.node_check_every {
+            let t0 = Instant::now();
             let mut dead: Vec<usize> = Vec::new();
             self.link.dead_agents(&mut dead);
             let any = !dead.is_empty();
@@ -622,6 +645,8 @@ impl Host<'_> {
                 // Free the dead nodes' ports so a restarted agent can open them again.
                 self.link.cleanup_dead();
             }
+            self.last_node_check = Instant::now();
+            self.node_check_every = NODE_CHECK.max(t0.elapsed() * NODE_CHECK_DUTY);
         }
         let now = Instant::now();
         for a in 0..self.agents.len() {
@@ -726,6 +751,7 @@ impl Host<'_> {
             run_id: self.cfg.space.run_id.clone(),
             mode: self.cfg.mode.name().into(),
             transport: self.link.name().into(),
+            wake: self.link.wake_name().into(),
             wait: self.cfg.wait.name().into(),
             agents,
             latency: self.lat.report(),

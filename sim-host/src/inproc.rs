@@ -87,6 +87,9 @@ impl HostLink for InprocHost {
     fn name(&self) -> &'static str {
         "inproc"
     }
+    fn wake_name(&self) -> &'static str {
+        "channel"
+    }
     fn processes(&self) -> bool {
         false
     }

@@ -2,6 +2,7 @@
 //! (agent → host) publish-subscribe service, per agent a `wake` and a `done` event service, all
 //! created by the host with limits sized for the run; views are written in place.
 use anyhow::{Context, Result};
+use columba_core::gate::Gate;
 use columba_core::ipc::{RunSpace, Svc};
 use columba_core::wire::{Command, View};
 use iceoryx2::port::listener::Listener;
@@ -107,14 +108,16 @@ impl IoxHost {
         Ok(host)
     }
 
-    /// Writes UAV `i`'s view in place in shared memory and publishes it.
+    /// Writes UAV `i`'s view in place in shared memory and publishes it. Only the parts `fill`
+    /// writes are touched (a view is 13 kB, a typical one uses under 2 kB of it).
     pub fn publish(&self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
         let mut sample = self.uavs[i].view.loan_uninit().map_err(|e| anyhow::anyhow!("loan view: {e:?}"))?;
         let ptr: *mut View = sample.payload_mut().as_mut_ptr();
-        // SAFETY: View is plain numbers; zeroing initialises every byte before we take a
-        // reference, then `fill` writes the fields.
+        // SAFETY: every byte of the chunk is initialised: the data segment is fresh shared
+        // memory, zero-filled by the kernel, and only ever holds Views (plain numbers, no
+        // invalid bit patterns) written by this function. `fill` writes every header field and
+        // the used entries of the arrays; the agent reads no entry past the counts.
         let sample = unsafe {
-            ptr.write_bytes(0, 1);
             fill(&mut *ptr);
             sample.assume_init()
         };
@@ -187,11 +190,18 @@ impl<'a> DoneWaiter<'a> {
     }
 }
 
-/// The iceoryx2 transport behind [`crate::link::HostLink`].
+/// The iceoryx2 transport behind [`crate::link::HostLink`]: data over the pub-sub services,
+/// wake-ups over the tick gate when there is one, else over the event services.
 pub struct IoxLink<'a> {
     pub host: &'a IoxHost,
     pub waiter: DoneWaiter<'a>,
     pub config: iceoryx2::config::Config,
+    pub gate: Option<Gate>,
+    /// The tick armed on the gate.
+    pub tick: Option<u64>,
+    /// The host polled every agent after the armed tick was complete.
+    pub done_polled: bool,
+    pub n_agents: usize,
 }
 
 impl crate::link::HostLink for IoxLink<'_> {
@@ -204,8 +214,24 @@ impl crate::link::HostLink for IoxLink<'_> {
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
         self.host.publish(i, fill)
     }
+    fn wake_name(&self) -> &'static str {
+        if self.gate.is_some() { "gate" } else { "events" }
+    }
+    fn begin_tick(&mut self, tick: u64, live: u32) {
+        if let Some(g) = &self.gate {
+            g.arm(tick, live);
+            self.tick = Some(tick);
+            self.done_polled = false;
+        }
+    }
     fn wake(&mut self, a: usize) -> Result<()> {
-        self.host.wake(a)
+        match &self.gate {
+            Some(g) => {
+                g.wake(a);
+                Ok(())
+            }
+            None => self.host.wake(a),
+        }
     }
     fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
         self.host.drain(i, f)
@@ -214,7 +240,21 @@ impl crate::link::HostLink for IoxLink<'_> {
         self.host.has_command(i)
     }
     fn wait(&mut self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()> {
-        self.waiter.wait(timeout, woken)
+        let (Some(g), Some(tick)) = (&self.gate, self.tick) else {
+            // Hellos (and every wake-up without a gate) come as events.
+            return self.waiter.wait(timeout, woken);
+        };
+        if !g.tick_done(tick) {
+            g.wait_tick(tick, timeout);
+        } else if self.done_polled {
+            // Everyone answered and was polled (realtime waits out its period): nothing to wait for.
+            std::thread::sleep(timeout);
+        }
+        self.done_polled = g.tick_done(tick);
+        // The gate does not say who answered (nor a restarted agent's hello): poll them all.
+        woken.clear();
+        woken.extend(0..self.n_agents);
+        Ok(())
     }
     fn dead_agents(&mut self, dead: &mut Vec<usize>) {
         use iceoryx2::node::NodeView;

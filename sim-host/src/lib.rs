@@ -62,6 +62,25 @@ impl Transport {
     }
 }
 
+/// How a lockstep tick wakes the iceoryx2 agents and the host (other transports wake through
+/// their own channels).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// The futex tick gate of `columba_core::gate` (spawned agents only).
+    Gate,
+    /// The iceoryx2 event services (`agent/<a>/wake`, `agent/<a>/done`).
+    Events,
+}
+
+impl Wake {
+    pub fn name(self) -> &'static str {
+        match self {
+            Wake::Gate => "gate",
+            Wake::Events => "events",
+        }
+    }
+}
+
 /// Who starts the agents.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Agents {
@@ -80,6 +99,8 @@ pub struct HostConfig {
     pub mode: Mode,
     pub wait: Wait,
     pub transport: Transport,
+    /// iceoryx2 only; agents started by hand always use [`Wake::Events`].
+    pub wake: Wake,
     pub uavs_per_agent: usize,
     pub agents: Agents,
     pub space: RunSpace,
@@ -178,6 +199,8 @@ pub struct HostReport {
     pub run_id: String,
     pub mode: String,
     pub transport: String,
+    /// `gate`, `events` (iceoryx2) or the transport's own channel (`socket`, `channel`).
+    pub wake: String,
     pub wait: String,
     pub agents: Vec<AgentInfo>,
     pub latency: LatencyReport,

@@ -11,6 +11,10 @@ pub trait HostLink {
     fn processes(&self) -> bool;
     /// Writes UAV `i`'s view (`fill` writes every field) and sends it.
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()>;
+    /// Before a tick's views: `live` agents will be woken and must answer `tick`.
+    fn begin_tick(&mut self, _tick: u64, _live: u32) {}
+    /// How agents are woken (`gate`, `events`, `socket`, `channel`).
+    fn wake_name(&self) -> &'static str;
     /// Wakes agent `a` after its views of the tick are out.
     fn wake(&mut self, a: usize) -> Result<()>;
     /// Calls `f(command, publisher id)` with every command waiting for UAV `i`.

@@ -160,6 +160,9 @@ impl HostLink for UdsHost {
     fn name(&self) -> &'static str {
         "uds"
     }
+    fn wake_name(&self) -> &'static str {
+        "socket"
+    }
     fn processes(&self) -> bool {
         true
     }

@@ -56,6 +56,10 @@ pub enum What {
         /// block, spin or hybrid.
         #[arg(long, default_value = "block")]
         wait: String,
+        /// How agents and host are woken: gate (futex tick gate), events (iceoryx2 event
+        /// services), or both (every configuration twice, side by side).
+        #[arg(long, default_value = "gate")]
+        wake: String,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -114,7 +118,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             columba_bench::pingpong::peer(&run, spin).map_err(Failure::runtime)?;
             Ok(EXIT_OK)
         }
-        What::Runtime { configs, ticks, wait, json } => runtime(configs, ticks, &wait, json),
+        What::Runtime { configs, ticks, wait, wake, json } => runtime(configs, ticks, &wait, &wake, json),
         What::Record { n, ticks, repeats, json } => record(n, ticks, repeats, json),
         What::Soak { runs, scenario, t_max, timeout_s, json } => {
             let positive = |v: f64| v.is_finite() && v > 0.0;
@@ -201,9 +205,16 @@ fn parse_wait(w: &str) -> Result<columba_core::ipc::Wait, Failure> {
     }
 }
 
-fn runtime(configs: Vec<String>, ticks: u64, wait: &str, json: bool) -> Result<u8, Failure> {
+fn runtime(configs: Vec<String>, ticks: u64, wait: &str, wake: &str, json: bool) -> Result<u8, Failure> {
     use columba_bench::{pingpong, runtime};
+    use columba_host::Wake;
     let wait = parse_wait(wait)?;
+    let wakes = match wake {
+        "gate" => vec![Wake::Gate],
+        "events" => vec![Wake::Events],
+        "both" => vec![Wake::Events, Wake::Gate],
+        _ => return Err(Failure::bad_input(anyhow::anyhow!("--wake {wake}: expected gate, events or both"))),
+    };
     let mut parsed = Vec::new();
     for c in &configs {
         let (n, k) = c.split_once(':').unwrap_or((c, "1"));
@@ -218,22 +229,37 @@ fn runtime(configs: Vec<String>, ticks: u64, wait: &str, json: bool) -> Result<u
     let exe = std::env::current_exe().map_err(Failure::runtime)?;
     let floor_block = pingpong::iceoryx2_pingpong(&exe, false, 5000, None).map_err(Failure::runtime)?;
     let floor_spin = pingpong::iceoryx2_pingpong(&exe, true, 5000, Some((0, 1))).map_err(Failure::runtime)?;
-    let mut rows = Vec::new();
-    let bar = super::progress(parsed.len() as u64, json, "bench runtime");
-    for (n, k) in parsed {
-        if let Some(b) = &bar {
-            b.inc(1);
+    let mut fanouts = Vec::new();
+    for &(n, k) in &parsed {
+        let agents = n.div_ceil(k);
+        if !fanouts.iter().any(|f: &columba_bench::fanout::FanOut| f.processes == agents) {
+            fanouts.push(columba_bench::fanout::pipe_fanout(agents, 2000).map_err(Failure::runtime)?);
         }
-        let (row, _) = runtime::measure(&exe, columba_host::Transport::Iceoryx2, n, k, wait, 50, ticks)
-            .map_err(Failure::runtime)?;
-        rows.push(row);
+    }
+    let fanout_of = |agents: usize| fanouts.iter().find(|f| f.processes == agents).expect("measured above");
+    let mut rows = Vec::new();
+    let bar = super::progress((parsed.len() * wakes.len()) as u64, json, "bench runtime");
+    for (n, k) in parsed {
+        for &wake in &wakes {
+            if let Some(b) = &bar {
+                b.inc(1);
+            }
+            let t = columba_host::Transport::Iceoryx2;
+            let (row, _) =
+                runtime::measure_full(&exe, t, wake, n, k, wait, 50, ticks, |_, _| {}).map_err(Failure::runtime)?;
+            rows.push(row);
+        }
     }
     if let Some(b) = bar {
         b.finish_and_clear();
     }
     if json {
         let v = serde_json::json!({
-            "floor": { "iceoryx2_block_one_way": floor_block, "iceoryx2_spin_one_way": floor_spin },
+            "floor": {
+                "iceoryx2_block_one_way": floor_block,
+                "iceoryx2_spin_one_way": floor_spin,
+                "pipe_fanout": fanouts,
+            },
             "results": rows,
         });
         println!("{v}");
@@ -243,26 +269,46 @@ fn runtime(configs: Vec<String>, ticks: u64, wait: &str, json: bool) -> Result<u
         "raw iceoryx2 ping-pong, one way: blocking p50 {:.1} µs p99 {:.1} µs; spinning (cores 0/1) p50 {:.1} µs p99 {:.1} µs",
         floor_block.p50_us, floor_block.p99_us, floor_spin.p50_us, floor_spin.p99_us
     );
+    for f in &fanouts {
+        println!(
+            "raw fan-out floor, {} processes woken by a pipe each and answering on one pipe: {:.0} rounds/s (round p50 {:.1} µs, p99 {:.1} µs)",
+            f.processes, f.rounds_per_s, f.round_p50_us, f.round_p99_us
+        );
+    }
     println!(
-        "{:>6} {:>4} {:>7} {:>10} {:>14} {:>11} {:>11} {:>11} {:>11} {:>15}",
-        "N", "K", "agents", "ticks/s", "UAV-upd/s", "tick p50", "tick p99", "rtt p50", "rtt p99", "tick/pingpong"
+        "{:>6} {:>4} {:>7} {:>7} {:>10} {:>14} {:>11} {:>11} {:>11} {:>11} {:>15} {:>12}",
+        "N",
+        "K",
+        "agents",
+        "wake",
+        "ticks/s",
+        "UAV-upd/s",
+        "tick p50",
+        "tick p99",
+        "rtt p50",
+        "rtt p99",
+        "tick/pingpong",
+        "tick/fan-out"
     );
     for r in &rows {
         println!(
-            "{:>6} {:>4} {:>7} {:>10.0} {:>14.0} {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>14.1}x",
+            "{:>6} {:>4} {:>7} {:>7} {:>10.0} {:>14.0} {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>14.1}x {:>11.1}x",
             r.n,
             r.uavs_per_agent,
             r.agents,
+            r.wake,
             r.ticks_per_s,
             r.uav_updates_per_s,
             r.tick_p50_us,
             r.tick_p99_us,
             r.round_trip_p50_us,
             r.round_trip_p99_us,
-            r.tick_p50_us / (2.0 * floor_block.p50_us)
+            r.tick_p50_us / (2.0 * floor_block.p50_us),
+            r.tick_p50_us / fanout_of(r.agents).round_p50_us
         );
     }
-    println!("(tick/pingpong: median tick latency over one raw blocking round trip)");
+    println!("(tick/pingpong: median tick latency over one raw blocking round trip;");
+    println!(" tick/fan-out: over the median fan-out round of as many processes as the row has agents)");
     Ok(EXIT_OK)
 }
 

@@ -16,6 +16,12 @@ pub enum ModeArg {
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq)]
+pub enum WakeArg {
+    Gate,
+    Events,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq)]
 pub enum WaitArg {
     Block,
     Spin,
@@ -65,6 +71,11 @@ pub struct RunArgs {
     /// How host and agents wait: block (WaitSet), spin (busy poll), hybrid (spin, then block).
     #[arg(long, value_enum, default_value = "block")]
     pub wait: WaitArg,
+    /// iceoryx2, blocking or hybrid waits: wake agents and host through the futex tick gate in the
+    /// run's shared memory (gate), or through iceoryx2 event services (events). Agents started
+    /// by hand always use events.
+    #[arg(long, value_enum, default_value = "gate")]
+    pub wake: WakeArg,
     /// Hybrid only: how long to spin before blocking (µs).
     #[arg(long, default_value_t = 50)]
     pub spin_us: u64,
@@ -202,6 +213,10 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
     let exe = std::env::current_exe().map_err(Failure::runtime)?;
     let cfg = HostConfig {
         transport,
+        wake: match a.wake {
+            WakeArg::Gate => columba_host::Wake::Gate,
+            WakeArg::Events => columba_host::Wake::Events,
+        },
         kills,
         chaos,
         restart,
@@ -302,11 +317,12 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
 fn print_human(r: &HostReport) {
     super::sim::print_human(&r.summary);
     println!(
-        "  {} agents over {} ({} mode, {} waits), {:.0} ticks/s",
+        "  {} agents over {} ({} mode, {} waits, woken by {}), {:.0} ticks/s",
         r.agents.len(),
         r.transport,
         r.mode,
         r.wait,
+        r.wake,
         r.ticks_per_s
     );
     let l = &r.latency;

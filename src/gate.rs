@@ -1,0 +1,305 @@
+//! The tick gate: the wake-ups of a lockstep tick through futexes in a small shared-memory file
+//! of the run (`/dev/shm/cb_<run-id>_gate`), beside the iceoryx2 services that carry the data.
+//!
+//! iceoryx2 0.10's inter-process events are Unix datagram sockets: a notify is a `sendto`, and a
+//! listener's wait or drain is a `recvfrom` wrapped in `fcntl` and `setsockopt` calls, about ten
+//! system calls per agent per tick in all. The gate does the same job with one `futex` wake per
+//! agent and a single wake-up of the host per tick:
+//! - every agent `a` has a 32-bit word the host bumps (and `FUTEX_WAKE`s) after writing the
+//!   agent's views; the agent sleeps in `FUTEX_WAIT` while the word is unchanged;
+//! - the host arms a countdown `(tick, live agents)` before the tick; each agent counts down once
+//!   it has answered for all of its UAVs, and the agent that reaches zero stores the tick in the
+//!   host's word and wakes the host.
+//!
+//! The host creates the gate only for agents it spawns; agents started by hand (`--agents
+//! external`, other languages) find none and use the iceoryx2 event services of `docs/wire.md`.
+//! Losing an agent only means the countdown stays above zero: the host waits in bounded slices
+//! and its supervision (exit, dead node, deadline) proceeds as with events.
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+const MAGIC: u32 = 0xC01A_6A7E;
+const VERSION: u32 = 1;
+/// One cache line per word, so agents' words never share a line.
+const LINE: usize = 64;
+const OFF_MAGIC: usize = 0;
+const OFF_VERSION: usize = 4;
+const OFF_AGENTS: usize = 8;
+const OFF_COUNTDOWN: usize = LINE;
+const OFF_HOST: usize = 2 * LINE;
+const OFF_AGENT0: usize = 3 * LINE;
+/// The host's word before any tick completed.
+const NO_TICK: u32 = u32::MAX;
+
+#[derive(Debug, thiserror::Error)]
+pub enum GateError {
+    #[error("tick gate {path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("tick gate {path}: {what}")]
+    Invalid { path: String, what: String },
+}
+
+/// A mapping of the gate file; the host's (the creator's) removes the file when dropped.
+pub struct Gate {
+    ptr: *mut u8,
+    len: usize,
+    agents: usize,
+    path: PathBuf,
+    owner: bool,
+}
+
+// SAFETY: the mapping is shared memory accessed only through atomics.
+unsafe impl Send for Gate {}
+
+fn path_of(space: &crate::ipc::RunSpace) -> PathBuf {
+    PathBuf::from(format!("/dev/shm/{}gate", space.prefix))
+}
+
+fn futex(word: &AtomicU32, op: libc::c_int, val: u32, timeout: Option<Duration>) -> libc::c_long {
+    let ts = timeout.map(|t| libc::timespec { tv_sec: t.as_secs() as libc::time_t, tv_nsec: t.subsec_nanos() as _ });
+    let tsp = ts.as_ref().map_or(std::ptr::null(), |t| t as *const libc::timespec);
+    // SAFETY: a futex call on a 4-byte aligned word of a live shared mapping; the kernel only
+    // reads it (WAIT) or wakes its waiters (WAKE).
+    unsafe { libc::syscall(libc::SYS_futex, word.as_ptr(), op, val, tsp, std::ptr::null::<u32>(), 0) }
+}
+
+impl Gate {
+    fn map(path: PathBuf, file: &std::fs::File, len: usize, agents: usize, owner: bool) -> Result<Gate, GateError> {
+        use std::os::fd::AsRawFd;
+        // SAFETY: mapping `len` bytes of a file we hold open, shared, read-write.
+        let ptr = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                len,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                file.as_raw_fd(),
+                0,
+            )
+        };
+        if ptr == libc::MAP_FAILED {
+            return Err(GateError::Io { path: path.display().to_string(), source: std::io::Error::last_os_error() });
+        }
+        Ok(Gate { ptr: ptr.cast(), len, agents, path, owner })
+    }
+
+    fn len_for(agents: usize) -> usize {
+        OFF_AGENT0 + agents * LINE
+    }
+
+    /// Creates the gate of a run for `agents` agents (the host, after it created the run's
+    /// iceoryx2 services, so no live run owns the namespace): a file left by a host that was
+    /// killed is replaced.
+    pub fn create(space: &crate::ipc::RunSpace, agents: usize) -> Result<Gate, GateError> {
+        let path = path_of(space);
+        let io = |source| GateError::Io { path: path.display().to_string(), source };
+        let new = || std::fs::OpenOptions::new().read(true).write(true).create_new(true).open(&path);
+        let file = match new() {
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                std::fs::remove_file(&path).map_err(io)?;
+                new()
+            }
+            r => r,
+        }
+        .map_err(io)?;
+        let len = Self::len_for(agents);
+        file.set_len(len as u64).map_err(io)?;
+        let g = Self::map(path.clone(), &file, len, agents, true)?;
+        g.u32_at(OFF_AGENTS).store(agents as u32, Ordering::Relaxed);
+        g.u32_at(OFF_VERSION).store(VERSION, Ordering::Relaxed);
+        g.u32_at(OFF_HOST).store(NO_TICK, Ordering::Relaxed);
+        g.u32_at(OFF_MAGIC).store(MAGIC, Ordering::Release);
+        Ok(g)
+    }
+
+    /// Opens the run's gate as agent `agent`; `Ok(None)` when the host made none.
+    pub fn open(space: &crate::ipc::RunSpace, agent: usize) -> Result<Option<Gate>, GateError> {
+        let path = path_of(space);
+        let file = match std::fs::OpenOptions::new().read(true).write(true).open(&path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(source) => return Err(GateError::Io { path: path.display().to_string(), source }),
+        };
+        let invalid = |what: String| GateError::Invalid { path: path.display().to_string(), what };
+        let len = file.metadata().map_err(|source| GateError::Io { path: path.display().to_string(), source })?.len();
+        if (len as usize) < OFF_AGENT0 {
+            return Err(invalid(format!("{len} bytes, too short")));
+        }
+        let mut g = Self::map(path.clone(), &file, len as usize, 0, false)?;
+        if g.u32_at(OFF_MAGIC).load(Ordering::Acquire) != MAGIC
+            || g.u32_at(OFF_VERSION).load(Ordering::Relaxed) != VERSION
+        {
+            return Err(invalid("not a tick gate of this version".into()));
+        }
+        g.agents = g.u32_at(OFF_AGENTS).load(Ordering::Relaxed) as usize;
+        if Self::len_for(g.agents) > g.len || agent >= g.agents {
+            return Err(invalid(format!("agent {agent} is not among its {} agents", g.agents)));
+        }
+        Ok(Some(g))
+    }
+
+    fn u32_at(&self, off: usize) -> &AtomicU32 {
+        debug_assert!(off + 4 <= self.len && off.is_multiple_of(4));
+        // SAFETY: in bounds, aligned (the mapping is page aligned), and only ever accessed atomically.
+        unsafe { &*(self.ptr.add(off) as *const AtomicU32) }
+    }
+
+    fn countdown(&self) -> &AtomicU64 {
+        // SAFETY: in bounds, 8-byte aligned, only ever accessed atomically.
+        unsafe { &*(self.ptr.add(OFF_COUNTDOWN) as *const AtomicU64) }
+    }
+
+    fn agent_word(&self, a: usize) -> &AtomicU32 {
+        assert!(a < self.agents, "agent {a} of {}", self.agents);
+        self.u32_at(OFF_AGENT0 + a * LINE)
+    }
+
+    /// Host: arms the countdown for `tick` with `live` agents to answer.
+    pub fn arm(&self, tick: u64, live: u32) {
+        self.countdown().store(((tick as u32 as u64) << 32) | live as u64, Ordering::Release);
+    }
+
+    /// Host: wakes agent `a` (its views of the tick are out).
+    pub fn wake(&self, a: usize) {
+        let w = self.agent_word(a);
+        w.fetch_add(1, Ordering::Release);
+        futex(w, libc::FUTEX_WAKE, 1, None);
+    }
+
+    /// Host: whether every armed agent answered `tick`.
+    pub fn tick_done(&self, tick: u64) -> bool {
+        self.u32_at(OFF_HOST).load(Ordering::Acquire) == tick as u32
+    }
+
+    /// Host: blocks until every armed agent answered `tick` or `timeout` passed; true if they did.
+    pub fn wait_tick(&self, tick: u64, timeout: Duration) -> bool {
+        let want = tick as u32;
+        let host = self.u32_at(OFF_HOST);
+        let deadline = Instant::now() + timeout;
+        loop {
+            let v = host.load(Ordering::Acquire);
+            if v == want {
+                return true;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return false;
+            }
+            futex(host, libc::FUTEX_WAIT, v, Some(deadline - now));
+        }
+    }
+
+    /// Agent: the value of its word, read before looking for views.
+    pub fn seen(&self, a: usize) -> u32 {
+        self.agent_word(a).load(Ordering::Acquire)
+    }
+
+    /// Agent: sleeps while its word still equals `seen` (at most `timeout`).
+    pub fn wait_wake(&self, a: usize, seen: u32, timeout: Duration) {
+        let w = self.agent_word(a);
+        let deadline = Instant::now() + timeout;
+        while w.load(Ordering::Acquire) == seen {
+            let now = Instant::now();
+            if now >= deadline {
+                return;
+            }
+            futex(w, libc::FUTEX_WAIT, seen, Some(deadline - now));
+        }
+    }
+
+    /// Agent: counts down once it answered `tick` for all its UAVs; the last one wakes the host.
+    /// A stale tick (the host armed another) or an exhausted countdown changes nothing.
+    pub fn done(&self, tick: u64) {
+        let c = self.countdown();
+        let mut v = c.load(Ordering::Acquire);
+        loop {
+            if (v >> 32) as u32 != tick as u32 || v as u32 == 0 {
+                return;
+            }
+            match c.compare_exchange_weak(v, v - 1, Ordering::AcqRel, Ordering::Acquire) {
+                Ok(_) => break,
+                Err(now) => v = now,
+            }
+        }
+        if (v - 1) as u32 == 0 {
+            let host = self.u32_at(OFF_HOST);
+            host.store(tick as u32, Ordering::Release);
+            futex(host, libc::FUTEX_WAKE, 1, None);
+        }
+    }
+}
+
+impl Drop for Gate {
+    fn drop(&mut self) {
+        // SAFETY: unmapping our own mapping; nothing borrows it past self.
+        unsafe { libc::munmap(self.ptr.cast(), self.len) };
+        if self.owner {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ipc::RunSpace;
+
+    #[test]
+    fn the_last_agent_of_a_tick_wakes_the_host_and_stale_ticks_change_nothing() {
+        let space = RunSpace::generate();
+        let host = Gate::create(&space, 3).unwrap();
+        assert!(Gate::open(&space, 3).is_err(), "agent 3 of 3");
+        let agents: Vec<Gate> = (0..3).map(|a| Gate::open(&space, a).unwrap().unwrap()).collect();
+        host.arm(7, 3);
+        agents[0].done(7);
+        agents[1].done(6); // stale: not counted
+        assert!(!host.wait_tick(7, Duration::from_millis(20)));
+        agents[1].done(7);
+        agents[2].done(7);
+        assert!(host.wait_tick(7, Duration::from_secs(5)));
+        agents[2].done(7); // exhausted countdown stays at zero
+        assert_eq!(host.countdown().load(Ordering::Relaxed) as u32, 0);
+        drop(agents);
+        drop(host);
+        assert!(space.leftovers().is_empty(), "{:?}", space.leftovers());
+        assert!(Gate::open(&space, 0).unwrap().is_none());
+    }
+
+    #[test]
+    fn an_agent_sleeps_until_woken_across_threads_and_wakes_are_never_lost() {
+        let space = RunSpace::generate();
+        let host = Gate::create(&space, 1).unwrap();
+        let agent = Gate::open(&space, 0).unwrap().unwrap();
+        // Read before the host's first wake, as an agent reads it before looking for views.
+        let mut seen = agent.seen(0);
+        let t = std::thread::spawn(move || {
+            let mut got = 0;
+            while got < 200 {
+                agent.wait_wake(0, seen, Duration::from_secs(5));
+                let now = agent.seen(0);
+                assert_ne!(now, seen, "woke without a wake-up (or timed out)");
+                got += now.wrapping_sub(seen);
+                seen = now;
+                agent.done(got as u64);
+            }
+        });
+        for k in 1..=200u64 {
+            host.arm(k, 1);
+            host.wake(0);
+            assert!(host.wait_tick(k, Duration::from_secs(5)), "tick {k} not answered");
+        }
+        t.join().unwrap();
+    }
+
+    #[test]
+    fn a_gate_left_by_a_killed_host_is_replaced() {
+        let space = RunSpace::generate();
+        let stale = Gate::create(&space, 2).unwrap();
+        std::mem::forget(stale); // as if the host died: the file stays
+        let g = Gate::create(&space, 5).unwrap();
+        assert!(Gate::open(&space, 4).unwrap().is_some());
+        drop(g);
+        assert!(space.leftovers().is_empty());
+    }
+}
