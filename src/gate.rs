@@ -26,6 +26,7 @@ const LINE: usize = 64;
 const OFF_MAGIC: usize = 0;
 const OFF_VERSION: usize = 4;
 const OFF_AGENTS: usize = 8;
+const OFF_GROUP: usize = 12;
 const OFF_COUNTDOWN: usize = LINE;
 const OFF_HOST: usize = 2 * LINE;
 const OFF_AGENT0: usize = 3 * LINE;
@@ -45,6 +46,8 @@ pub struct Gate {
     ptr: *mut u8,
     len: usize,
     agents: usize,
+    /// Agents per wake word (consecutive agents share a word and one `FUTEX_WAKE`).
+    group: usize,
     path: PathBuf,
     owner: bool,
 }
@@ -81,7 +84,7 @@ impl Gate {
         if ptr == libc::MAP_FAILED {
             return Err(GateError::Io { path: path.display().to_string(), source: std::io::Error::last_os_error() });
         }
-        Ok(Gate { ptr: ptr.cast(), len, agents, path, owner })
+        Ok(Gate { ptr: ptr.cast(), len, agents, group: 1, path, owner })
     }
 
     fn len_for(agents: usize) -> usize {
@@ -91,7 +94,8 @@ impl Gate {
     /// Creates the gate of a run for `agents` agents (the host, after it created the run's
     /// iceoryx2 services, so no live run owns the namespace): a file left by a host that was
     /// killed is replaced.
-    pub fn create(space: &crate::ipc::RunSpace, agents: usize) -> Result<Gate, GateError> {
+    pub fn create(space: &crate::ipc::RunSpace, agents: usize, group: usize) -> Result<Gate, GateError> {
+        let group = group.clamp(1, agents.max(1));
         let path = path_of(space);
         let io = |source| GateError::Io { path: path.display().to_string(), source };
         let new = || std::fs::OpenOptions::new().read(true).write(true).create_new(true).open(&path);
@@ -105,8 +109,10 @@ impl Gate {
         .map_err(io)?;
         let len = Self::len_for(agents);
         file.set_len(len as u64).map_err(io)?;
-        let g = Self::map(path.clone(), &file, len, agents, true)?;
+        let mut g = Self::map(path.clone(), &file, len, agents, true)?;
+        g.group = group;
         g.u32_at(OFF_AGENTS).store(agents as u32, Ordering::Relaxed);
+        g.u32_at(OFF_GROUP).store(group as u32, Ordering::Relaxed);
         g.u32_at(OFF_VERSION).store(VERSION, Ordering::Relaxed);
         g.u32_at(OFF_HOST).store(NO_TICK, Ordering::Relaxed);
         g.u32_at(OFF_MAGIC).store(MAGIC, Ordering::Release);
@@ -133,6 +139,7 @@ impl Gate {
             return Err(invalid("not a tick gate of this version".into()));
         }
         g.agents = g.u32_at(OFF_AGENTS).load(Ordering::Relaxed) as usize;
+        g.group = (g.u32_at(OFF_GROUP).load(Ordering::Relaxed) as usize).max(1);
         if Self::len_for(g.agents) > g.len || agent >= g.agents {
             return Err(invalid(format!("agent {agent} is not among its {} agents", g.agents)));
         }
@@ -152,7 +159,7 @@ impl Gate {
 
     fn agent_word(&self, a: usize) -> &AtomicU32 {
         assert!(a < self.agents, "agent {a} of {}", self.agents);
-        self.u32_at(OFF_AGENT0 + a * LINE)
+        self.u32_at(OFF_AGENT0 + (a / self.group) * LINE)
     }
 
     /// Host: arms the countdown for `tick` with `live` agents to answer.
@@ -160,11 +167,16 @@ impl Gate {
         self.countdown().store(((tick as u32 as u64) << 32) | live as u64, Ordering::Release);
     }
 
-    /// Host: wakes agent `a` (its views of the tick are out).
+    /// Host: wakes agent `a` and the others of its group (their views of the tick are out).
     pub fn wake(&self, a: usize) {
         let w = self.agent_word(a);
         w.fetch_add(1, Ordering::Release);
-        futex(w, libc::FUTEX_WAKE, 1, None);
+        futex(w, libc::FUTEX_WAKE, i32::MAX as u32, None);
+    }
+
+    /// The group (wake word) of agent `a`.
+    pub fn group_of(&self, a: usize) -> usize {
+        a / self.group
     }
 
     /// Host: whether every armed agent answered `tick`.
@@ -248,7 +260,7 @@ mod tests {
     #[test]
     fn the_last_agent_of_a_tick_wakes_the_host_and_stale_ticks_change_nothing() {
         let space = RunSpace::generate();
-        let host = Gate::create(&space, 3).unwrap();
+        let host = Gate::create(&space, 3, 1).unwrap();
         assert!(Gate::open(&space, 3).is_err(), "agent 3 of 3");
         let agents: Vec<Gate> = (0..3).map(|a| Gate::open(&space, a).unwrap().unwrap()).collect();
         host.arm(7, 3);
@@ -269,7 +281,7 @@ mod tests {
     #[test]
     fn an_agent_sleeps_until_woken_across_threads_and_wakes_are_never_lost() {
         let space = RunSpace::generate();
-        let host = Gate::create(&space, 1).unwrap();
+        let host = Gate::create(&space, 1, 1).unwrap();
         let agent = Gate::open(&space, 0).unwrap().unwrap();
         // Read before the host's first wake, as an agent reads it before looking for views.
         let mut seen = agent.seen(0);
@@ -295,9 +307,9 @@ mod tests {
     #[test]
     fn a_gate_left_by_a_killed_host_is_replaced() {
         let space = RunSpace::generate();
-        let stale = Gate::create(&space, 2).unwrap();
+        let stale = Gate::create(&space, 2, 1).unwrap();
         std::mem::forget(stale); // as if the host died: the file stays
-        let g = Gate::create(&space, 5).unwrap();
+        let g = Gate::create(&space, 5, 2).unwrap();
         assert!(Gate::open(&space, 4).unwrap().is_some());
         drop(g);
         assert!(space.leftovers().is_empty());

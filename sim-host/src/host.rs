@@ -25,6 +25,8 @@ const FAULTY_STREAK: u32 = 3;
 const REALTIME_MISSED_PERIODS: u64 = 2;
 /// How often the host asks iceoryx2 for dead agent nodes.
 const NODE_CHECK: Duration = Duration::from_millis(100);
+/// Views published per tick-gate wake-up (agents packing fewer UAVs share one `FUTEX_WAKE`).
+const GATE_WAKE_UAVS: usize = 8;
 /// The dead-node check lists every node of the run (iceoryx2 reads and parses a file per node:
 /// about 0.2 ms each here), so it waits at least this many times its own last duration: the
 /// check costs at most 1/NODE_CHECK_DUTY of the host's time whatever the swarm size.
@@ -132,7 +134,11 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
             let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>()?;
             let waiter = DoneWaiter::new(&waitset, &iox)?;
             let gate = match (&cfg.agents, cfg.wake) {
-                (Agents::Spawn { .. }, Wake::Gate) => Some(Gate::create(&cfg.space, n_agents)?),
+                (Agents::Spawn { .. }, Wake::Gate) => {
+                    // About GATE_WAKE_UAVS views per FUTEX_WAKE: fewer system calls, and the first
+                    // agents still start while the host publishes to the rest.
+                    Some(Gate::create(&cfg.space, n_agents, (GATE_WAKE_UAVS / k).max(1))?)
+                }
                 _ => None,
             };
             let mut link = IoxLink {
@@ -142,6 +148,7 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
                 gate,
                 tick: None,
                 done_polled: false,
+                wake_pending: None,
                 n_agents,
             };
             fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick)
@@ -363,6 +370,7 @@ impl Host<'_> {
                     self.link.wake(a)?;
                 }
             }
+            self.link.flush_wakes();
             let deadline = match period {
                 None => Instant::now() + self.cfg.tick_timeout,
                 Some(p) => {

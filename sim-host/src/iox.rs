@@ -201,6 +201,8 @@ pub struct IoxLink<'a> {
     pub tick: Option<u64>,
     /// The host polled every agent after the armed tick was complete.
     pub done_polled: bool,
+    /// An agent whose group's wake-up is not yet sent.
+    pub wake_pending: Option<usize>,
     pub n_agents: usize,
 }
 
@@ -227,10 +229,21 @@ impl crate::link::HostLink for IoxLink<'_> {
     fn wake(&mut self, a: usize) -> Result<()> {
         match &self.gate {
             Some(g) => {
-                g.wake(a);
+                // One FUTEX_WAKE per group: fire the previous group when a new one starts.
+                if let Some(p) = self.wake_pending
+                    && g.group_of(p) != g.group_of(a)
+                {
+                    g.wake(p);
+                }
+                self.wake_pending = Some(a);
                 Ok(())
             }
             None => self.host.wake(a),
+        }
+    }
+    fn flush_wakes(&mut self) {
+        if let (Some(g), Some(p)) = (&self.gate, self.wake_pending.take()) {
+            g.wake(p);
         }
     }
     fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {

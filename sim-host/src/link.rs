@@ -15,8 +15,11 @@ pub trait HostLink {
     fn begin_tick(&mut self, _tick: u64, _live: u32) {}
     /// How agents are woken (`gate`, `events`, `socket`, `channel`).
     fn wake_name(&self) -> &'static str;
-    /// Wakes agent `a` after its views of the tick are out.
+    /// Wakes agent `a` after its views of the tick are out (a transport may hold the wake-up
+    /// back until [`HostLink::flush_wakes`]).
     fn wake(&mut self, a: usize) -> Result<()>;
+    /// Sends every wake-up held back.
+    fn flush_wakes(&mut self) {}
     /// Calls `f(command, publisher id)` with every command waiting for UAV `i`.
     fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()>;
     /// Whether a command is waiting for UAV `i`.
@@ -42,5 +45,6 @@ pub trait HostLink {
         for a in 0..n_agents {
             let _ = self.wake(a);
         }
+        self.flush_wakes();
     }
 }
