@@ -27,6 +27,8 @@ const REALTIME_MISSED_PERIODS: u64 = 2;
 const NODE_CHECK: Duration = Duration::from_millis(100);
 /// Views published per tick-gate wake-up (agents packing fewer UAVs share one `FUTEX_WAKE`).
 const GATE_WAKE_UAVS: usize = 8;
+/// Commands kept per drain of one UAV (the subscriber buffers 2).
+const INBOX: usize = 4;
 /// The dead-node check lists every node of the run (iceoryx2 reads and parses a file per node:
 /// about 0.2 ms each here), so it waits at least this many times its own last duration: the
 /// check costs at most 1/NODE_CHECK_DUTY of the host's time whatever the swarm size.
@@ -108,6 +110,8 @@ struct Host<'a> {
     last_cmd_ns: u64,
     /// Each UAV's own parameters (type limits) for command validation.
     own: Vec<columba_core::wire::OwnParams>,
+    /// Commands drained from one UAV's subscriber (reused, no allocation per poll).
+    inbox: Vec<(Command, u128)>,
 }
 
 pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&World)) -> Result<HostReport> {
@@ -241,6 +245,7 @@ fn fly_over(
         woken: Vec::new(),
         last_cmd_ns: 0,
         own,
+        inbox: Vec::with_capacity(INBOX),
     };
     let result = h.fly(&stop, t_start, on_tick);
     // Whatever happened: stop every agent, then the files go with `_files`.
@@ -475,18 +480,16 @@ impl Host<'_> {
         let recv_ns = mono_ns();
         let a = self.uavs[i].agent;
         let realtime = matches!(self.cfg.mode, Mode::Realtime { .. });
-        let mut events: [Option<(Command, u128)>; 4] = [None; 4];
-        let mut n = 0;
+        let mut events = std::mem::take(&mut self.inbox);
+        events.clear();
         self.link.drain(i, &mut |c, p| {
             // The subscriber buffers at most 2; keep the newest few.
-            if n == events.len() {
-                events.rotate_left(1);
-                n -= 1;
+            if events.len() == INBOX {
+                events.remove(0);
             }
-            events[n] = Some((*c, p));
-            n += 1;
+            events.push((*c, p));
         })?;
-        for (c, publisher) in events.into_iter().take(n).flatten() {
+        for &(c, publisher) in &events {
             let agent = &mut self.agents[a];
             if c.tick == READY_TICK {
                 if c.incarnation == agent.incarnation && c.uav as usize == i && agent.status == Status::Starting {
@@ -556,6 +559,7 @@ impl Host<'_> {
                 }
             }
         }
+        self.inbox = events;
         Ok(())
     }
 
