@@ -1,29 +1,8 @@
 //! End-to-end tests of the comparative simulation: `columba compare` (keys of the JSON rows),
 //! `columba plot` (figures from a real run directory and a compare directory), and the
 //! Olfati-Saber baseline flown by real agent processes in lockstep (same bits as `columba sim`).
-use std::process::{Command, Output};
-use std::sync::Mutex;
-
-/// The machine has two cores: run the heavy tests one at a time.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn columba() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_columba"))
-}
-
-fn json(out: &Output) -> serde_json::Value {
-    serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("{e}: stdout {:?} stderr {}", out.stdout, String::from_utf8_lossy(&out.stderr)))
-}
-
-/// `paper` with a shorter time limit, as a file.
-fn short_paper(dir: &std::path::Path, t_max: f64) -> std::path::PathBuf {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml")).unwrap();
-    let text = text.replacen("t_max = 300.0", &format!("t_max = {t_max:.1}"), 1);
-    let p = dir.join("short.toml");
-    std::fs::write(&p, text).unwrap();
-    p
-}
+mod common;
+use common::*;
 
 const KEYS: &[&str] = &[
     "controller",
@@ -47,7 +26,7 @@ const KEYS: &[&str] = &[
 
 #[test]
 fn compare_json_has_every_key_for_pigeon_and_olfati_saber() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let out = columba()
         .args(["compare", "--scenario", "paper", "--seeds", "2", "--controllers", "pigeon,olfati-saber", "--json"])
         .output()
@@ -78,7 +57,7 @@ fn compare_json_has_every_key_for_pigeon_and_olfati_saber() {
 
 #[test]
 fn compare_lose_option_is_checked_and_recorded() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 40.0);
     let out = columba()
@@ -96,7 +75,7 @@ fn compare_lose_option_is_checked_and_recorded() {
 
 #[test]
 fn plot_writes_the_pngs_of_a_run_directory_and_of_a_compare_directory() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 60.0);
     let run = dir.path().join("run");
@@ -131,7 +110,7 @@ fn plot_writes_the_pngs_of_a_run_directory_and_of_a_compare_directory() {
 
 #[test]
 fn lockstep_run_of_olfati_saber_matches_sim_bit_for_bit() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 40.0);
     let id = format!("t{}-olfati", std::process::id());

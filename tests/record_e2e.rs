@@ -1,37 +1,13 @@
 //! End-to-end tests of recording (`--record FILE.mcap`), `columba inspect` and `columba replay`:
 //! real files written by the real binary and read back.
+mod common;
+use common::*;
 use std::borrow::Cow;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-use std::sync::Mutex;
-
-/// The machine has two cores: run the multi-process tests one at a time.
-static SERIAL: Mutex<()> = Mutex::new(());
+use std::path::Path;
+use std::process::Output;
 
 const TOPICS: [&str; 8] =
     ["/scenario", "/uavs", "/metrics", "/latency", "/latency/summary", "/faults", "/summary", "/scene"];
-
-fn columba() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_columba"))
-}
-
-fn run_id(name: &str) -> String {
-    format!("r{}-{name}", std::process::id())
-}
-
-/// `paper` with a shorter time limit, as a file.
-fn short_paper(dir: &Path, t_max: f64) -> PathBuf {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml")).unwrap();
-    let text = text.replacen("t_max = 300.0", &format!("t_max = {t_max:.1}"), 1);
-    let p = dir.join("short.toml");
-    std::fs::write(&p, text).unwrap();
-    p
-}
-
-fn json(out: &Output) -> serde_json::Value {
-    serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("{e}: stdout {:?} stderr {}", out.stdout, String::from_utf8_lossy(&out.stderr)))
-}
 
 fn stdout(out: &Output) -> String {
     String::from_utf8_lossy(&out.stdout).to_string()
@@ -93,7 +69,7 @@ fn sim_record_is_inspected_and_replays_identically() {
 
 #[test]
 fn lockstep_run_record_has_latency_and_replays_identically() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 15.0);
     let file = dir.path().join("run.mcap");
@@ -123,7 +99,7 @@ fn lockstep_run_record_has_latency_and_replays_identically() {
 
 #[test]
 fn lockstep_run_with_a_kill_records_the_fault_events() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 10.0);
     let file = dir.path().join("kill.mcap");

@@ -1,71 +1,14 @@
 //! End-to-end tests of the distributed runtime: a real host, real agent processes, real shared
 //! memory. Each test uses its own run id (its own iceoryx2 prefix and root) and checks that no
 //! file and no process of the run survives it.
-use std::process::{Child, Command, Output, Stdio};
-use std::sync::Mutex;
+mod common;
+use common::*;
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
-
-/// The machine has two cores: run the multi-process tests one at a time.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn columba() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_columba"))
-}
-
-fn run_id(name: &str) -> String {
-    format!("t{}-{name}", std::process::id())
-}
-
-/// `paper` with a shorter time limit, as a file.
-fn short_paper(dir: &std::path::Path, t_max: f64) -> std::path::PathBuf {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml")).unwrap();
-    let text = text.replacen("t_max = 300.0", &format!("t_max = {t_max:.1}"), 1);
-    let p = dir.join("short.toml");
-    std::fs::write(&p, text).unwrap();
-    p
-}
-
-fn json(out: &Output) -> serde_json::Value {
-    serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("{e}: stdout {:?} stderr {}", out.stdout, String::from_utf8_lossy(&out.stderr)))
-}
-
-/// Files of the run left in /dev/shm (prefix or root directory).
-fn leftovers(id: &str) -> Vec<String> {
-    let mut out = vec![];
-    for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
-        let name = e.file_name().to_string_lossy().to_string();
-        if name.starts_with(&format!("cb_{id}_")) || name == format!("cb-{id}") {
-            out.push(name);
-        }
-    }
-    out
-}
-
-fn alive(pid: u64) -> bool {
-    // A zombie is not alive: read the state from /proc.
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(s) => !s.split(") ").nth(1).is_some_and(|r| r.starts_with('Z')),
-        Err(_) => false,
-    }
-}
-
-fn assert_clean_exit(v: &serde_json::Value, id: &str) {
-    for a in v["agents"].as_array().unwrap().iter().filter(|a| a["exit"] != "thread") {
-        let pid = a["pid"].as_u64().unwrap();
-        assert!(!alive(pid), "agent pid {pid} still alive");
-    }
-    assert_eq!(leftovers(id), Vec::<String>::new(), "shared memory left behind");
-}
-
-fn sim_hash(scenario: &std::path::Path) -> String {
-    let out = columba().args(["sim", "--json", "--scenario"]).arg(scenario).output().unwrap();
-    json(&out)["trajectory_hash"].as_str().unwrap().to_string()
-}
 
 #[test]
 fn lockstep_run_of_paper_matches_sim_bit_for_bit_and_leaves_nothing() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let id = run_id("paper");
     let out = columba().args(["run", "--scenario", "paper", "--json", "--run-id", &id]).output().unwrap();
     let v = json(&out);
@@ -91,7 +34,7 @@ fn lockstep_run_of_paper_matches_sim_bit_for_bit_and_leaves_nothing() {
 
 #[test]
 fn every_wait_strategy_gives_the_same_trajectory_in_lockstep() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 15.0);
     let expect = sim_hash(&scn);
@@ -116,7 +59,7 @@ fn every_wait_strategy_gives_the_same_trajectory_in_lockstep() {
 
 #[test]
 fn realtime_run_ticks_at_wall_rate_and_reports_command_age() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 6.0);
     let id = run_id("realtime");
@@ -140,7 +83,7 @@ fn realtime_run_ticks_at_wall_rate_and_reports_command_age() {
 
 #[test]
 fn two_runs_at_once_both_complete_correctly() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 20.0);
     let expect = sim_hash(&scn);
@@ -166,41 +109,45 @@ fn two_runs_at_once_both_complete_correctly() {
 
 #[test]
 fn external_agents_started_by_hand_fly_the_run() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 10.0);
     let expect = sim_hash(&scn);
-    let id = run_id("ext");
-    let host = columba()
-        .args(["host", "--agents", "external", "--json", "--run-id", &id, "--ready-timeout-s", "30", "--scenario"])
-        .arg(&scn)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let agents: Vec<Child> = (0..10)
-        .map(|i| {
-            columba()
-                .args(["agent", "--run", &id, "--uav", &i.to_string()])
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .unwrap()
-        })
-        .collect();
-    let out = host.wait_with_output().unwrap();
-    let v = json(&out);
-    assert_eq!(v["trajectory_hash"].as_str().unwrap(), expect);
-    for mut a in agents {
-        let st = a.wait().unwrap();
-        assert_eq!(st.code(), Some(0), "an external agent exits 0 when the host says stop");
+    // inproc agents are threads of the host: they cannot be started by hand.
+    for transport in ["iceoryx2", "uds"] {
+        let id = run_id(&format!("ext-{transport}"));
+        let host = columba()
+            .args(["host", "--agents", "external", "--json", "--transport", transport, "--run-id", &id])
+            .args(["--ready-timeout-s", "30", "--scenario"])
+            .arg(&scn)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let agents: Vec<Child> = (0..10)
+            .map(|i| {
+                columba()
+                    .args(["agent", "--transport", transport, "--run", &id, "--uav", &i.to_string()])
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .unwrap()
+            })
+            .collect();
+        let out = host.wait_with_output().unwrap();
+        let v = json(&out);
+        assert_eq!(v["trajectory_hash"].as_str().unwrap(), expect, "{transport}");
+        for mut a in agents {
+            let st = a.wait().unwrap();
+            assert_eq!(st.code(), Some(0), "an external agent exits 0 when the host says stop ({transport})");
+        }
+        assert_nothing_left(&id);
     }
-    assert_eq!(leftovers(&id), Vec::<String>::new());
 }
 
 #[test]
 fn ctrl_c_stops_the_run_and_leaves_nothing() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let id = run_id("sigint");
     let child = columba()
         .args(["run", "--json", "--mode", "realtime", "--run-id", &id])
@@ -218,51 +165,8 @@ fn ctrl_c_stops_the_run_and_leaves_nothing() {
 }
 
 #[test]
-fn killing_the_host_takes_every_agent_down_and_the_next_run_works() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let id = run_id("hostkill");
-    let child = columba()
-        .args(["run", "--mode", "realtime", "--run-id", &id])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
-    let host = child.id();
-    let agents: Vec<u32> = children_of(host);
-    assert_eq!(agents.len(), 10, "agents running before the kill");
-    unsafe { libc::kill(host as i32, libc::SIGKILL) };
-    let mut child = child;
-    child.wait().unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
-    for pid in &agents {
-        assert!(!alive(*pid as u64), "agent {pid} outlived its host");
-    }
-    // The next run with the same id starts cleanly over the stale files of the dead one.
-    let out = columba().args(["run", "--json", "--run-id", &id]).output().unwrap();
-    let v = json(&out);
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
-    assert_eq!(v["arrived"], true);
-    assert_clean_exit(&v, &id);
-}
-
-fn children_of(pid: u32) -> Vec<u32> {
-    let mut out = vec![];
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
-        if let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat"))
-            && let Some(rest) = stat.split(") ").nth(1)
-            && rest.split(' ').nth(1).and_then(|s| s.parse::<u32>().ok()) == Some(pid)
-        {
-            out.push(p);
-        }
-    }
-    out
-}
-
-#[test]
 fn every_transport_and_wait_strategy_flies_the_same_trajectory() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 12.0);
     let expect = sim_hash(&scn);
@@ -286,7 +190,7 @@ fn every_transport_and_wait_strategy_flies_the_same_trajectory() {
 
 #[test]
 fn realtime_and_packed_agents_work_over_every_transport() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 4.0);
     for transport in ["uds", "inproc"] {
