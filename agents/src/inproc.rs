@@ -1,6 +1,12 @@
 //! The agent side of the in-process transport: the agent is a thread, views and commands move
 //! through crossbeam channels as boxes that are recycled (the no-process-boundary lower bound).
-use crate::{AgentConfig, AgentLink, Served, stamped};
+//!
+//! Faults mean what they can mean for a thread. A thread cannot be killed from outside (there is
+//! no signal for one thread that leaves the host intact), so a kill is cooperative: the host
+//! throws the agent's kill switch and sends [`ToAgent::Kill`]; the thread ends at its next poll
+//! (a hung test double unwinds out of its hang), and the host sees the thread finished.
+use crate::misbehave::{Killed, killed};
+use crate::{AgentConfig, AgentExit, AgentLink, Misbehave, Served, stamped};
 use anyhow::Result;
 use columba_core::ipc::mono_ns;
 use columba_core::wire::{Command, View};
@@ -11,9 +17,12 @@ use std::time::Duration;
 pub enum ToAgent {
     View(Box<View>),
     Stop,
+    /// End the thread now, without answering anything else.
+    Kill,
 }
 
-/// Agent → host: the command and the view box back for reuse.
+/// Agent → host: the command and the view box back for reuse. `agent` is set by the agent's
+/// link, which the host built: it says which agent sent the command.
 pub struct FromAgent {
     pub agent: usize,
     pub cmd: Box<Command>,
@@ -30,11 +39,35 @@ pub struct InprocAgent {
     pool: Vec<Box<Command>>,
     returned: Receiver<Box<Command>>,
     gone: bool,
+    misbehave: Option<Misbehave>,
 }
 
 impl InprocAgent {
     pub fn new(agent: usize, rx: Receiver<ToAgent>, tx: Sender<FromAgent>, returned: Receiver<Box<Command>>) -> Self {
-        InprocAgent { agent, rx, tx, pending: None, pool: Vec::new(), returned, gone: false }
+        InprocAgent { agent, rx, tx, pending: None, pool: Vec::new(), returned, gone: false, misbehave: None }
+    }
+
+    fn command_box(&mut self) -> Box<Command> {
+        while let Ok(c) = self.returned.try_recv() {
+            self.pool.push(c);
+        }
+        self.pool.pop().unwrap_or_else(|| Box::new(Command::zeroed()))
+    }
+
+    /// One hello per UAV, as over the other transports.
+    fn hello(&mut self, cfg: &AgentConfig) {
+        for &u in &cfg.uavs {
+            let mut c = self.command_box();
+            *c = Command::zeroed();
+            c.version = columba_core::wire::WIRE_VERSION;
+            c.uav = u as u32;
+            c.tick = columba_core::ipc::READY_TICK;
+            c.incarnation = cfg.incarnation;
+            c.send_stamp_ns = mono_ns();
+            if self.tx.send(FromAgent { agent: self.agent, cmd: c, view: None }).is_err() {
+                self.gone = true;
+            }
+        }
     }
 }
 
@@ -42,6 +75,9 @@ impl AgentLink for InprocAgent {
     fn serve_ready(&mut self, f: &mut dyn FnMut(&View, &mut Command)) -> Result<Served> {
         let mut n = 0;
         loop {
+            if killed() {
+                return Err(Killed.into());
+            }
             let msg = match self.pending.take() {
                 Some(m) => m,
                 None => match self.rx.try_recv() {
@@ -55,16 +91,25 @@ impl AgentLink for InprocAgent {
             };
             match msg {
                 ToAgent::Stop => return Ok(Served::Stop),
+                ToAgent::Kill => return Err(Killed.into()),
                 ToAgent::View(view) => {
                     let recv = mono_ns();
-                    while let Ok(c) = self.returned.try_recv() {
-                        self.pool.push(c);
-                    }
-                    let mut cmd = self.pool.pop().unwrap_or_else(|| Box::new(Command::zeroed()));
+                    let mut cmd = self.command_box();
                     stamped(recv, &mut cmd, &view, f);
+                    let forged = (self.misbehave == Some(Misbehave::OtherUavService)).then(|| {
+                        // Misbehaviour: also command the next UAV (the host knows who sent it).
+                        let mut c = self.command_box();
+                        *c = *cmd;
+                        c.uav += 1;
+                        c.v_c = view.own_params.v_min;
+                        c
+                    });
                     if self.tx.send(FromAgent { agent: self.agent, cmd, view: Some(view) }).is_err() {
                         self.gone = true;
                         break;
+                    }
+                    if let Some(c) = forged {
+                        let _ = self.tx.send(FromAgent { agent: self.agent, cmd: c, view: None });
                     }
                     n += 1;
                 }
@@ -78,7 +123,7 @@ impl AgentLink for InprocAgent {
     }
 
     fn has_views(&mut self) -> bool {
-        self.pending.is_some() || !self.rx.is_empty()
+        self.pending.is_some() || !self.rx.is_empty() || killed()
     }
 
     fn block(&mut self, timeout: Duration) -> Result<()> {
@@ -97,7 +142,30 @@ impl AgentLink for InprocAgent {
     }
 }
 
-/// Runs an agent thread's loop.
-pub fn run(mut link: InprocAgent, cfg: &AgentConfig) -> Result<crate::AgentExit> {
+/// Runs an agent thread's loop: hello, then serve until stopped or killed. `crash-at-start`
+/// ends the thread before its hello; `ignore-sigterm` (no signal reaches a thread) ignores the
+/// host's stop, so only the kill switch ends it.
+pub fn run(mut link: InprocAgent, cfg: &AgentConfig) -> Result<AgentExit> {
+    if cfg.misbehave == Some(Misbehave::CrashAtStart) {
+        anyhow::bail!("crashed at start (test double)");
+    }
+    link.misbehave = cfg.misbehave;
+    link.hello(cfg);
     crate::serve(&mut link, cfg)
+}
+
+/// How an agent thread ended, as the host reports it (`agents[].exit`).
+pub fn run_to_end(link: InprocAgent, cfg: &AgentConfig, kill: std::sync::Arc<std::sync::atomic::AtomicBool>) -> String {
+    crate::misbehave::set_kill_switch(kill);
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(link, cfg)));
+    match r {
+        Ok(Ok(_)) => "thread".into(),
+        Ok(Err(e)) if e.is::<Killed>() => "thread killed".into(),
+        Ok(Err(e)) => {
+            eprintln!("columba agent {} (in process): {e:#}", cfg.agent);
+            "thread failed".into()
+        }
+        Err(p) if p.is::<Killed>() => "thread killed".into(),
+        Err(_) => "thread panicked".into(),
+    }
 }

@@ -131,9 +131,7 @@ pub fn serve(link: &mut dyn AgentLink, cfg: &AgentConfig) -> Result<AgentExit> {
 }
 
 fn hang() -> ! {
-    loop {
-        std::thread::sleep(Duration::from_secs(1));
-    }
+    misbehave::hang()
 }
 
 /// Stamps a command around `fill`: receive time (when the view was read) and send time.

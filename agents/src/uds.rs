@@ -1,6 +1,6 @@
 //! The agent side of the Unix-domain-socket baseline: one stream to the host, views and
 //! commands as bincode frames (`columba_core::frame`), every byte copied through the kernel.
-use crate::{AgentConfig, AgentLink, Served, stamped};
+use crate::{AgentConfig, AgentLink, Misbehave, Served, stamped};
 use anyhow::{Context, Result};
 use columba_core::frame::{Frame, decode_view, encode_command, read_frames, write_frame};
 use columba_core::ipc::mono_ns;
@@ -20,11 +20,13 @@ pub struct UdsAgent {
     closed: bool,
     view: Box<View>,
     cmd: Box<Command>,
+    misbehave: Option<Misbehave>,
 }
 
 impl UdsAgent {
     /// Connects to the host's socket and sends one hello per UAV.
     pub fn connect(cfg: &AgentConfig) -> Result<UdsAgent> {
+        crate::misbehave::at_process_start(cfg.misbehave);
         let path = cfg.space.uds_socket();
         let deadline = Instant::now() + cfg.open_timeout;
         let stream = loop {
@@ -46,6 +48,7 @@ impl UdsAgent {
             closed: false,
             view: View::boxed(),
             cmd: Box::new(Command::zeroed()),
+            misbehave: cfg.misbehave,
         };
         for &u in &cfg.uavs {
             let hello = Frame::Hello { agent: cfg.agent as u32, uav: u as u32, incarnation: cfg.incarnation };
@@ -110,6 +113,14 @@ impl AgentLink for UdsAgent {
             stamped(recv, &mut self.cmd, &self.view, f);
             write_frame(&Frame::Command(encode_command(&self.cmd)), &mut self.outbuf);
             n += 1;
+            if self.misbehave == Some(Misbehave::OtherUavService) {
+                // Misbehaviour: also command the next UAV, on our own stream (the only one we
+                // have); the host knows which agent each stream belongs to.
+                let (own, mut forged) = (self.cmd.uav, *self.cmd);
+                forged.uav = own + 1;
+                forged.v_c = self.view.own_params.v_min;
+                write_frame(&Frame::Command(encode_command(&forged)), &mut self.outbuf);
+            }
         }
         self.flush()?;
         if self.stop {

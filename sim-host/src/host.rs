@@ -133,19 +133,7 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
             fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick)
         }
         Transport::Inproc => {
-            let configs = (0..n_agents)
-                .map(|a| columba_agent::AgentConfig {
-                    space: cfg.space.clone(),
-                    agent: a,
-                    uavs: (a * k..((a + 1) * k).min(n)).collect(),
-                    wait: cfg.wait,
-                    incarnation: 0,
-                    open_timeout: Duration::from_secs(10),
-                    watchdog: Duration::from_millis(250),
-                    misbehave: None,
-                })
-                .collect();
-            let mut link = crate::inproc::InprocHost::start(configs, n)?;
+            let mut link = crate::inproc::InprocHost::new(cfg, n, k)?;
             fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick)
         }
     }
@@ -227,7 +215,15 @@ impl Host<'_> {
     fn spawn(&mut self, a: usize) -> Result<()> {
         let Agents::Spawn { exe } = &self.cfg.agents else { return Ok(()) };
         if !self.link.processes() {
-            // In-process agents are threads started with the transport.
+            // In-process agents are threads the transport starts.
+            self.link.start_agent(a, self.agents[a].incarnation)?;
+            let slot = &mut self.agents[a];
+            slot.pid = std::process::id();
+            slot.status = Status::Starting;
+            slot.hello_missing = slot.uavs.len();
+            slot.killed_at = None;
+            slot.invalid_streak = 0;
+            slot.last_seen = Instant::now();
             return Ok(());
         }
         let slot = &self.agents[a];
@@ -582,6 +578,7 @@ impl Host<'_> {
         if let Some(k) = self.sup.agents.iter().position(|p| p.agent == a) {
             self.sup.signal(k, libc::SIGKILL);
         }
+        self.link.kill(a);
         let r = self.cfg.restart;
         let allowed = match r.policy {
             RestartPolicy::Never => false,
@@ -661,8 +658,15 @@ impl Host<'_> {
     }
 
     fn kill_agent(&mut self, a: usize) {
-        if let Some(k) = self.sup.agents.iter().position(|p| p.agent == a && p.running()) {
-            self.sup.signal(k, libc::SIGKILL);
+        let killed = match self.sup.agents.iter().position(|p| p.agent == a && p.running()) {
+            Some(k) => {
+                self.sup.signal(k, libc::SIGKILL);
+                true
+            }
+            // In-process agents: the transport ends the thread.
+            None => self.link.kill(a),
+        };
+        if killed {
             self.agents[a].killed_at = Some(Instant::now());
             self.faults.injected_kills += 1;
         }
@@ -682,7 +686,7 @@ impl Host<'_> {
                 pid: std::process::id(),
                 uavs: self.agents[a].uavs.clone().collect(),
                 incarnation: self.agents[a].incarnation,
-                exit: "thread".into(),
+                exit: self.link.exit_of(a),
             })
             .collect();
         let agents = self

@@ -1,68 +1,110 @@
 //! The in-process transport: agents are threads of the host process, views and commands move as
 //! recycled boxes through crossbeam channels. No process boundary: the lower bound of what
 //! distribution costs.
+//!
+//! Faults: a kill (`--kill`, `--chaos`, a lost agent) throws the thread's kill switch and the
+//! thread ends at its next poll (`columba_agent::inproc`); the host notices the finished thread
+//! (loss path `thread-exit`) and restarts it by policy as a new thread with a new incarnation.
+//! A thread that ignores the stop is ended the same way; one that never polls again (stuck in
+//! foreign code) is left detached and reported as `thread running`: in one process there is
+//! nothing stronger.
+use crate::HostConfig;
 use crate::link::HostLink;
 use anyhow::Result;
-use columba_agent::AgentConfig;
 use columba_agent::inproc::{FromAgent, InprocAgent, ToAgent};
+use columba_agent::{AgentConfig, Misbehave};
 use columba_core::wire::{Command, View};
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, bounded, unbounded};
 use std::collections::VecDeque;
-use std::time::Duration;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// One agent thread (its current incarnation).
+struct AgentThread {
+    cfg: AgentConfig,
+    to_agent: Option<Sender<ToAgent>>,
+    returns: Option<Sender<Box<Command>>>,
+    kill: Arc<AtomicBool>,
+    handle: Option<JoinHandle<String>>,
+    /// How the thread ended, once joined.
+    exit: Option<String>,
+}
+
+impl AgentThread {
+    fn finished(&self) -> bool {
+        self.handle.as_ref().is_none_or(|h| h.is_finished())
+    }
+
+    fn join_if_finished(&mut self) {
+        if self.handle.as_ref().is_some_and(|h| h.is_finished())
+            && let Some(h) = self.handle.take()
+        {
+            self.exit = Some(h.join().unwrap_or_else(|_| "thread panicked".into()));
+        }
+    }
+
+    fn throw_kill_switch(&mut self) -> bool {
+        let running = !self.finished();
+        self.kill.store(true, Ordering::Relaxed);
+        if let Some(tx) = &self.to_agent {
+            // Never block on a full queue: the switch alone ends the thread at its next poll.
+            let _ = tx.try_send(ToAgent::Kill);
+        }
+        running
+    }
+}
 
 pub struct InprocHost {
-    to_agent: Vec<Sender<ToAgent>>,
+    agents: Vec<AgentThread>,
+    tx_cmd: Sender<FromAgent>,
     from_agents: Receiver<FromAgent>,
-    returns: Vec<Sender<Box<Command>>>,
     uav_agent: Vec<usize>,
-    inbox: Vec<VecDeque<Box<Command>>>,
+    /// Per UAV: commands and the agent that sent them.
+    inbox: Vec<VecDeque<(Box<Command>, usize)>>,
     // Boxes travel through the channels and back: recycling them avoids copying 13 kB views.
     #[allow(clippy::vec_box)]
     views: Vec<Box<View>>,
-    threads: Vec<std::thread::JoinHandle<()>>,
 }
 
 impl InprocHost {
-    /// Starts one agent thread per entry of `agents` (each config names its UAVs).
-    pub fn start(agents: Vec<AgentConfig>, n_uavs: usize) -> Result<InprocHost> {
-        let (tx_cmd, from_agents) = unbounded::<FromAgent>();
-        let mut to_agent = Vec::new();
-        let mut returns = Vec::new();
-        let mut uav_agent = vec![0; n_uavs];
-        let mut threads = Vec::new();
-        for cfg in agents {
-            for &u in &cfg.uavs {
-                uav_agent[u] = cfg.agent;
-            }
-            let (tx_view, rx_view) = bounded::<ToAgent>(4 * cfg.uavs.len() + 4);
-            let (tx_ret, rx_ret) = unbounded::<Box<Command>>();
-            let link = InprocAgent::new(cfg.agent, rx_view, tx_cmd.clone(), rx_ret);
-            // Hello: as over the other transports, one per UAV.
-            for &u in &cfg.uavs {
-                let mut c = Box::new(Command::zeroed());
-                c.version = columba_core::wire::WIRE_VERSION;
-                c.uav = u as u32;
-                c.tick = columba_core::ipc::READY_TICK;
-                c.incarnation = cfg.incarnation;
-                let _ = tx_cmd.send(FromAgent { agent: cfg.agent, cmd: c, view: None });
-            }
-            let name = format!("columba-agent-{}", cfg.agent);
-            threads.push(std::thread::Builder::new().name(name).spawn(move || {
-                if let Err(e) = columba_agent::inproc::run(link, &cfg) {
-                    eprintln!("columba agent {} (in process): {e:#}", cfg.agent);
-                }
-            })?);
-            to_agent.push(tx_view);
-            returns.push(tx_ret);
+    /// The transport for `cfg`'s agents of `k` UAVs each; the threads start with
+    /// [`HostLink::start_agent`].
+    pub fn new(cfg: &HostConfig, n_uavs: usize, k: usize) -> Result<InprocHost> {
+        let n_agents = n_uavs.div_ceil(k);
+        let mut agents = Vec::with_capacity(n_agents);
+        for a in 0..n_agents {
+            let misbehave = match cfg.misbehave.iter().find(|(ma, _)| *ma == a) {
+                Some((_, kind)) => Some(kind.parse::<Misbehave>().map_err(anyhow::Error::msg)?),
+                None => None,
+            };
+            agents.push(AgentThread {
+                cfg: AgentConfig {
+                    space: cfg.space.clone(),
+                    agent: a,
+                    uavs: (a * k..((a + 1) * k).min(n_uavs)).collect(),
+                    wait: cfg.wait,
+                    incarnation: 0,
+                    open_timeout: Duration::from_secs(10),
+                    watchdog: Duration::from_millis(250),
+                    misbehave,
+                },
+                to_agent: None,
+                returns: None,
+                kill: Arc::new(AtomicBool::new(false)),
+                handle: None,
+                exit: None,
+            });
         }
+        let (tx_cmd, from_agents) = unbounded::<FromAgent>();
         Ok(InprocHost {
-            to_agent,
+            agents,
+            tx_cmd,
             from_agents,
-            returns,
-            uav_agent,
+            uav_agent: (0..n_uavs).map(|i| i / k).collect(),
             inbox: (0..n_uavs).map(|_| VecDeque::new()).collect(),
             views: Vec::new(),
-            threads,
         })
     }
 
@@ -72,13 +114,21 @@ impl InprocHost {
         }
         let u = m.cmd.uav as usize;
         if u < self.inbox.len() {
-            self.inbox[u].push_back(m.cmd);
+            self.inbox[u].push_back((m.cmd, m.agent));
         }
     }
 
     fn pump(&mut self) {
         while let Ok(m) = self.from_agents.try_recv() {
             self.take(m);
+        }
+    }
+
+    /// Waits up to `d` for every agent thread to finish.
+    fn wait_finished(&self, d: Duration) {
+        let until = Instant::now() + d;
+        while self.agents.iter().any(|t| !t.finished()) && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(1));
         }
     }
 }
@@ -90,10 +140,54 @@ impl HostLink for InprocHost {
     fn processes(&self) -> bool {
         false
     }
+    fn start_agent(&mut self, a: usize, incarnation: u32) -> Result<()> {
+        let t = &mut self.agents[a];
+        // The previous incarnation was killed; give it a moment to end, else leave it detached.
+        t.throw_kill_switch();
+        let until = Instant::now() + Duration::from_secs(1);
+        while !t.finished() && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        t.join_if_finished();
+        t.handle = None;
+        let mut cfg = t.cfg.clone();
+        cfg.incarnation = incarnation;
+        let (tx_view, rx_view) = bounded::<ToAgent>(4 * cfg.uavs.len() + 4);
+        let (tx_ret, rx_ret) = unbounded::<Box<Command>>();
+        let link = InprocAgent::new(a, rx_view, self.tx_cmd.clone(), rx_ret);
+        let kill = Arc::new(AtomicBool::new(false));
+        let switch = kill.clone();
+        let name = format!("columba-agent-{a}");
+        let handle = std::thread::Builder::new()
+            .name(name)
+            .spawn(move || columba_agent::inproc::run_to_end(link, &cfg, switch))?;
+        *t = AgentThread {
+            cfg: t.cfg.clone(),
+            to_agent: Some(tx_view),
+            returns: Some(tx_ret),
+            kill,
+            handle: Some(handle),
+            exit: None,
+        };
+        Ok(())
+    }
+    fn kill(&mut self, a: usize) -> bool {
+        self.agents[a].throw_kill_switch()
+    }
+    fn exit_of(&self, a: usize) -> String {
+        self.agents[a].exit.clone().unwrap_or_else(|| "thread running".into())
+    }
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
         let mut v = self.views.pop().unwrap_or_else(View::boxed);
         fill(&mut v);
-        let _ = self.to_agent[self.uav_agent[i]].send(ToAgent::View(v));
+        let a = self.uav_agent[i];
+        if let Some(tx) = &self.agents[a].to_agent
+            && let Err(e) = tx.try_send(ToAgent::View(v))
+            && let ToAgent::View(v) = e.into_inner()
+        {
+            // Its queue is full (a stuck agent): the view is dropped, the deadline will tell.
+            self.views.push(v);
+        }
         Ok(())
     }
     fn wake(&mut self, _a: usize) -> Result<()> {
@@ -101,10 +195,11 @@ impl HostLink for InprocHost {
     }
     fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
         self.pump();
-        let a = self.uav_agent[i];
-        while let Some(c) = self.inbox[i].pop_front() {
-            f(&c, a as u128);
-            let _ = self.returns[a].send(c);
+        while let Some((c, from)) = self.inbox[i].pop_front() {
+            f(&c, from as u128);
+            if let Some(r) = &self.agents[from].returns {
+                let _ = r.send(c);
+            }
         }
         Ok(())
     }
@@ -128,14 +223,16 @@ impl HostLink for InprocHost {
         }
         match self.from_agents.recv_timeout(timeout) {
             Ok(m) => {
-                woken.push(m.agent);
+                let a = self.uav_agent.get(m.cmd.uav as usize).copied().unwrap_or(m.agent);
+                woken.push(a);
                 self.take(m);
             }
             Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => {}
         }
         while let Ok(m) = self.from_agents.try_recv() {
-            if !woken.contains(&m.agent) {
-                woken.push(m.agent);
+            let a = self.uav_agent.get(m.cmd.uav as usize).copied().unwrap_or(m.agent);
+            if !woken.contains(&a) {
+                woken.push(a);
             }
             self.take(m);
         }
@@ -145,18 +242,37 @@ impl HostLink for InprocHost {
         "thread-exit"
     }
     fn dead_agents(&mut self, dead: &mut Vec<usize>) {
-        for (a, t) in self.threads.iter().enumerate() {
-            if t.is_finished() {
+        for (a, t) in self.agents.iter_mut().enumerate() {
+            if t.handle.is_some() && t.finished() {
+                t.join_if_finished();
+                dead.push(a);
+            } else if t.handle.is_none() && t.exit.is_some() {
                 dead.push(a);
             }
         }
     }
     fn stop_all(&mut self, _n_uavs: usize, _n_agents: usize) {
-        for tx in &self.to_agent {
-            let _ = tx.send(ToAgent::Stop);
+        for t in &self.agents {
+            if let Some(tx) = &t.to_agent {
+                let _ = tx.try_send(ToAgent::Stop);
+            }
         }
-        for t in self.threads.drain(..) {
-            let _ = t.join();
+        self.wait_finished(Duration::from_secs(2));
+        // Those that ignored the stop.
+        for t in &mut self.agents {
+            if !t.finished() {
+                t.throw_kill_switch();
+            }
+        }
+        self.wait_finished(Duration::from_secs(1));
+        for (a, t) in self.agents.iter_mut().enumerate() {
+            t.join_if_finished();
+            if let Some(h) = t.handle.take() {
+                eprintln!("columba host: in-process agent {a} did not end; its thread is left detached");
+                drop(h);
+            }
+            t.to_agent = None;
+            t.returns = None;
         }
     }
 }

@@ -27,6 +27,19 @@ pub trait HostLink {
     }
     /// Frees what dead agents left (before a restart reopens their ports).
     fn cleanup_dead(&mut self) {}
+    /// Starts incarnation `incarnation` of agent `a` inside the host, for transports whose
+    /// agents are threads (`processes()` false); the host spawns processes itself otherwise.
+    fn start_agent(&mut self, _a: usize, _incarnation: u32) -> Result<()> {
+        Ok(())
+    }
+    /// Kills agent `a` when the transport runs it (threads); whether it was running.
+    fn kill(&mut self, _a: usize) -> bool {
+        false
+    }
+    /// How agent `a`'s thread ended, for transports whose agents are threads.
+    fn exit_of(&self, _a: usize) -> String {
+        "thread".into()
+    }
     /// Tells every agent to exit.
     fn stop_all(&mut self, n_uavs: usize, n_agents: usize) {
         for i in 0..n_uavs {

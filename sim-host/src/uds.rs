@@ -12,6 +12,9 @@ use std::os::unix::io::AsRawFd;
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::time::Duration;
 
+/// The sender of a frame on a stream that has not said hello.
+const UNKNOWN: u128 = u128::MAX;
+
 struct Conn {
     stream: UnixStream,
     inbuf: Vec<u8>,
@@ -27,8 +30,9 @@ pub struct UdsHost {
     /// Per agent, once identified.
     conns: Vec<Option<Conn>>,
     uav_agent: Vec<usize>,
-    inbox: Vec<VecDeque<Command>>,
-    /// Hellos turned into commands with tick = READY_TICK, per UAV.
+    /// Per UAV: commands (hellos turned into commands with tick = READY_TICK) and the agent whose
+    /// stream carried them ([`UNKNOWN`] before its hello): the publisher the host checks.
+    inbox: Vec<VecDeque<(Command, u128)>>,
     scratch: Box<View>,
     bytes: Vec<u8>,
     dead: Vec<usize>,
@@ -65,28 +69,33 @@ impl UdsHost {
     fn pump(&mut self) {
         self.accept();
         let mut chunk = [0u8; 1 << 16];
-        let mut identified = Vec::new();
+        // (index into pending, the agent its hello named, if any), highest index first.
+        let mut done = Vec::new();
         for (k, c) in self.pending.iter_mut().enumerate() {
             read_into(c, &mut chunk);
             let mut agent = None;
             let inbox = &mut self.inbox;
             let _ = read_frames(&mut c.inbuf, |f| push_frame(f, inbox, &mut agent));
-            if let Some(a) = agent {
-                identified.push((k, a));
+            if agent.is_some() || c.closed {
+                done.push((k, agent.filter(|_| !c.closed)));
             }
         }
-        for (k, a) in identified.into_iter().rev() {
+        for (k, a) in done.into_iter().rev() {
             let c = self.pending.swap_remove(k);
+            let Some(a) = a else { continue };
             if a < self.conns.len() {
+                // A new incarnation: whatever its predecessor's stream did is history, and a
+                // disconnection of that stream not yet reported must not count against it.
                 self.conns[a] = Some(c);
+                self.dead.retain(|&d| d != a);
             }
         }
         for (a, slot) in self.conns.iter_mut().enumerate() {
             let Some(c) = slot.as_mut() else { continue };
             read_into(c, &mut chunk);
             let inbox = &mut self.inbox;
-            let mut ignored = None;
-            let _ = read_frames(&mut c.inbuf, |f| push_frame(f, inbox, &mut ignored));
+            let mut from = Some(a);
+            let _ = read_frames(&mut c.inbuf, |f| push_frame(f, inbox, &mut from));
             flush(c);
             if c.closed {
                 self.dead.push(a);
@@ -132,24 +141,26 @@ fn flush(c: &mut Conn) {
     }
 }
 
-fn push_frame(f: Frame, inbox: &mut [VecDeque<Command>], agent: &mut Option<usize>) {
+/// Sorts one frame into the inboxes. `agent` is the stream's agent once known; a hello on a
+/// stream not yet identified sets it.
+fn push_frame(f: Frame, inbox: &mut [VecDeque<(Command, u128)>], agent: &mut Option<usize>) {
     match f {
         Frame::Hello { agent: a, uav, incarnation } => {
-            *agent = Some(a as usize);
+            let from = *agent.get_or_insert(a as usize);
             if let Some(q) = inbox.get_mut(uav as usize) {
                 let mut c = Command::zeroed();
                 c.version = columba_core::wire::WIRE_VERSION;
                 c.uav = uav;
                 c.tick = columba_core::ipc::READY_TICK;
                 c.incarnation = incarnation;
-                q.push_back(c);
+                q.push_back((c, from as u128));
             }
         }
         Frame::Command(b) => {
             if let Some(c) = decode_command(&b)
                 && let Some(q) = inbox.get_mut(c.uav as usize)
             {
-                q.push_back(c);
+                q.push_back((c, agent.map_or(UNKNOWN, |a| a as u128)));
             }
         }
         _ => {}
@@ -180,9 +191,8 @@ impl HostLink for UdsHost {
     }
     fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
         self.pump();
-        let a = self.uav_agent[i] as u128;
-        while let Some(c) = self.inbox[i].pop_front() {
-            f(&c, a);
+        while let Some((c, from)) = self.inbox[i].pop_front() {
+            f(&c, from);
         }
         Ok(())
     }

@@ -173,12 +173,8 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         TransportArg::Uds => columba_host::Transport::Uds,
         TransportArg::Inproc => columba_host::Transport::Inproc,
     };
-    if transport == columba_host::Transport::Inproc
-        && (!kills.is_empty() || chaos.is_some() || h.agents == AgentsArg::External || !a.misbehave.is_empty())
-    {
-        return Err(bad(
-            "--transport inproc runs agents as threads: no --kill, --chaos, --misbehave or external agents".into(),
-        ));
+    if transport == columba_host::Transport::Inproc && h.agents == AgentsArg::External {
+        return Err(bad("--transport inproc runs agents as threads of the host: no external agents".into()));
     }
     if h.agents == AgentsArg::External && (!kills.is_empty() || chaos.is_some()) {
         return Err(bad("--kill and --chaos need agents spawned by the host".into()));
