@@ -6,6 +6,7 @@ use columba_core::ipc::{RunSpace, Svc, mono_ns};
 use iceoryx2::prelude::*;
 use serde::Serialize;
 use std::os::unix::process::CommandExt;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 #[repr(C)]
@@ -135,6 +136,21 @@ pub fn iceoryx2_pingpong(
     round_trips: usize,
     cpus: Option<(usize, usize)>,
 ) -> Result<OneWay> {
+    iceoryx2_pingpong_until(exe, spin, round_trips, cpus, &AtomicBool::new(false), None)
+}
+
+/// As [`iceoryx2_pingpong`], stopping early (with an error) when `stop` is set, and after
+/// `budget` of wall time (with the round trips made: `OneWay::round_trips` says how many); the
+/// peer exits and the files go either way.
+pub fn iceoryx2_pingpong_until(
+    exe: &std::path::Path,
+    spin: bool,
+    round_trips: usize,
+    cpus: Option<(usize, usize)>,
+    stop: &AtomicBool,
+    budget: Option<Duration>,
+) -> Result<OneWay> {
+    let until = budget.map(|b| Instant::now() + b);
     let space = RunSpace::generate();
     let result = (|| {
         let node = node(&space, "bench-host")?;
@@ -168,7 +184,15 @@ pub fn iceoryx2_pingpong(
         anyhow::ensure!(hello.seq == u64::MAX - 1, "unexpected hello");
         let mut rtt = Vec::with_capacity(round_trips);
         let warmup = round_trips / 10;
+        let mut interrupted = false;
         for seq in 0..(round_trips + warmup) as u64 {
+            if stop.load(Ordering::Relaxed) {
+                interrupted = true;
+                break;
+            }
+            if until.is_some_and(|u| Instant::now() >= u) && rtt.len() >= 100 {
+                break;
+            }
             let t0 = mono_ns();
             send(&publ, Ping { seq, stamp: t0, pad: [0; 6] })?;
             if !spin {
@@ -184,6 +208,7 @@ pub fn iceoryx2_pingpong(
         notifier.notify().map_err(|e| anyhow!("{e:?}"))?;
         let _ = child.wait();
         unpin_current();
+        anyhow::ensure!(!interrupted, "interrupted");
         Ok(one_way(rtt))
     })();
     space.remove_files();
@@ -214,6 +239,18 @@ pub fn unpin_current() {
 
 /// Pipe ping-pong of one byte between two threads pinned to `cpus`.
 pub fn pipe_pingpong(round_trips: usize, cpus: (usize, usize)) -> Result<OneWay> {
+    pipe_pingpong_until(round_trips, cpus, &AtomicBool::new(false), None)
+}
+
+/// As [`pipe_pingpong`], stopping early (with an error) when `stop` is set, and after `budget`
+/// of wall time (with the round trips made).
+pub fn pipe_pingpong_until(
+    round_trips: usize,
+    cpus: (usize, usize),
+    stop: &AtomicBool,
+    budget: Option<Duration>,
+) -> Result<OneWay> {
+    let until = budget.map(|b| Instant::now() + b);
     let mut a = [0i32; 2];
     let mut b = [0i32; 2];
     // SAFETY: pipe(2) into arrays we own.
@@ -238,7 +275,17 @@ pub fn pipe_pingpong(round_trips: usize, cpus: (usize, usize)) -> Result<OneWay>
     pin_current(cpus.0);
     let mut rtt = Vec::with_capacity(round_trips);
     let mut byte = [7u8; 1];
+    let (mut interrupted, mut closed) = (false, false);
     for k in 0..total {
+        let over = until.is_some_and(|u| Instant::now() >= u) && rtt.len() >= 100;
+        if stop.load(Ordering::Relaxed) || over {
+            interrupted = !over;
+            closed = true;
+            // The echo thread reads end of file and returns.
+            // SAFETY: closing our write end once; it is not closed again below.
+            unsafe { libc::close(a_w) };
+            break;
+        }
         let t0 = mono_ns();
         // SAFETY: as above.
         unsafe {
@@ -253,9 +300,13 @@ pub fn pipe_pingpong(round_trips: usize, cpus: (usize, usize)) -> Result<OneWay>
     let _ = echo.join();
     // SAFETY: closing the fds we opened.
     unsafe {
-        for fd in [a_r, a_w, b_r, b_w] {
+        for fd in [a_r, b_r, b_w] {
             libc::close(fd);
         }
+        if !closed {
+            libc::close(a_w);
+        }
     }
+    anyhow::ensure!(!interrupted, "interrupted");
     Ok(one_way(rtt))
 }

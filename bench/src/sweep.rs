@@ -1,10 +1,14 @@
 //! `columba bench`: transports side by side against the machine floor, in one run. Sweeps
 //! transport × wait strategy × N × packing with warm-up and a fixed number of ticks; reports
 //! throughput, latency, CPU per tick and memory, and the ratios that say what distribution costs.
-use crate::pingpong::{OneWay, iceoryx2_pingpong, pipe_pingpong};
-use columba_core::ipc::Wait;
-use columba_host::Transport;
+use crate::pingpong::{OneWay, iceoryx2_pingpong_until, pipe_pingpong_until};
+use columba_core::ipc::{RunSpace, Wait};
+use columba_core::world::Variant;
+use columba_host::{Agents, HostConfig, Mode, Transport};
 use serde::Serialize;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Machine {
@@ -28,7 +32,10 @@ pub struct Row {
     pub n: usize,
     pub uavs_per_agent: usize,
     pub agents: usize,
+    /// Timed ticks of the reported repeat (after the warm-up).
     pub ticks: u64,
+    /// Repeats run; the row is the one with the median ticks/s.
+    pub repeats: usize,
     pub ticks_per_s: f64,
     pub uav_updates_per_s: f64,
     pub tick_p50_us: f64,
@@ -40,6 +47,19 @@ pub struct Row {
     pub host_rss_mb: f64,
     /// Median resident memory of the agent processes (0 for in-process agents).
     pub agent_rss_mb: f64,
+    /// Set when a repeat hit the wall-time budget of a row and was cut short.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+}
+
+/// A configuration of the sweep that was not run, and why.
+#[derive(Debug, Clone, Serialize)]
+pub struct Skipped {
+    pub transport: String,
+    pub wait: String,
+    pub n: usize,
+    pub uavs_per_agent: usize,
+    pub reason: String,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -47,6 +67,7 @@ pub struct Report {
     pub machine: Machine,
     pub floor: Floor,
     pub results: Vec<Row>,
+    pub skipped: Vec<Skipped>,
     pub ratios: Vec<Ratio>,
 }
 
@@ -81,20 +102,31 @@ pub fn machine() -> Machine {
     Machine { cores: std::thread::available_parallelism().map_or(1, |n| n.get()), model, kernel }
 }
 
-pub fn floor(exe: &std::path::Path, round_trips: usize) -> anyhow::Result<Floor> {
+/// Wall time of one floor ping-pong at most (a busy machine can make 5000 spinning round trips
+/// take minutes); `OneWay::round_trips` says how many were made.
+pub const FLOOR_BUDGET: Duration = Duration::from_secs(15);
+
+/// The floor; stops early (with an error) when `stop` is set (SIGINT/SIGTERM).
+pub fn floor(exe: &std::path::Path, round_trips: usize, stop: &AtomicBool) -> anyhow::Result<Floor> {
+    let b = Some(FLOOR_BUDGET);
     Ok(Floor {
-        iceoryx2_spin_one_way: iceoryx2_pingpong(exe, true, round_trips, Some((0, 1)))?,
-        iceoryx2_block_one_way: iceoryx2_pingpong(exe, false, round_trips, None)?,
-        pipe_same_core_one_way: pipe_pingpong(round_trips, (0, 0))?,
-        pipe_cross_core_one_way: pipe_pingpong(round_trips, (0, 1))?,
+        iceoryx2_spin_one_way: iceoryx2_pingpong_until(exe, true, round_trips, Some((0, 1)), stop, b)?,
+        iceoryx2_block_one_way: iceoryx2_pingpong_until(exe, false, round_trips, None, stop, b)?,
+        pipe_same_core_one_way: pipe_pingpong_until(round_trips, (0, 0), stop, b)?,
+        pipe_cross_core_one_way: pipe_pingpong_until(round_trips, (0, 1), stop, b)?,
     })
 }
 
-/// The configurations of the full sweep, or of `--quick`.
-pub fn configs(quick: bool) -> Vec<Config> {
+/// Spinning processes (agents and the host) beyond this many per core only starve each other:
+/// each spinner holds its core until it yields, and a tick needs every one of them to run.
+pub const SPINNERS_PER_CORE: usize = 6;
+
+/// The configurations of the full sweep, or of `--quick`, and those skipped with the reason.
+pub fn configs(quick: bool, cores: usize) -> (Vec<Config>, Vec<Skipped>) {
     let transports = [Transport::Iceoryx2, Transport::Uds, Transport::Inproc];
     let waits = [Wait::Block, Wait::Spin, Wait::Hybrid { spin_us: 50 }];
     let mut out = Vec::new();
+    let mut skipped = Vec::new();
     if quick {
         for t in [Transport::Iceoryx2, Transport::Uds, Transport::Inproc] {
             out.push(Config { transport: t, wait: Wait::Block, n: 50, k: 1 });
@@ -102,34 +134,38 @@ pub fn configs(quick: bool) -> Vec<Config> {
         for t in [Transport::Iceoryx2, Transport::Uds] {
             out.push(Config { transport: t, wait: Wait::Spin, n: 1, k: 1 });
         }
-        return out;
+        return (out, skipped);
     }
     for t in transports {
         for w in waits {
-            for n in [1, 10, 50, 100, 200] {
-                // Spinning needs a core per spinner: beyond the cores, spinning agents only
-                // starve each other (measured; see BENCHMARKS.md), so the sweep stops at 10.
-                if w == Wait::Spin && n > 10 && t != Transport::Inproc {
+            let sizes = [1usize, 10, 50, 100, 200].map(|n| (n, 1)).into_iter().chain([(1000, 50)]);
+            for (n, k) in sizes {
+                let spinners = n.div_ceil(k) + 1;
+                if w == Wait::Spin && spinners > SPINNERS_PER_CORE * cores {
+                    skipped.push(Skipped {
+                        transport: t.name().into(),
+                        wait: w.name().into(),
+                        n,
+                        uavs_per_agent: k,
+                        reason: format!(
+                            "{spinners} spinning agents and host on {cores} cores ({:.0}x oversubscribed, limit \
+                             {SPINNERS_PER_CORE}x): spinners only starve each other; see the hybrid row",
+                            spinners as f64 / cores as f64
+                        ),
+                    });
                     continue;
                 }
-                out.push(Config { transport: t, wait: w, n, k: 1 });
+                out.push(Config { transport: t, wait: w, n, k });
             }
-            out.push(Config { transport: t, wait: w, n: 1000, k: 50 });
         }
     }
-    out
+    (out, skipped)
 }
 
-fn cpu_s() -> f64 {
-    let mut total = 0.0;
-    for who in [libc::RUSAGE_SELF, libc::RUSAGE_CHILDREN] {
-        // SAFETY: getrusage into a zeroed struct we own.
-        let mut r: libc::rusage = unsafe { std::mem::zeroed() };
-        unsafe { libc::getrusage(who, &mut r) };
-        let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-        total += tv(r.ru_utime) + tv(r.ru_stime);
-    }
-    total
+/// Timed ticks for a row of `n` UAVs: `base`, fewer for large swarms (at most `uav_ticks` UAV
+/// updates per repeat), never under 50.
+pub fn ticks_for(n: usize, base: u64, uav_ticks: u64) -> u64 {
+    (uav_ticks / n.max(1) as u64).clamp(50.min(base), base.max(1))
 }
 
 fn rss_mb(pid: u32) -> f64 {
@@ -141,38 +177,155 @@ fn rss_mb(pid: u32) -> f64 {
         .map_or(0.0, |kb| kb / 1024.0)
 }
 
-/// Runs one configuration.
-pub fn measure(exe: &std::path::Path, c: Config, warmup: u64, ticks: u64) -> anyhow::Result<Row> {
-    let cpu0 = cpu_s();
-    let mut host_rss = 0.0;
-    let mut agent_rss = 0.0;
-    let last = warmup + ticks - 1;
-    let (row, report) = crate::runtime::measure_with(exe, c.transport, c.n, c.k, c.wait, warmup, ticks, |w, pids| {
-        if w.tick() == last {
+/// CPU time (user + system, s) of a process from /proc (all its threads).
+fn proc_cpu_s(pid: u32) -> f64 {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { return 0.0 };
+    let Some(rest) = stat.rsplit(") ").next() else { return 0.0 };
+    let f: Vec<&str> = rest.split(' ').collect();
+    // Fields 14 and 15 (utime, stime) are 11 and 12 after the state.
+    let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
+    (ticks(11) + ticks(12)) / hz
+}
+
+/// CPU of this process (host and in-process agent threads) and of the agent processes.
+fn cpu_of(pids: &[u32]) -> f64 {
+    // SAFETY: getrusage into a zeroed struct we own.
+    let mut r: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut r) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(r.ru_utime) + tv(r.ru_stime) + pids.iter().map(|&p| proc_cpu_s(p)).sum::<f64>()
+}
+
+/// Budgets of one row.
+#[derive(Debug, Clone, Copy)]
+pub struct Budget {
+    pub warmup: u64,
+    pub ticks: u64,
+    /// A repeat still running after this is stopped and reported with the ticks it made.
+    pub wall: std::time::Duration,
+}
+
+/// Runs one repeat of a configuration; `stop` (SIGINT/SIGTERM) ends it early, and so does the
+/// wall budget. Errors when interrupted by `stop`.
+pub fn measure_once(exe: &std::path::Path, c: Config, b: Budget, stop: &Arc<AtomicBool>) -> anyhow::Result<Row> {
+    let mut scn = crate::scaled::scaled_swarm(c.n)?;
+    let end = b.warmup + b.ticks;
+    // Half a tick of slack, so that the tick that ends the measurement always runs.
+    scn.mission.t_max = (end as f64 + 0.5) * scn.params.dt_ctrl;
+    let cfg = HostConfig {
+        seed: 1,
+        scenario: scn,
+        variant: Variant::Pigeon,
+        mode: Mode::Lockstep,
+        wait: c.wait,
+        transport: c.transport,
+        uavs_per_agent: c.k,
+        agents: Agents::Spawn { exe: exe.to_path_buf() },
+        space: RunSpace::generate(),
+        tick_timeout: Duration::from_secs(10),
+        ready_timeout: Duration::from_secs(60),
+        warmup_ticks: b.warmup,
+        kills: vec![],
+        chaos: None,
+        restart: Default::default(),
+        misbehave: vec![],
+    };
+    // The host stops on this flag: set by `stop` or when the wall budget is spent.
+    let row_stop = Arc::new(AtomicBool::new(false));
+    let done = Arc::new(AtomicBool::new(false));
+    let cut = Arc::new(AtomicBool::new(false));
+    let watcher = {
+        let (row_stop, done, cut, stop) = (row_stop.clone(), done.clone(), cut.clone(), stop.clone());
+        let until = Instant::now() + b.wall;
+        std::thread::spawn(move || {
+            while !done.load(Ordering::Relaxed) {
+                if stop.load(Ordering::Relaxed) {
+                    row_stop.store(true, Ordering::Relaxed);
+                    return;
+                }
+                if Instant::now() >= until {
+                    cut.store(true, Ordering::Relaxed);
+                    row_stop.store(true, Ordering::Relaxed);
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        })
+    };
+    let needle = cfg.space.run_id.clone();
+    let mut pids: Vec<u32> = Vec::new();
+    let (mut cpu0, mut cpu1, mut t_end) = (0.0, None, end);
+    let (mut host_rss, mut agent_rss) = (0.0, 0.0);
+    let result = columba_host::run(&cfg, row_stop.clone(), |w| {
+        let t = w.tick();
+        if t == b.warmup {
+            pids = crate::soak::processes_mentioning(&needle);
+            cpu0 = cpu_of(&pids);
+        }
+        let last = t == end || (cut.load(Ordering::Relaxed) && cpu1.is_none() && t > b.warmup);
+        if last && cpu1.is_none() {
+            cpu1 = Some(cpu_of(&pids));
+            t_end = t;
             host_rss = rss_mb(std::process::id());
             let mut v: Vec<f64> = pids.iter().map(|&p| rss_mb(p)).filter(|&m| m > 0.0).collect();
             v.sort_by(f64::total_cmp);
             agent_rss = v.get(v.len() / 2).copied().unwrap_or(0.0);
         }
-    })?;
-    let cpu = cpu_s() - cpu0;
+    });
+    done.store(true, Ordering::Relaxed);
+    let _ = watcher.join();
+    let r = result?;
+    if stop.load(Ordering::Relaxed) {
+        anyhow::bail!("interrupted");
+    }
+    let timed = t_end.saturating_sub(b.warmup).max(1);
+    let cut = cut.load(Ordering::Relaxed);
     Ok(Row {
         transport: c.transport.name().into(),
         wait: c.wait.name().into(),
         n: c.n,
         uavs_per_agent: c.k,
-        agents: report.agents.len(),
-        ticks,
-        ticks_per_s: row.ticks_per_s,
-        uav_updates_per_s: row.uav_updates_per_s,
-        tick_p50_us: row.tick_p50_us,
-        tick_p99_us: row.tick_p99_us,
-        round_trip_p50_us: row.round_trip_p50_us,
-        round_trip_p99_us: row.round_trip_p99_us,
-        cpu_us_per_tick: cpu * 1e6 / (warmup + ticks) as f64,
+        agents: r.agents.len(),
+        ticks: timed,
+        repeats: 1,
+        ticks_per_s: r.ticks_per_s,
+        uav_updates_per_s: r.ticks_per_s * c.n as f64,
+        tick_p50_us: r.latency.tick.p50_us,
+        tick_p99_us: r.latency.tick.p99_us,
+        round_trip_p50_us: r.latency.round_trip.p50_us,
+        round_trip_p99_us: r.latency.round_trip.p99_us,
+        cpu_us_per_tick: cpu1.map_or(0.0, |c1| (c1 - cpu0) * 1e6 / timed as f64),
         host_rss_mb: host_rss,
         agent_rss_mb: agent_rss,
+        note: cut.then(|| format!("cut at the {:.0} s budget after {timed} ticks", b.wall.as_secs_f64())),
     })
+}
+
+/// Runs `repeats` repeats of a configuration and returns the one with the median ticks/s.
+pub fn measure(
+    exe: &std::path::Path,
+    c: Config,
+    b: Budget,
+    repeats: usize,
+    stop: &Arc<AtomicBool>,
+) -> anyhow::Result<Row> {
+    let mut rows = Vec::with_capacity(repeats);
+    for k in 0..repeats.max(1) {
+        let row = measure_once(exe, c, b, stop)?;
+        let cut = row.note.is_some();
+        rows.push(row);
+        // A row over its budget once will be over it again: one repeat is all it gets.
+        if cut && k == 0 {
+            break;
+        }
+    }
+    rows.sort_by(|a, b| a.ticks_per_s.total_cmp(&b.ticks_per_s));
+    let n = rows.len();
+    let mut row = rows.swap_remove(n / 2);
+    row.repeats = n;
+    Ok(row)
 }
 
 /// The target ratios of the benchmark issue, from this run's rows and floor.

@@ -21,9 +21,17 @@ pub struct Args {
     /// Per-N plot of ticks/s per transport (SVG); default bench-ticks.svg when not --json.
     #[arg(long)]
     pub plot: Option<std::path::PathBuf>,
-    /// Timed ticks per configuration (after 30 warm-up ticks).
+    /// Timed ticks per configuration (after 30 warm-up ticks); large swarms get fewer (at most
+    /// 20,000 UAV updates per repeat, never under 50).
     #[arg(long, default_value_t = 200)]
     pub ticks: u64,
+    /// Repeats per configuration (the row of the median ticks/s is reported).
+    #[arg(long, default_value_t = 3)]
+    pub repeats: usize,
+    /// Wall-time budget of one repeat (s): a repeat still running is stopped and reported with
+    /// the ticks it made (and a note).
+    #[arg(long, default_value_t = 30.0)]
+    pub row_budget_s: f64,
 }
 
 #[derive(clap::Subcommand)]
@@ -107,7 +115,7 @@ pub enum What {
 
 pub fn run(a: Args) -> Result<u8, Failure> {
     let Some(what) = a.what else {
-        return sweep(a.quick, a.json, a.csv, a.plot, a.ticks);
+        return sweep(&a);
     };
     match what {
         What::Peer { run, spin } => {
@@ -299,45 +307,81 @@ fn record(n: usize, ticks: u64, repeats: usize, json: bool) -> Result<u8, Failur
     Ok(EXIT_OK)
 }
 
-fn sweep(
-    quick: bool,
-    json: bool,
-    csv: Option<std::path::PathBuf>,
-    plot: Option<std::path::PathBuf>,
-    ticks: u64,
-) -> Result<u8, Failure> {
+fn sweep(a: &Args) -> Result<u8, Failure> {
     use columba_bench::sweep;
-    if ticks == 0 {
-        return Err(Failure::bad_input(anyhow::anyhow!("--ticks must be positive")));
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let (json, quick) = (a.json, a.quick);
+    if a.ticks == 0 || a.repeats == 0 {
+        return Err(Failure::bad_input(anyhow::anyhow!("--ticks and --repeats must be positive")));
     }
+    if !(a.row_budget_s.is_finite() && a.row_budget_s > 0.0) {
+        return Err(Failure::bad_input(anyhow::anyhow!("--row-budget-s must be positive")));
+    }
+    // SIGINT/SIGTERM: the running host stops its agents and removes its files, then we exit 130.
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone()).map_err(Failure::runtime)?;
+    }
+    let interrupted = || {
+        eprintln!("columba bench: interrupted; agents stopped, shared memory removed");
+        Ok(130)
+    };
     let exe = std::env::current_exe().map_err(Failure::runtime)?;
     let machine = sweep::machine();
-    let floor = sweep::floor(&exe, 5000).map_err(Failure::runtime)?;
+    let t0 = std::time::Instant::now();
+    let floor = match sweep::floor(&exe, 5000, &stop) {
+        Ok(f) => f,
+        Err(_) if stop.load(Ordering::Relaxed) => return interrupted(),
+        Err(e) => return Err(Failure::runtime(e)),
+    };
+    let (configs, skipped) = sweep::configs(quick, machine.cores);
     let mut results = Vec::new();
-    for c in sweep::configs(quick) {
+    for (k, c) in configs.iter().enumerate() {
+        let budget = sweep::Budget {
+            warmup: 30,
+            ticks: sweep::ticks_for(c.n, a.ticks, 20_000),
+            wall: std::time::Duration::from_secs_f64(a.row_budget_s),
+        };
         if !json {
-            eprintln!("  {} {} N={} K={} …", c.transport.name(), c.wait.name(), c.n, c.k);
+            eprintln!(
+                "  [{}/{} {:.0} s] {} {} N={} K={} ({} ticks x {}) …",
+                k + 1,
+                configs.len(),
+                t0.elapsed().as_secs_f64(),
+                c.transport.name(),
+                c.wait.name(),
+                c.n,
+                c.k,
+                budget.ticks,
+                a.repeats
+            );
         }
-        match sweep::measure(&exe, c, 30, ticks) {
+        match sweep::measure(&exe, *c, budget, a.repeats, &stop) {
             Ok(r) => results.push(r),
+            Err(_) if stop.load(Ordering::Relaxed) => return interrupted(),
             Err(e) => eprintln!("  {} {} N={}: {e:#}", c.transport.name(), c.wait.name(), c.n),
         }
     }
+    if !json {
+        eprintln!("  sweep done in {:.0} s", t0.elapsed().as_secs_f64());
+    }
     let ratios = sweep::ratios(&results, &floor, machine.cores);
-    if let Some(path) = &csv {
+    if let Some(path) = &a.csv {
         let mut out = String::from(
-            "transport,wait,n,uavs_per_agent,agents,ticks,ticks_per_s,uav_updates_per_s,tick_p50_us,tick_p99_us,\
+            "transport,wait,n,uavs_per_agent,agents,ticks,repeats,ticks_per_s,uav_updates_per_s,tick_p50_us,tick_p99_us,\
              round_trip_p50_us,round_trip_p99_us,cpu_us_per_tick,host_rss_mb,agent_rss_mb\n",
         );
         for r in &results {
             out += &format!(
-                "{},{},{},{},{},{},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1}\n",
+                "{},{},{},{},{},{},{},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1}\n",
                 r.transport,
                 r.wait,
                 r.n,
                 r.uavs_per_agent,
                 r.agents,
                 r.ticks,
+                r.repeats,
                 r.ticks_per_s,
                 r.uav_updates_per_s,
                 r.tick_p50_us,
@@ -351,7 +395,7 @@ fn sweep(
         }
         std::fs::write(path, out).map_err(Failure::runtime)?;
     }
-    let plot = plot.or_else(|| (!json).then(|| std::path::PathBuf::from("bench-ticks.svg")));
+    let plot = a.plot.clone().or_else(|| (!json).then(|| std::path::PathBuf::from("bench-ticks.svg")));
     let plot = match plot {
         Some(p) => match sweep::plot_svg(&results, &p) {
             Ok(()) => Some(p),
@@ -362,7 +406,7 @@ fn sweep(
         },
         None => None,
     };
-    let report = sweep::Report { machine, floor, results, ratios };
+    let report = sweep::Report { machine, floor, results, skipped, ratios };
     if json {
         println!("{}", serde_json::to_string(&report).map_err(Failure::runtime)?);
         return Ok(EXIT_OK);
@@ -414,6 +458,12 @@ fn sweep(
             r.host_rss_mb,
             r.agent_rss_mb
         );
+        if let Some(note) = &r.note {
+            println!("{:<9} {:<7} {:>5} {:>3}   ^ {note}", "", "", "", "");
+        }
+    }
+    for s in &report.skipped {
+        println!("{:<9} {:<7} {:>5} {:>3}   skipped: {}", s.transport, s.wait, s.n, s.uavs_per_agent, s.reason);
     }
     println!("ratios (this run):");
     for r in &report.ratios {

@@ -1,0 +1,77 @@
+//! `columba bench` end to end: a sweep killed by SIGTERM (or Ctrl-C) stops the run it is in,
+//! exits 130 and leaves no agent process and no shared memory of any of its runs.
+mod common;
+use common::*;
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+/// Every process below `pid` (children, grandchildren, …).
+fn descendants(pid: u32) -> Vec<u32> {
+    let mut out = children_of(pid);
+    let mut k = 0;
+    while k < out.len() {
+        out.extend(children_of(out[k]));
+        k += 1;
+    }
+    out
+}
+
+#[test]
+fn sigterm_stops_the_sweep_and_leaves_nothing() {
+    let _g = serial();
+    for (sig, after_ms) in [(libc::SIGTERM, 4000), (libc::SIGINT, 9000)] {
+        let child = columba()
+            .args(["bench", "--quick", "--json", "--repeats", "1"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let pid = child.id();
+        // The sweep's run ids start with its pid in hex (`RunSpace::generate`).
+        let prefix = format!("{pid:x}-");
+        let mine = |n: &str| n.starts_with(&format!("cb_{prefix}")) || n.starts_with(&format!("cb-{prefix}"));
+        // Wait into the sweep, remembering every process it started.
+        let mut seen = Vec::new();
+        let until = Instant::now() + Duration::from_millis(after_ms);
+        while Instant::now() < until {
+            for p in descendants(pid) {
+                if !seen.contains(&p) {
+                    seen.push(p);
+                }
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        assert!(!seen.is_empty(), "the sweep started no process in {after_ms} ms");
+        unsafe { libc::kill(pid as i32, sig) };
+        // Watchdog: a sweep that ignores the signal fails the test instead of hanging it.
+        let waited = Instant::now();
+        let mut child = child;
+        let status = loop {
+            if let Some(st) = child.try_wait().unwrap() {
+                break st;
+            }
+            if waited.elapsed() > Duration::from_secs(60) {
+                let _ = child.kill();
+                panic!("the sweep did not exit within 60 s of signal {sig}");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let out = child.wait_with_output().unwrap();
+        assert_eq!(status.code(), Some(130), "{}", String::from_utf8_lossy(&out.stderr));
+        // (Every process of the sweep names its run id; a pid reused since by another does not.)
+        // Its children die with it (parent-death signal): give the kernel a moment.
+        let left = || -> Vec<u32> {
+            seen.iter()
+                .copied()
+                .filter(|&p| alive(p as u64) && cmdline(p).iter().any(|a| a.starts_with(&prefix)))
+                .collect()
+        };
+        let grace = Instant::now() + Duration::from_secs(2);
+        while !left().is_empty() && Instant::now() < grace {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let left = left();
+        assert_eq!(left, Vec::<u32>::new(), "processes of the sweep left behind");
+        assert_eq!(shm_matching(mine), Vec::<String>::new(), "shared memory of the sweep left behind");
+    }
+}
