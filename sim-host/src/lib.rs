@@ -117,7 +117,8 @@ pub struct Loss {
     pub incarnation: u32,
     pub t_s: f64,
     /// Which detection fired: `deadline`, `exit` (the process was reaped), `node-dead` (iceoryx2
-    /// reported its node dead) or `faulty` (repeated invalid commands).
+    /// reported its node dead), `disconnected` (uds: its stream closed), `thread-exit` (inproc:
+    /// its thread ended) or `faulty` (repeated invalid commands).
     pub path: String,
     /// From the injected kill (or, for faults not injected, from the last valid command) to
     /// detection.
