@@ -12,6 +12,9 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
 
+/// The node check costs at most 1/NODE_CHECK_DUTY of an idle agent's time.
+const NODE_CHECK_DUTY: u32 = 20;
+
 struct Port {
     uav: usize,
     view: Subscriber<Svc, View, ()>,
@@ -37,6 +40,9 @@ pub struct IoxAgent {
     answering: (u64, usize),
     /// A tick answered for all our UAVs, not yet counted down on the gate.
     answered: Option<u64>,
+    spawned: bool,
+    /// Agents started by hand: the next time the host's node may be looked up.
+    next_node_check: Instant,
     // Dropped last: the ports belong to it.
     node: Node<Svc>,
 }
@@ -105,6 +111,8 @@ impl IoxAgent {
             seen: 0,
             answering: (STOP_TICK, 0),
             answered: None,
+            spawned: cfg.spawned,
+            next_node_check: Instant::now(),
             ports,
             listener,
             notifier,
@@ -189,13 +197,22 @@ impl AgentLink for IoxAgent {
         Ok(())
     }
 
-    /// Gone when our parent changed (we were reparented) or no live host node exists.
+    /// Gone when our parent changed (we were reparented) or, for an agent started by hand, no
+    /// live host node exists. Listing nodes reads a file per node of the run (about 0.2 ms
+    /// each): it is spaced to at most 1/NODE_CHECK_DUTY of the agent's time, or 200 idle agents
+    /// waiting for each other would list 200 nodes four times a second each.
     fn host_gone(&mut self) -> bool {
         // SAFETY: getppid has no preconditions.
         if unsafe { libc::getppid() } != self.ppid {
             return true;
         }
-        node_liveness(&self.icfg, HOST_NODE).0 == 0
+        if self.spawned || Instant::now() < self.next_node_check {
+            return false;
+        }
+        let t0 = Instant::now();
+        let alive = node_liveness(&self.icfg, HOST_NODE).0 > 0;
+        self.next_node_check = Instant::now() + t0.elapsed() * NODE_CHECK_DUTY;
+        !alive
     }
 }
 

@@ -30,6 +30,9 @@ pub struct AgentConfig {
     pub watchdog: Duration,
     /// A test double's failure mode (never set in real runs).
     pub misbehave: Option<Misbehave>,
+    /// Started by the host (`--spawned`): the host is our parent, so its death is seen by the
+    /// parent-death signal and the parent id, without listing the run's nodes.
+    pub spawned: bool,
 }
 
 /// Why the agent stopped.

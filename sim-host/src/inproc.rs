@@ -89,6 +89,7 @@ impl InprocHost {
                     open_timeout: Duration::from_secs(10),
                     watchdog: Duration::from_millis(250),
                     misbehave,
+                    spawned: true,
                 },
                 to_agent: None,
                 returns: None,

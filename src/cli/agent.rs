@@ -80,6 +80,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         incarnation: a.incarnation,
         open_timeout: Duration::from_secs_f64(a.open_timeout_s),
         watchdog: Duration::from_millis(250),
+        spawned: a.spawned,
     };
     let result = match a.transport.as_str() {
         "iceoryx2" => columba_agent::run(&cfg),
