@@ -513,7 +513,19 @@ fn sweep(a: &Args) -> Result<u8, Failure> {
     }
     println!("ratios (this run):");
     for r in &report.ratios {
-        println!("  {:<78} {:>8.2}  target {:<6} {}", r.what, r.value, r.target, if r.met { "met" } else { "NOT met" });
+        println!(
+            "  {:<78} {:>8.2}  target {:<6} {}",
+            r.what,
+            r.value,
+            r.target,
+            if r.target == "-" {
+                "(no target)"
+            } else if r.met {
+                "met"
+            } else {
+                "NOT met"
+            }
+        );
     }
     if let Some(p) = &plot {
         println!("plot: {}", p.display());
