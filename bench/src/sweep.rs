@@ -7,7 +7,7 @@ use columba_core::world::Variant;
 use columba_host::{Agents, HostConfig, Mode, Transport};
 use serde::Serialize;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone, Serialize)]
@@ -236,16 +236,21 @@ pub fn measure_once(exe: &std::path::Path, c: Config, b: Budget, stop: &Arc<Atom
     let row_stop = Arc::new(AtomicBool::new(false));
     let done = Arc::new(AtomicBool::new(false));
     let cut = Arc::new(AtomicBool::new(false));
+    // The wall budget counts from the first tick: starting hundreds of agents on a busy machine
+    // is bounded by the host's ready timeout instead.
+    let t_ref = Instant::now();
+    let first_tick_ms = Arc::new(AtomicU64::new(u64::MAX));
     let watcher = {
         let (row_stop, done, cut, stop) = (row_stop.clone(), done.clone(), cut.clone(), stop.clone());
-        let until = Instant::now() + b.wall;
+        let first = first_tick_ms.clone();
         std::thread::spawn(move || {
             while !done.load(Ordering::Relaxed) {
                 if stop.load(Ordering::Relaxed) {
                     row_stop.store(true, Ordering::Relaxed);
                     return;
                 }
-                if Instant::now() >= until {
+                let f = first.load(Ordering::Relaxed);
+                if f != u64::MAX && t_ref.elapsed() >= Duration::from_millis(f) + b.wall {
                     cut.store(true, Ordering::Relaxed);
                     row_stop.store(true, Ordering::Relaxed);
                     return;
@@ -260,6 +265,9 @@ pub fn measure_once(exe: &std::path::Path, c: Config, b: Budget, stop: &Arc<Atom
     let (mut host_rss, mut agent_rss) = (0.0, 0.0);
     let result = columba_host::run(&cfg, row_stop.clone(), |w| {
         let t = w.tick();
+        if t == 1 {
+            first_tick_ms.store(t_ref.elapsed().as_millis() as u64, Ordering::Relaxed);
+        }
         if t == b.warmup {
             pids = crate::soak::processes_mentioning(&needle);
             cpu0 = cpu_of(&pids);

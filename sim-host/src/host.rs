@@ -268,6 +268,10 @@ impl Host<'_> {
 
     fn fly(&mut self, stop: &AtomicBool, t_start: Instant, on_tick: &mut impl FnMut(&World)) -> Result<HostReport> {
         for a in 0..self.agents.len() {
+            // Spawning hundreds of agents on a busy machine takes seconds: stay interruptible.
+            if stop.load(Ordering::Relaxed) {
+                anyhow::bail!("interrupted while starting agents");
+            }
             self.spawn(a)?;
         }
         // Every agent's hello (or its loss) before tick 0.
