@@ -311,6 +311,10 @@ pub fn measure_once(exe: &std::path::Path, c: Config, b: Budget, stop: &Arc<Atom
     })
 }
 
+/// A configuration whose first repeat (start, ticks and stop) took longer than this is not
+/// repeated.
+pub const SLOW_REPEAT: Duration = Duration::from_secs(20);
+
 /// Runs `repeats` repeats of a configuration and returns the one with the median ticks/s.
 pub fn measure(
     exe: &std::path::Path,
@@ -321,11 +325,14 @@ pub fn measure(
 ) -> anyhow::Result<Row> {
     let mut rows = Vec::with_capacity(repeats);
     for k in 0..repeats.max(1) {
+        let t0 = Instant::now();
         let row = measure_once(exe, c, b, stop)?;
         let cut = row.note.is_some();
         rows.push(row);
-        // A row over its budget once will be over it again: one repeat is all it gets.
-        if cut && k == 0 {
+        // A row over its budget once will be over it again, and one whose first repeat took
+        // longer than SLOW_REPEAT (starting hundreds of processes on a busy machine): one
+        // repeat is all it gets (`repeats` says so).
+        if k == 0 && (cut || t0.elapsed() > SLOW_REPEAT) {
             break;
         }
     }
