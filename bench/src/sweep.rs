@@ -7,7 +7,7 @@ use columba_core::world::Variant;
 use columba_host::{Agents, HostConfig, Mode, Transport};
 use serde::Serialize;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone, Serialize)]
@@ -239,16 +239,21 @@ pub fn measure_once(exe: &std::path::Path, c: Config, b: Budget, stop: &Arc<Atom
     let row_stop = Arc::new(AtomicBool::new(false));
     let done = Arc::new(AtomicBool::new(false));
     let cut = Arc::new(AtomicBool::new(false));
+    // The wall budget counts from the first tick: starting hundreds of agents on a busy machine
+    // is bounded by the host's ready timeout instead.
+    let t_ref = Instant::now();
+    let first_tick_ms = Arc::new(AtomicU64::new(u64::MAX));
     let watcher = {
         let (row_stop, done, cut, stop) = (row_stop.clone(), done.clone(), cut.clone(), stop.clone());
-        let until = Instant::now() + b.wall;
+        let first = first_tick_ms.clone();
         std::thread::spawn(move || {
             while !done.load(Ordering::Relaxed) {
                 if stop.load(Ordering::Relaxed) {
                     row_stop.store(true, Ordering::Relaxed);
                     return;
                 }
-                if Instant::now() >= until {
+                let f = first.load(Ordering::Relaxed);
+                if f != u64::MAX && t_ref.elapsed() >= Duration::from_millis(f) + b.wall {
                     cut.store(true, Ordering::Relaxed);
                     row_stop.store(true, Ordering::Relaxed);
                     return;
@@ -263,6 +268,9 @@ pub fn measure_once(exe: &std::path::Path, c: Config, b: Budget, stop: &Arc<Atom
     let (mut host_rss, mut agent_rss) = (0.0, 0.0);
     let result = columba_host::run(&cfg, row_stop.clone(), |w| {
         let t = w.tick();
+        if t == 1 {
+            first_tick_ms.store(t_ref.elapsed().as_millis() as u64, Ordering::Relaxed);
+        }
         if t == b.warmup {
             pids = crate::soak::processes_mentioning(&needle);
             cpu0 = cpu_of(&pids);
@@ -307,6 +315,10 @@ pub fn measure_once(exe: &std::path::Path, c: Config, b: Budget, stop: &Arc<Atom
     })
 }
 
+/// A configuration whose first repeat (start, ticks and stop) took longer than this is not
+/// repeated.
+pub const SLOW_REPEAT: Duration = Duration::from_secs(20);
+
 /// Runs `repeats` repeats of a configuration and returns the one with the median ticks/s.
 pub fn measure(
     exe: &std::path::Path,
@@ -317,11 +329,14 @@ pub fn measure(
 ) -> anyhow::Result<Row> {
     let mut rows = Vec::with_capacity(repeats);
     for k in 0..repeats.max(1) {
+        let t0 = Instant::now();
         let row = measure_once(exe, c, b, stop)?;
         let cut = row.note.is_some();
         rows.push(row);
-        // A row over its budget once will be over it again: one repeat is all it gets.
-        if cut && k == 0 {
+        // A row over its budget once will be over it again, and one whose first repeat took
+        // longer than SLOW_REPEAT (starting hundreds of processes on a busy machine): one
+        // repeat is all it gets (`repeats` says so).
+        if k == 0 && (cut || t0.elapsed() > SLOW_REPEAT) {
             break;
         }
     }
