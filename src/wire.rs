@@ -91,6 +91,10 @@ pub mod rule {
     pub const TANGENT_FLOW: u32 = 1 << 6;
     pub const OBSTACLE_LOOKAHEAD: u32 = 1 << 7;
     pub const COLLISION_LOOKAHEAD: u32 = 1 << 8;
+    /// Issue 8 (docs/scale.md): a pull toward the target from behind turns, not brakes.
+    pub const TARGET_TURN: u32 = 1 << 9;
+    /// Issue 8: a UAV that lost every leader flies to where its leaders should be now.
+    pub const REJOIN: u32 = 1 << 10;
 }
 
 /// [`ControllerParams::variant`]: the full pigeon model (mode switch and temporary targets).
@@ -155,6 +159,10 @@ pub struct ControllerParams {
     pub collision_lookahead: f64,
     pub collision_lookahead_range: f64,
     pub collision_lookahead_floor: f64,
+    /// Issue 8 rules (docs/scale.md).
+    pub target_turn_gain: f64,
+    pub rejoin_horizon: f64,
+    pub rejoin_course_time: f64,
     /// `rule::*` bits.
     pub rules: u32,
     /// `VARIANT_*`.
@@ -218,6 +226,12 @@ pub struct ControllerState {
     pub stall_window_start: f64,
     /// Active temporary target (m, horizontal).
     pub temp_target: [f64; 2],
+    /// [SCALE] `rejoin_horizon` (docs/scale.md): when this UAV last had a leader in view (s;
+    /// −1e9 if never), its leaders' mean position then and their course: their mean velocity
+    /// averaged over `rejoin_course_time` (horizontal).
+    pub lead_mem_t: f64,
+    pub lead_mem_pos: [f64; 2],
+    pub lead_mem_vel: [f64; 2],
     /// Distance to T at tick k in slot k mod stall_ticks.
     pub stall_hist: [f64; STALL_SLOTS],
     /// Ids of the obstacles sensed at the previous tick (for "newly sensed").
@@ -318,6 +332,7 @@ impl ControllerState {
     pub fn initial() -> Self {
         let mut s = Self::zeroed();
         s.t_last_trigger = -1e9;
+        s.lead_mem_t = -1e9;
         s
     }
 }
@@ -375,16 +390,16 @@ mod tests {
         assert_eq!(size_of::<Body>(), 80);
         assert_eq!(size_of::<ObstacleWire>(), 56);
         assert_eq!(size_of::<OwnParams>(), 72);
-        assert_eq!(size_of::<ControllerState>(), 48 + 8 * STALL_SLOTS + 4 * MAX_OBSTACLES);
+        assert_eq!(size_of::<ControllerState>(), 88 + 8 * STALL_SLOTS + 4 * MAX_OBSTACLES);
         assert_eq!(align_of::<View>(), 8);
         assert_eq!(offset_of!(View, own), 48);
         assert_eq!(offset_of!(Command, v_c), 24);
         assert_eq!(offset_of!(Command, state), 96);
         assert_eq!(size_of::<OlfatiParams>(), 120);
-        assert_eq!(size_of::<ControllerParams>(), 464);
+        assert_eq!(size_of::<ControllerParams>(), 488);
         assert_eq!(offset_of!(ControllerParams, olfati), 344);
-        assert_eq!(size_of::<View>(), 13256);
-        assert_eq!(size_of::<Command>(), 1448);
+        assert_eq!(size_of::<View>(), 13320);
+        assert_eq!(size_of::<Command>(), 1488);
         assert_eq!(offset_of!(Command, force), 1424);
         assert_eq!(offset_of!(View, params), 200);
         assert_eq!(offset_of!(View, state), 664);

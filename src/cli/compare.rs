@@ -27,10 +27,17 @@ pub struct Args {
     /// Lose UAV at time T in every run (its agent gone: it holds its last command); repeatable.
     #[arg(long = "lose", value_name = "UAV@T")]
     pub lose: Vec<Loss>,
+    /// Turn these [SCALE] rules off (comma-separated names, e.g. `arrival_orbit`), for ablations;
+    /// the table's `rules` column then reads `scale-without-NAME`.
+    #[arg(long, value_delimiter = ',', value_name = "RULE")]
+    pub without: Vec<String>,
 }
 
 pub fn run(a: Args) -> Result<u8, Failure> {
-    let scn = a.scenario.load()?;
+    let mut scn = a.scenario.load()?;
+    for name in &a.without {
+        scn.rule_off(name).map_err(|e| Failure::bad_input(anyhow::anyhow!("--without: {e}")))?;
+    }
     if a.seeds == 0 {
         return Err(Failure::bad_input(anyhow::anyhow!("--seeds must be at least 1")));
     }
@@ -53,7 +60,11 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             }
         };
         let runs = run_seeds_with(&scn, c.variant(), &seeds, threads, &a.lose, tick).map_err(Failure::bad_input)?;
-        rows.push(aggregate_with(c.variant(), rules, &runs, &a.lose));
+        let mut row = aggregate_with(c.variant(), rules, &runs, &a.lose);
+        if !a.without.is_empty() {
+            row.rules = format!("{}-without-{}", rules.name(), a.without.join("+"));
+        }
+        rows.push(row);
         all_runs.extend(runs);
     }
     if let Some(b) = bar {
@@ -71,7 +82,8 @@ pub fn run(a: Args) -> Result<u8, Failure> {
     } else {
         let lost: Vec<String> = a.lose.iter().map(|l| format!("{}@{}", l.uav, l.t)).collect();
         let lost = if lost.is_empty() { String::new() } else { format!(", lost {}", lost.join(" ")) };
-        println!("{} ({} rules), seeds 1..{}{lost}", scn.name, rules.name(), a.seeds);
+        let without = if a.without.is_empty() { String::new() } else { format!(" without {}", a.without.join(", ")) };
+        println!("{} ({} rules{without}), seeds 1..{}{lost}", scn.name, rules.name(), a.seeds);
         println!(
             "{:<16} {:>6} {:>7} {:>9} {:>9} {:>9} {:>8} {:>8} {:>7} {:>7} {:>7}",
             "controller",

@@ -9,6 +9,7 @@ mod inspect;
 mod plot;
 mod replay;
 mod run;
+mod scenario;
 mod sim;
 
 use clap::{Parser, Subcommand};
@@ -46,6 +47,8 @@ enum Command {
     Inspect(inspect::Args),
     /// Re-run a recording's scenario and seed in process and check the trajectory is identical.
     Replay(replay::Args),
+    /// Scenario tools: `generate forest|trap --seed S` writes a random, valid scenario.
+    Scenario(scenario::Args),
 }
 
 /// A failure with the exit code it maps to.
@@ -83,6 +86,7 @@ pub fn main() -> ExitCode {
         Command::Agent(a) => agent::run(a),
         Command::Inspect(a) => inspect::run(a),
         Command::Replay(a) => replay::run(a),
+        Command::Scenario(a) => scenario::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),

@@ -1,8 +1,9 @@
 //! One control tick of one UAV (MODEL.md §6): view in, command out, nothing else.
 use super::command::{desired_velocity, fixed_wing_setpoints, lead_speed_cap, point_mass_input};
 use super::forces::{
-    Approach, Mate, altitude_force, collision_force, collision_lookahead_force, expected_velocity_force,
-    formation_force, migration_force, obstacle_force, obstacle_lookahead_force, obstacle_tangent, velocity_alignment,
+    Approach, Mate, altitude_force, collision_force, collision_lookahead_force, course_update, expected_velocity_force,
+    formation_force, migration_force, obstacle_force, obstacle_lookahead_force, obstacle_tangent, rejoin_point,
+    target_turn, velocity_alignment,
 };
 use super::mode::{Triggers, mode_switch};
 use super::temp_target::{Sensed, TempTargetParams, update_temp_target};
@@ -88,6 +89,7 @@ pub(crate) fn control_on_state(view: &View, cmd: &mut Command) {
     let mut sum_speed = 0.0;
     let mut n_leaders = 0usize;
     let mut sum_v_lead = Vec2::zeros();
+    let mut sum_x_lead = Vec2::zeros();
     let mut leader_in_h = false;
     for b in neighbours.iter().filter(|b| is_flock(b)) {
         let bv = horizontal(b.vel);
@@ -100,15 +102,41 @@ pub(crate) fn control_on_state(view: &View, cmd: &mut Command) {
     {
         n_leaders += 1;
         sum_v_lead += horizontal(b.vel);
+        sum_x_lead += horizontal(b.pos);
         leader_in_h |= b.has(FLAG_MODE_H);
     }
 
+    // [SCALE] rejoin: remember the leaders; with none in view, an uninformed UAV steers to where
+    // they should be now, as an informed UAV steers to its target.
+    let rejoin = if p.rule(rule::REJOIN) && !informed {
+        if n_leaders > 0 {
+            let k = 1.0 / n_leaders as f64;
+            let course = Vec2::new(st.lead_mem_vel[0], st.lead_mem_vel[1]);
+            let first = st.lead_mem_t < -1e8;
+            let c = course_update(course, sum_v_lead * k, p.dt_ctrl, p.rejoin_course_time, first);
+            st.lead_mem_t = view.t;
+            st.lead_mem_pos = [sum_x_lead.x * k, sum_x_lead.y * k];
+            st.lead_mem_vel = [c.x, c.y];
+            None
+        } else if st.lead_mem_t > -1e8 {
+            let pos = Vec2::new(st.lead_mem_pos[0], st.lead_mem_pos[1]);
+            let vel = Vec2::new(st.lead_mem_vel[0], st.lead_mem_vel[1]);
+            Some(rejoin_point(pos, vel, view.t - st.lead_mem_t, p.rejoin_horizon))
+        } else {
+            None
+        }
+    } else {
+        None
+    };
+
     // Mode (§3).
     let lead_turn = n_leaders > 0 && wrap_angle(sum_v_lead.y.atan2(sum_v_lead.x) - me.heading).abs() > p.theta_turn;
-    let informed_turn = informed && p.rule(rule::INFORMED_TURN_ANGLE) && {
-        let b = target_h - xh;
-        wrap_angle(b.y.atan2(b.x) - me.heading).abs() > p.informed_turn_angle
-    };
+    let steer_to = if informed { Some(target_h) } else { rejoin };
+    let informed_turn = p.rule(rule::INFORMED_TURN_ANGLE)
+        && steer_to.is_some_and(|g| {
+            let b = g - xh;
+            wrap_angle(b.y.atan2(b.x) - me.heading).abs() > p.informed_turn_angle
+        });
     let triggers = Triggers {
         obstacle_sensed: n_sensed > 0,
         temp_target: temp_active,
@@ -143,7 +171,12 @@ pub(crate) fn control_on_state(view: &View, cmd: &mut Command) {
     // Migration (Eq. 5).
     let f_t = if informed {
         let ft_max = if p.rule(rule::FT_MAX) { Some(p.ft_max) } else { None };
-        migration_force(target_h - xh, p.k_t, p.r_lim1, p.target_floor, temp_active, ft_max)
+        let f = migration_force(target_h - xh, p.k_t, p.r_lim1, p.target_floor, temp_active, ft_max);
+        if p.rule(rule::TARGET_TURN) { target_turn(f, h, p.target_turn_gain) } else { f }
+    } else if let Some(g) = rejoin {
+        let ft_max = if p.rule(rule::FT_MAX) { Some(p.ft_max) } else { None };
+        let f = migration_force(g - xh, p.k_t, p.r_lim1, p.target_floor, false, ft_max);
+        if p.rule(rule::TARGET_TURN) { target_turn(f, h, p.target_turn_gain) } else { f }
     } else {
         Vec2::zeros()
     };

@@ -83,6 +83,34 @@ pub fn obstacle_term(obstacle: &Obstacle, x: Vec3, k_o: f64, r_sense: f64, rho_m
     s.dir_h * (k_o * (1.0 / rho - 1.0 / r_sense))
 }
 
+/// [SCALE] `target_turn_gain` κ_t (docs/scale.md): f_t + κ_t |f_t| max(0, −f̂_t·ĥ) n̂, n̂ the
+/// normal of the heading ĥ on the side of f_t (left on a tie). A pull from behind only brakes a
+/// fixed-wing UAV, which cannot fly below V_min; turned sideways it turns the UAV (and, in H,
+/// its followers) back toward the target.
+pub fn target_turn(f_t: Vec2, h: Vec2, gain: f64) -> Vec2 {
+    let nf = f_t.norm();
+    if nf < 1e-12 {
+        return f_t;
+    }
+    let behind = (-f_t.dot(&h) / nf).max(0.0);
+    let cross = h.x * f_t.y - h.y * f_t.x;
+    let n = if cross < 0.0 { -left_normal(h) } else { left_normal(h) };
+    f_t + n * (gain * nf * behind)
+}
+
+/// [SCALE] `rejoin_horizon` (docs/scale.md): where the leaders last seen at `pos` with velocity
+/// `vel`, `since` seconds ago, should be now: pos + vel · min(since, horizon). Beyond the horizon
+/// the guess stops moving (the flock it lost circles its target somewhere near there).
+pub fn rejoin_point(pos: Vec2, vel: Vec2, since: f64, horizon: f64) -> Vec2 {
+    pos + vel * since.clamp(0.0, horizon)
+}
+
+/// [SCALE] `rejoin_course_time` τ: one control tick dt of the leaders' course,
+/// c ← c + (dt/τ)(v − c) (an exponential average of their mean velocity v), started at v.
+pub fn course_update(course: Vec2, v: Vec2, dt: f64, tau: f64, first: bool) -> Vec2 {
+    if first { v } else { course + (v - course) * (dt / tau).min(1.0) }
+}
+
 /// Obstacles f_o (Eqs. 6–9): the sum of [`obstacle_term`] over the sensed obstacles.
 pub fn obstacle_force(
     obstacles: impl IntoIterator<Item = Obstacle>,
@@ -284,6 +312,45 @@ mod tests {
         assert!((f.x - 2.4).abs() < 1e-12);
         let f = migration_force(Vec2::new(0.0, 1500.0), 1e-5, 50.0, 3000.0, false, Some(3.0));
         assert!((f.norm() - 3.0).abs() < 1e-12 && f.x.abs() < 1e-12);
+    }
+
+    #[test]
+    fn target_turn_closed_form() {
+        let h = Vec2::new(1.0, 0.0);
+        // Straight behind: |f_t| κ to the left (the tie), the braking part kept.
+        let f = target_turn(Vec2::new(-3.0, 0.0), h, 2.0);
+        assert!((f - Vec2::new(-3.0, 6.0)).norm() < 1e-12);
+        // Behind and to the right at 135°: κ |f| cos 45° to the right.
+        let ft = Vec2::new(-2.0, -2.0);
+        let f = target_turn(ft, h, 2.0);
+        let c = 2.0 * ft.norm() * std::f64::consts::FRAC_1_SQRT_2;
+        assert!((f - (ft + Vec2::new(0.0, -c))).norm() < 1e-12);
+        // Ahead or abeam: unchanged; zero stays zero.
+        assert_eq!(target_turn(Vec2::new(1.0, 2.0), h, 2.0), Vec2::new(1.0, 2.0));
+        assert_eq!(target_turn(Vec2::new(0.0, -2.0), h, 2.0), Vec2::new(0.0, -2.0));
+        assert_eq!(target_turn(Vec2::zeros(), h, 2.0), Vec2::zeros());
+    }
+
+    #[test]
+    fn rejoin_point_moves_on_then_stops() {
+        let p = Vec2::new(100.0, -50.0);
+        let v = Vec2::new(18.0, 6.0);
+        assert_eq!(rejoin_point(p, v, 0.0, 60.0), p);
+        assert!((rejoin_point(p, v, 10.0, 60.0) - Vec2::new(280.0, 10.0)).norm() < 1e-12);
+        assert!((rejoin_point(p, v, 600.0, 60.0) - Vec2::new(1180.0, 310.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn course_is_an_exponential_average() {
+        let v = Vec2::new(10.0, 0.0);
+        assert_eq!(course_update(Vec2::zeros(), v, 0.1, 30.0, true), v);
+        // After t = k dt of a constant v from 0: 1 − (1 − dt/τ)^k ≈ 1 − e^(−t/τ).
+        let mut c = Vec2::zeros();
+        for _ in 0..300 {
+            c = course_update(c, v, 0.1, 30.0, false);
+        }
+        assert!((c.x - 10.0 * (1.0 - (1.0 - 0.1 / 30.0_f64).powi(300))).abs() < 1e-9);
+        assert!((c.x - 10.0 * (1.0 - (-1.0_f64).exp())).abs() < 0.01);
     }
 
     #[test]

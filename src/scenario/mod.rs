@@ -2,6 +2,7 @@
 //! the mission and the communication model. No model constant lives in code: the built-in
 //! scenarios are the files of `scenarios/`, compiled in.
 mod builtin;
+pub mod generate;
 mod load;
 mod starts;
 mod validate;
@@ -150,6 +151,22 @@ pub struct Params {
     pub spec_w_h: f64,
 }
 
+/// The names [`Scenario::rule_off`] takes, one per [SCALE] rule.
+pub const SCALE_RULE_NAMES: &[&str] = &[
+    "ft_max",
+    "formation_includes_leaders",
+    "informed_attraction_scale",
+    "leaders_in_range",
+    "informed_turn_angle",
+    "lead_speed_margin",
+    "obstacle_tangent",
+    "obstacle_tangent_reference",
+    "obstacle_lookahead",
+    "collision_lookahead",
+    "target_turn",
+    "rejoin",
+];
+
 /// A [SCALE] rule's number, or `"off"`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Toggle {
@@ -229,6 +246,16 @@ pub struct ScaleRules {
     pub collision_lookahead_range: f64,
     /// Lower clamp of the predicted closest-approach distance (MODEL.md §2: 1 m).
     pub collision_lookahead_floor: f64,
+    /// docs/scale.md: an informed UAV's pull toward its target from behind is turned sideways
+    /// (gain κ_t), since a fixed-wing UAV cannot brake below V_min.
+    pub target_turn_gain: Toggle,
+    /// docs/scale.md: an uninformed UAV with no leader in view steers (as an informed UAV steers to
+    /// its target) to where its leaders were last seen, moved on at their last velocity for at
+    /// most this many seconds.
+    pub rejoin_horizon: Toggle,
+    /// The time constant (s) of the leaders' course the rejoin guess moves along: their mean
+    /// velocity averaged so that detours round single obstacles do not count.
+    pub rejoin_course_time: f64,
 }
 
 /// The Olfati-Saber (2006) flocking baseline, algorithm 3 (src/model/olfati.rs). Lengths in m.
@@ -347,8 +374,32 @@ impl Scenario {
         r.obstacle_tangent_reference = TangentReference::Heading;
         r.obstacle_lookahead_radii = Toggle::Off;
         r.collision_lookahead = Toggle::Off;
+        r.target_turn_gain = Toggle::Off;
+        r.rejoin_horizon = Toggle::Off;
         self.params.target_floor = self.params.spec_target_floor;
         self.params.w_h = self.params.spec_w_h;
+    }
+
+    /// Turns one [SCALE] rule off by name (`columba compare --without NAME`, for ablations); the
+    /// names are [`SCALE_RULE_NAMES`]. `obstacle_tangent_reference` off means `heading`.
+    pub fn rule_off(&mut self, name: &str) -> Result<(), String> {
+        let r = &mut self.rules;
+        match name {
+            "ft_max" => r.ft_max = Toggle::Off,
+            "formation_includes_leaders" => r.formation_includes_leaders = false,
+            "informed_attraction_scale" => r.informed_attraction_scale = Toggle::Off,
+            "leaders_in_range" => r.leaders_in_range = false,
+            "informed_turn_angle" => r.informed_turn_angle_deg = Toggle::Off,
+            "lead_speed_margin" => r.lead_speed_margin = Toggle::Off,
+            "obstacle_tangent" => r.obstacle_tangent_gain = Toggle::Off,
+            "obstacle_tangent_reference" => r.obstacle_tangent_reference = TangentReference::Heading,
+            "obstacle_lookahead" => r.obstacle_lookahead_radii = Toggle::Off,
+            "collision_lookahead" => r.collision_lookahead = Toggle::Off,
+            "target_turn" => r.target_turn_gain = Toggle::Off,
+            "rejoin" => r.rejoin_horizon = Toggle::Off,
+            _ => return Err(format!("unknown rule `{name}` (one of {})", SCALE_RULE_NAMES.join(", "))),
+        }
+        Ok(())
     }
 
     /// Resizes the swarm to `n` UAVs by changing the count of the last group.

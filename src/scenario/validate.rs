@@ -195,7 +195,10 @@ fn rules(s: &Scenario) -> Check {
     positive("rules.obstacle_lookahead_range", r.obstacle_lookahead_range)?;
     toggle("rules.collision_lookahead", r.collision_lookahead, non_negative)?;
     positive("rules.collision_lookahead_range", r.collision_lookahead_range)?;
-    positive("rules.collision_lookahead_floor", r.collision_lookahead_floor)
+    positive("rules.collision_lookahead_floor", r.collision_lookahead_floor)?;
+    toggle("rules.target_turn_gain", r.target_turn_gain, non_negative)?;
+    toggle("rules.rejoin_horizon", r.rejoin_horizon, non_negative)?;
+    positive("rules.rejoin_course_time", r.rejoin_course_time)
 }
 
 fn olfati_saber(s: &Scenario) -> Check {

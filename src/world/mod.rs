@@ -738,6 +738,9 @@ pub(crate) fn copy_state_head(dst: &mut ControllerState, src: &ControllerState) 
     dst.t_last_trigger = src.t_last_trigger;
     dst.stall_window_start = src.stall_window_start;
     dst.temp_target = src.temp_target;
+    dst.lead_mem_t = src.lead_mem_t;
+    dst.lead_mem_pos = src.lead_mem_pos;
+    dst.lead_mem_vel = src.lead_mem_vel;
 }
 
 /// Point mass loitering: cancel the damping and turn the velocity at a constant rate.

@@ -60,6 +60,8 @@ pub fn controller_params(s: &Scenario, variant: Variant) -> ControllerParams {
     let obstacle_tangent_gain = on(r.obstacle_tangent_gain, rule::OBSTACLE_TANGENT);
     let obstacle_lookahead_radii = on(r.obstacle_lookahead_radii, rule::OBSTACLE_LOOKAHEAD);
     let collision_lookahead = on(r.collision_lookahead, rule::COLLISION_LOOKAHEAD);
+    let target_turn_gain = on(r.target_turn_gain, rule::TARGET_TURN);
+    let rejoin_horizon = on(r.rejoin_horizon, rule::REJOIN);
     if r.formation_includes_leaders {
         rules |= rule::FORMATION_INCLUDES_LEADERS;
     }
@@ -108,6 +110,9 @@ pub fn controller_params(s: &Scenario, variant: Variant) -> ControllerParams {
         collision_lookahead,
         collision_lookahead_range: r.collision_lookahead_range,
         collision_lookahead_floor: r.collision_lookahead_floor,
+        target_turn_gain,
+        rejoin_horizon,
+        rejoin_course_time: r.rejoin_course_time,
         rules,
         variant: variant.wire(),
         dynamics: match s.dynamics {
