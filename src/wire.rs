@@ -397,17 +397,17 @@ mod tests {
         assert_eq!(offset_of!(Command, state), 96);
         assert_eq!(size_of::<OlfatiParams>(), 120);
         assert_eq!(size_of::<ControllerParams>(), 488);
-        assert_eq!(offset_of!(ControllerParams, olfati), 344);
+        assert_eq!(offset_of!(ControllerParams, olfati), 368);
         assert_eq!(size_of::<View>(), 13320);
         assert_eq!(size_of::<Command>(), 1488);
-        assert_eq!(offset_of!(Command, force), 1424);
+        assert_eq!(offset_of!(Command, force), 1464);
         assert_eq!(offset_of!(View, params), 200);
-        assert_eq!(offset_of!(View, state), 664);
-        assert_eq!(offset_of!(View, neighbours), 1992);
-        assert_eq!(offset_of!(View, extra_leaders), 4552);
-        assert_eq!(offset_of!(View, obstacles), 9672);
-        assert_eq!(offset_of!(ControllerState, stall_hist), 48);
-        assert_eq!(offset_of!(ControllerState, sensed_prev), 1072);
-        assert_eq!(offset_of!(ControllerParams, rules), 328);
+        assert_eq!(offset_of!(View, state), 688);
+        assert_eq!(offset_of!(View, neighbours), 2056);
+        assert_eq!(offset_of!(View, extra_leaders), 4616);
+        assert_eq!(offset_of!(View, obstacles), 9736);
+        assert_eq!(offset_of!(ControllerState, stall_hist), 88);
+        assert_eq!(offset_of!(ControllerState, sensed_prev), 1112);
+        assert_eq!(offset_of!(ControllerParams, rules), 352);
     }
 }

@@ -9,7 +9,7 @@ ctrl=${1:-pigeon}; shift || true
 bin=${COLUMBA:-$(dirname "$0")/../target/release/columba}
 mkdir -p "$out/gen"
 shipped=${SCENARIOS:-"paper trap swarm30 forest forest-b forest-c forest-d forest-e boxes swarm-200"}
-gen=${GENERATED:-"forest trap"}
+gen=${GENERATED-"forest trap"}
 list=()
 for s in $shipped; do list+=("$s"); done
 for k in $gen; do

@@ -10,7 +10,11 @@ def load(d):
     rows = {}
     for f in os.listdir(d):
         if f.endswith('.json'):
-            for r in json.load(open(os.path.join(d, f))):
+            try:
+                runs = json.load(open(os.path.join(d, f)))
+            except ValueError:
+                continue  # still being written
+            for r in runs:
                 rows.setdefault(f[:-5], []).append(r)
     return rows
 
@@ -40,5 +44,3 @@ for n in names:
         tot[i] += r['clean_runs']
     print('| ' + ' | '.join(cells) + ' |')
 print('| total | ' + ' | '.join(str(t) for t in tot) + ' |')
-if '--failed' in os.environ.get('TABLE_OPTS', ''):
-    pass
