@@ -5,7 +5,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bumped whenever a layout below changes; also part of the type names.
-pub const WIRE_VERSION: u32 = 2;
+pub const WIRE_VERSION: u32 = 3;
 /// Capacity of [`View::neighbours`] (the K_max nearest within R_comm).
 pub const MAX_NEIGHBOURS: usize = 32;
 /// Capacity of [`View::extra_leaders`] (leaders that are not among the neighbours).
@@ -116,7 +116,7 @@ pub const DYNAMICS_POINT_MASS: u32 = 1;
 /// The swarm-wide model parameters (MODEL.md §7), as the controller uses them (angles in rad).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("columba.ControllerParams.v2")]
+#[type_name("columba.ControllerParams.v3")]
 pub struct ControllerParams {
     pub mass: f64,
     pub damping: f64,
@@ -210,7 +210,7 @@ pub struct OlfatiParams {
 /// host echoes it in the next view, so an agent is a pure function of its view.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("columba.ControllerState.v1")]
+#[type_name("columba.ControllerState.v2")]
 pub struct ControllerState {
     /// 1 when in hierarchical mode.
     pub mode_h: u32,
@@ -241,7 +241,7 @@ pub struct ControllerState {
 /// Host → agent, one per UAV per tick: everything the controller may know.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("columba.View.v2")]
+#[type_name("columba.View.v3")]
 pub struct View {
     /// WIRE_VERSION.
     pub version: u32,
@@ -274,7 +274,7 @@ pub struct View {
 /// Agent → host, one per UAV per tick.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("columba.Command.v2")]
+#[type_name("columba.Command.v3")]
 pub struct Command {
     pub version: u32,
     pub uav: u32,

@@ -19,9 +19,11 @@ fn descendants(pid: u32) -> Vec<u32> {
 #[test]
 fn sigterm_stops_the_sweep_and_leaves_nothing() {
     let _g = serial();
+    // The full sweep with long rows takes minutes on any machine, so the signal always lands
+    // inside it (a quick sweep can finish before a fixed delay on a fast, quiet machine).
     for (sig, after_ms) in [(libc::SIGTERM, 4000), (libc::SIGINT, 9000)] {
         let child = columba()
-            .args(["bench", "--quick", "--json", "--repeats", "1"])
+            .args(["bench", "--json", "--repeats", "3", "--ticks", "5000"])
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
