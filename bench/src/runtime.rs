@@ -26,37 +26,10 @@ pub struct RuntimeRow {
     pub round_trip_p99_us: f64,
 }
 
-/// Runs `ticks` lockstep ticks (after `warmup`) of the scaled swarm of `n` UAVs.
+/// Runs `ticks` lockstep ticks (after `warmup`) of the scaled swarm of `n` UAVs, iceoryx2
+/// agents woken by `wake`.
+#[allow(clippy::too_many_arguments)]
 pub fn measure(
-    exe: &std::path::Path,
-    transport: Transport,
-    n: usize,
-    uavs_per_agent: usize,
-    wait: Wait,
-    warmup: u64,
-    ticks: u64,
-) -> anyhow::Result<(RuntimeRow, HostReport)> {
-    measure_full(exe, transport, Wake::Gate, n, uavs_per_agent, wait, warmup, ticks, |_, _| {})
-}
-
-/// As [`measure`], calling `on_tick(world, agent pids)` after every tick.
-#[allow(clippy::too_many_arguments)]
-pub fn measure_with(
-    exe: &std::path::Path,
-    transport: Transport,
-    n: usize,
-    uavs_per_agent: usize,
-    wait: Wait,
-    warmup: u64,
-    ticks: u64,
-    on_tick: impl FnMut(&columba_core::world::World, &[u32]),
-) -> anyhow::Result<(RuntimeRow, HostReport)> {
-    measure_full(exe, transport, Wake::Gate, n, uavs_per_agent, wait, warmup, ticks, on_tick)
-}
-
-/// As [`measure_with`], with the wake-up mechanism of iceoryx2 runs chosen.
-#[allow(clippy::too_many_arguments)]
-pub fn measure_full(
     exe: &std::path::Path,
     transport: Transport,
     wake: Wake,
@@ -65,7 +38,6 @@ pub fn measure_full(
     wait: Wait,
     warmup: u64,
     ticks: u64,
-    mut on_tick: impl FnMut(&columba_core::world::World, &[u32]),
 ) -> anyhow::Result<(RuntimeRow, HostReport)> {
     let mut scn = crate::scaled::scaled_swarm(n)?;
     scn.mission.t_max = (warmup + ticks) as f64 * scn.params.dt_ctrl;
@@ -88,14 +60,7 @@ pub fn measure_full(
         restart: Default::default(),
         misbehave: vec![],
     };
-    let needle = cfg.space.run_id.clone();
-    let mut pids: Vec<u32> = Vec::new();
-    let r = columba_host::run(&cfg, Arc::new(AtomicBool::new(false)), |w| {
-        if w.tick() == warmup {
-            pids = crate::soak::processes_mentioning(&needle);
-        }
-        on_tick(w, &pids)
-    })?;
+    let r = columba_host::run(&cfg, Arc::new(AtomicBool::new(false)), |_| {})?;
     let row = RuntimeRow {
         transport: transport.name().into(),
         n,

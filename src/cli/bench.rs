@@ -253,8 +253,7 @@ fn runtime(configs: Vec<String>, ticks: u64, wait: &str, wake: &str, json: bool)
                 b.inc(1);
             }
             let t = columba_host::Transport::Iceoryx2;
-            let (row, _) =
-                runtime::measure_full(&exe, t, wake, n, k, wait, 50, ticks, |_, _| {}).map_err(Failure::runtime)?;
+            let (row, _) = runtime::measure(&exe, t, wake, n, k, wait, 50, ticks).map_err(Failure::runtime)?;
             rows.push(row);
         }
     }
