@@ -53,6 +53,7 @@ pub struct Autopilot {
 /// dψ/dt = wrap(ψ_c − ψ)/τ_ψ, |dψ/dt| ≤ ψ̇_max;
 /// d²z/dt² = −(1/τ_a + 1/τ_b) ż + (h_c − z)/(τ_a τ_b), |ż| ≤ ż_max;
 /// dx/dt = V cos ψ, dy/dt = V sin ψ, dz/dt = ż.
+#[inline]
 pub fn fixed_wing_step(s: &mut UavState, v_c: f64, psi_c: f64, h_c: f64, lim: &Limits, ap: &Autopilot, dt: f64) {
     s.speed = (s.speed + (v_c - s.speed) / ap.tau_v * dt).clamp(lim.v_min, lim.v_max);
     let dpsi = (wrap_angle(psi_c - s.heading) / ap.tau_psi).clamp(-lim.turn_rate, lim.turn_rate);

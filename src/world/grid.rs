@@ -6,7 +6,7 @@
 //! points of a row run are contiguous (cell order), stored as structure of arrays.
 
 /// Cells per query radius: a query scans about the disc plus a band of one cell around it.
-pub const CELLS_PER_RADIUS: f64 = 2.0;
+pub const CELLS_PER_RADIUS: f64 = 4.0;
 
 #[derive(Debug, Default, Clone)]
 pub struct Grid {

@@ -79,6 +79,10 @@ pub struct World {
     scratch_pairs: Vec<(u32, u32)>,
     scratch_obs: Vec<(u32, u32)>,
     scratch_parent: Vec<u32>,
+    /// Per UAV: its row in `sub_pos` when a substep check needs it, else u32::MAX.
+    check_slot: Vec<u32>,
+    /// Substep positions of the checked UAVs (row-major: slot · nsub + substep).
+    sub_pos: Vec<[f64; 3]>,
     /// Per UAV: its rank, or u32::MAX when lost (as seen this tick).
     key_of: Vec<u32>,
     /// The UAVs within R_comm of the UAV at hand.
@@ -193,6 +197,8 @@ impl World {
             scratch_pairs: Vec::new(),
             scratch_obs: Vec::new(),
             scratch_parent: Vec::new(),
+            check_slot: Vec::new(),
+            sub_pos: Vec::new(),
             key_of: Vec::new(),
             scratch_cands: Vec::new(),
             scratch_sort: Vec::new(),
@@ -350,26 +356,30 @@ impl World {
                 });
             } else {
                 self.grid.for_each_run_within([xi, yi], r_comm, |ids, xs, ys, keys| {
-                    for k in 0..ids.len() {
-                        let (dx, dy) = (xs[k] - xi, ys[k] - yi);
+                    // One bounds check per run: the run's points fit after the ones kept so far.
+                    let out = &mut cands[nc..nc + ids.len()];
+                    let mut w = 0usize;
+                    for (((&j, &x), &y), &key) in ids.iter().zip(xs).zip(ys).zip(keys) {
+                        let (dx, dy) = (x - xi, y - yi);
                         let d2 = dx * dx + dy * dy;
-                        let j = ids[k];
                         let hit = (d2 < r2) & (j as usize != i);
-                        cands[nc] = Cand::new(d2, j, keys[k]);
-                        nc += hit as usize;
-                        n_lead += (hit & (keys[k] < my_rank)) as usize;
+                        // w ≤ the points seen so far < out.len(): the index is always in range.
+                        out[w.min(out.len() - 1)] = Cand::new(d2, j, key);
+                        w += hit as usize;
+                        n_lead += (hit & (key < my_rank)) as usize;
                     }
+                    nc += w;
                 });
             }
-            let cands = &mut cands[..nc];
             // The k_max nearest first, ties by id; cands[nb..] are the others.
-            let nb = nearest_first(cands, k_max, r2, &mut self.scratch_sort);
+            let nb = nearest_first(&cands[..nc], k_max, r2, &mut self.scratch_sort);
+            let cands = &self.scratch_sort[..];
             if !leaders_in_range {
                 n_lead = cands[..nb].iter().filter(|c| c.key() < my_rank).count();
             }
             // The leaders kept are the max_leaders best ranked (ranks are distinct).
             let rank_cut = if n_lead > max_leaders {
-                let pool = if leaders_in_range { &cands[..] } else { &cands[..nb] };
+                let pool = if leaders_in_range { cands } else { &cands[..nb] };
                 let leaders = &mut self.scratch_leaders;
                 leaders.clear();
                 leaders.extend(pool.iter().map(|c| c.key()).filter(|&k| k < my_rank));
@@ -614,28 +624,58 @@ impl World {
                 self.held[i] = h;
             }
         }
-        // Dynamics.
+        // Dynamics: each UAV through all substeps in turn (UAVs do not interact within a control
+        // period), keeping the substep positions of the UAVs a check needs.
         let dt = self.dt_sim;
-        for k in 0..self.nsub {
-            for i in 0..self.n {
-                if self.lost[i] && self.state[i].pos[2] <= 0.0 && self.scenario.faults.loss_policy == LossPolicy::Land {
-                    // Landed: it stays where it touched down.
-                    self.state[i].pos[2] = 0.0;
-                    self.state[i].zdot = 0.0;
-                    self.state[i].speed = 0.0;
-                    self.state[i].vel_pm = [0.0; 3];
-                    continue;
-                }
-                let h = self.held[i];
-                if self.point_mass {
-                    point_mass_step(&mut self.state[i], h.u, p.mass, p.damping, dt);
-                } else {
-                    fixed_wing_step(&mut self.state[i], h.v_c, h.psi_c, h.h_c, &self.limits[i], &self.autopilot, dt);
+        let nsub = self.nsub;
+        let land = self.scenario.faults.loss_policy == LossPolicy::Land;
+        self.check_slot.clear();
+        self.check_slot.resize(self.n, u32::MAX);
+        let mut n_checked = 0u32;
+        for &(i, j) in &self.scratch_pairs {
+            for u in [i, j] {
+                if self.check_slot[u as usize] == u32::MAX {
+                    self.check_slot[u as usize] = n_checked;
+                    n_checked += 1;
                 }
             }
-            let tsub = t + (k + 1) as f64 * dt;
+        }
+        for &(i, _) in &self.scratch_obs {
+            if self.check_slot[i as usize] == u32::MAX {
+                self.check_slot[i as usize] = n_checked;
+                n_checked += 1;
+            }
+        }
+        self.sub_pos.clear();
+        self.sub_pos.resize(n_checked as usize * nsub, [0.0; 3]);
+        for i in 0..self.n {
+            let slot = self.check_slot[i];
+            let h = self.held[i];
+            let lim = &self.limits[i];
+            let s = &mut self.state[i];
+            let lost = self.lost[i];
+            for k in 0..nsub {
+                if lost && land && s.pos[2] <= 0.0 {
+                    // Landed: it stays where it touched down.
+                    s.pos[2] = 0.0;
+                    s.zdot = 0.0;
+                    s.speed = 0.0;
+                    s.vel_pm = [0.0; 3];
+                } else if self.point_mass {
+                    point_mass_step(s, h.u, p.mass, p.damping, dt);
+                } else {
+                    fixed_wing_step(s, h.v_c, h.psi_c, h.h_c, lim, &self.autopilot, dt);
+                }
+                if slot != u32::MAX {
+                    self.sub_pos[slot as usize * nsub + k] = s.pos;
+                }
+            }
+        }
+        // The checks at every substep, from the kept positions.
+        let at = |u: u32, k: usize| Vec3::from(self.sub_pos[self.check_slot[u as usize] as usize * nsub + k]);
+        for k in 0..nsub {
             for &(i, o) in &self.scratch_obs {
-                let inside = self.obstacles[o as usize].contains(Vec3::from(self.state[i as usize].pos));
+                let inside = self.obstacles[o as usize].contains(at(i, k));
                 let pos = self.inside.iter().position(|&q| q == (i, o));
                 match (inside, pos) {
                     (true, None) => {
@@ -648,9 +688,10 @@ impl World {
                     _ => {}
                 }
             }
+            let tsub = t + (k + 1) as f64 * dt;
             if tsub > p.collision_grace {
                 for &(i, j) in &self.scratch_pairs {
-                    let d = (Vec3::from(self.state[i as usize].pos) - Vec3::from(self.state[j as usize].pos)).norm();
+                    let d = (at(i, k) - at(j, k)).norm();
                     self.metrics.min_separation = self.metrics.min_separation.min(d);
                     if d < p.r_collision {
                         self.metrics.collision_pairs.insert((i, j));
@@ -659,12 +700,16 @@ impl World {
             }
         }
         // The trajectory hash: every UAV's state and mode after every control tick.
+        // (One update per UAV of the same bytes: a streaming hash of the same byte sequence.)
         for i in 0..self.n {
             let s = &self.state[i];
-            for v in [s.pos[0], s.pos[1], s.pos[2], s.speed, s.heading, s.zdot] {
-                self.hasher.update(&v.to_bits().to_le_bytes());
+            let mut rec = [0u8; 50];
+            for (k, v) in [s.pos[0], s.pos[1], s.pos[2], s.speed, s.heading, s.zdot].into_iter().enumerate() {
+                rec[8 * k..8 * k + 8].copy_from_slice(&v.to_bits().to_le_bytes());
             }
-            self.hasher.update(&[self.mode_h[i] as u8, self.ctrl[i].temp_active as u8]);
+            rec[48] = self.mode_h[i] as u8;
+            rec[49] = self.ctrl[i].temp_active as u8;
+            self.hasher.update(&rec);
         }
         self.tick += 1;
         let r_arrive = self.scenario.mission.r_arrive;
@@ -782,46 +827,61 @@ impl Cand {
 /// Buckets of d² for [`nearest_first`].
 const D2_BUCKETS: usize = 64;
 
-/// Moves the `k` smallest candidates (by d², then id) to the front in order and returns how many
-/// that is (min(k, len)); the others follow in no particular order. Every d² is below `r2`.
-/// A counting sort on d² buckets (monotone in d², so it never misorders two candidates) puts them
-/// nearly in order; an insertion sort then finishes the prefix that holds the k smallest.
-fn nearest_first(c: &mut [Cand], k: usize, r2: f64, scratch: &mut Vec<Cand>) -> usize {
+/// Writes the candidates `c` into `out`, the `k` smallest (by d², then id) first and in order,
+/// and returns how many that is (min(k, len)); the others follow in no particular order. Every
+/// d² is below `r2`. A counting sort on d² buckets (monotone in d², so it never misorders two
+/// candidates) puts the buckets up to the one holding the k-th smallest in place, nearly in
+/// order; an insertion sort then finishes that prefix. The rest go after it as they come.
+fn nearest_first(c: &[Cand], k: usize, r2: f64, out: &mut Vec<Cand>) -> usize {
     let n = c.len();
     let kk = k.min(n);
+    out.clear();
+    out.extend_from_slice(c);
     if n <= 16 {
-        c.sort_unstable();
+        out.sort_unstable();
         return kk;
     }
     let scale = D2_BUCKETS as f64 / r2;
     let bucket = |c: &Cand| ((c.d2() * scale) as u32 as usize).min(D2_BUCKETS - 1);
-    let mut counts = [0u32; D2_BUCKETS + 1];
-    for x in c.iter() {
-        counts[bucket(x) + 1] += 1;
+    let mut counts = [0u32; D2_BUCKETS];
+    for x in c {
+        counts[bucket(x)] += 1;
     }
-    for b in 0..D2_BUCKETS {
-        counts[b + 1] += counts[b];
+    // Bucket starts up to the bucket that holds the k-th smallest (`last`); the prefix to sort
+    // ends with it.
+    let mut starts = [0u32; D2_BUCKETS];
+    let mut end = 0u32;
+    let mut last = D2_BUCKETS - 1;
+    for (b, (&count, start)) in counts.iter().zip(starts.iter_mut()).enumerate() {
+        *start = end;
+        end += count;
+        if end as usize >= kk {
+            last = b;
+            break;
+        }
     }
-    // The prefix to sort: up to the end of the bucket that holds the k-th smallest.
-    let end = counts[1..].iter().find(|&&e| e as usize >= kk).map_or(n, |&e| e as usize);
-    // Scatter by bucket, then sort the prefix (nearly sorted already).
-    scratch.clear();
-    scratch.resize(n, Cand::default());
-    for x in c.iter() {
+    let end = end as usize;
+    let mut tail = end;
+    for x in c {
         let b = bucket(x);
-        scratch[counts[b] as usize] = *x;
-        counts[b] += 1;
+        if b <= last {
+            out[starts[b] as usize] = *x;
+            starts[b] += 1;
+        } else {
+            out[tail] = *x;
+            tail += 1;
+        }
     }
-    for q in 1..end {
-        let x = scratch[q];
+    let prefix = &mut out[..end];
+    for q in 1..prefix.len() {
+        let x = prefix[q];
         let mut p = q;
-        while p > 0 && x < scratch[p - 1] {
-            scratch[p] = scratch[p - 1];
+        while p > 0 && x < prefix[p - 1] {
+            prefix[p] = prefix[p - 1];
             p -= 1;
         }
-        scratch[p] = x;
+        prefix[p] = x;
     }
-    c.copy_from_slice(scratch);
     kk
 }
 
@@ -913,6 +973,33 @@ mod loss_policy_tests {
             crate::sim::tick(&mut w, &mut v, &mut c);
         }
         (w, start)
+    }
+
+    proptest::proptest! {
+        /// The bucketed selection agrees with a full sort: the k smallest (by d², then id) first
+        /// and in order, and every candidate kept once (ties in d² included).
+        #[test]
+        fn nearest_first_matches_a_full_sort(
+            d in proptest::collection::vec((0u32..200, 0u32..3), 0..120),
+            k in 1usize..30,
+        ) {
+            let r2 = 250.0f64 * 250.0;
+            // Few distinct d² (several per bucket, ties common); ids distinct, not in input order.
+            let c: Vec<Cand> = d
+                .iter()
+                .enumerate()
+                .map(|(j, &(q, key))| Cand::new(r2 * q as f64 / 200.0, (j as u32 * 7919) % 10007, key))
+                .collect();
+            let mut out = Vec::new();
+            let nb = nearest_first(&c, k, r2, &mut out);
+            let mut want = c.clone();
+            want.sort_unstable();
+            proptest::prop_assert_eq!(nb, k.min(c.len()));
+            proptest::prop_assert_eq!(&out[..nb], &want[..nb]);
+            let mut all = out.clone();
+            all.sort_unstable();
+            proptest::prop_assert_eq!(all, want);
+        }
     }
 
     #[test]
