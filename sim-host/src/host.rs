@@ -343,7 +343,9 @@ impl Host<'_> {
                 self.lat = Latencies::default();
             }
             self.inject_faults();
-            self.world.prepare_tick();
+            // The snapshot now; each UAV's neighbourhood just before its view goes out, so the
+            // first agents compute while the host still prepares the others.
+            self.world.prepare_snapshot();
             let first_pub = mono_ns();
             self.last_cmd_ns = first_pub;
             self.pending = 0;
@@ -351,10 +353,12 @@ impl Host<'_> {
                 let live = self.agents.iter().filter(|a| a.status == Status::Live).count();
                 self.link.begin_tick(tick, live as u32);
             }
-            // Agent by agent: its views, then its wake-up, so the first agents compute while the
-            // host still publishes to the others.
+            // Agent by agent: its UAVs' neighbourhoods and views, then its wake-up, so the first agents
+            // compute while the host still works for the others.
             for a in 0..self.agents.len() {
                 for i in self.agents[a].uavs.clone() {
+                    // Every UAV, published or not: the dynamics checks read every UAV's lists.
+                    self.world.prepare_uav(i);
                     self.uavs[i].answered = false;
                     self.uavs[i].viewed = self.uavs[i].live;
                     if !self.uavs[i].live {

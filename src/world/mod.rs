@@ -281,6 +281,17 @@ impl World {
     /// Snapshots the bodies, applies the communication model and computes every UAV's
     /// neighbours, leaders and sensed obstacles for this tick.
     pub fn prepare_tick(&mut self) {
+        self.prepare_snapshot();
+        for i in 0..self.n {
+            self.prepare_uav(i);
+        }
+    }
+
+    /// The first half of [`World::prepare_tick`]: the bodies of this tick, the communication
+    /// delay and the neighbour grid. Then [`World::prepare_uav`] for every UAV, in any order
+    /// (each writes only its own UAV's lists), before [`World::step`]; a UAV's view can be filled
+    /// as soon as its own `prepare_uav` is done.
+    pub fn prepare_snapshot(&mut self) {
         for i in 0..self.n {
             let s = &self.state[i];
             let mut flags = 0;
@@ -323,16 +334,23 @@ impl World {
             seen.iter().zip(&self.key_of).map(|(b, &k)| ([b.pos[0], b.pos[1]], k)),
             r_comm / grid::CELLS_PER_RADIUS,
         );
+        // Room for every point a query can return, so the scan writes without branching.
+        self.scratch_cands.clear();
+        self.scratch_cands.resize(self.n + 1, Cand::default());
+    }
+
+    /// UAV `i`'s neighbours, leaders and sensed obstacles for this tick (after
+    /// [`World::prepare_snapshot`]).
+    #[inline]
+    pub fn prepare_uav(&mut self, i: usize) {
+        let r_comm = self.scenario.params.r_comm;
         let k_max = (self.scenario.params.k_max as usize).min(MAX_NEIGHBOURS);
         let max_leaders = (self.scenario.rules.max_leaders as usize).min(MAX_LEADERS);
         let leaders_in_range = self.scenario.rules.leaders_in_range;
         let loss = self.scenario.comm.loss;
         let r2 = r_comm * r_comm;
         let (seed, tick) = (self.seed, self.tick);
-        // Room for every point a query can return, so the scan writes without branching.
-        self.scratch_cands.clear();
-        self.scratch_cands.resize(self.n + 1, Cand::default());
-        for i in 0..self.n {
+        {
             let me = &self.current[i];
             let (xi, yi) = (me.pos[0], me.pos[1]);
             let my_rank = me.rank;
