@@ -448,3 +448,61 @@ suite!(inproc:
     sigterm_to_the_host_stops_the_run_with_130_and_leaves_nothing,
     killing_the_host_takes_every_agent_down_and_the_next_run_works,
 );
+
+/// SIGSTOP then SIGCONT to a waiting iceoryx2 agent (a debugger, Ctrl-Z and fg, a benchmark
+/// pausing processes) interrupts its wait: it must look again and fly on, not exit. A lockstep
+/// run of swarm-200 (20 UAVs per agent, a few seconds long) with agent 0 paused 100 ms at a time
+/// loses nobody and gives the trajectory of `columba sim`.
+fn a_paused_and_resumed_agent_flies_on(wake: &str) {
+    let _g = serial();
+    let id = run_id(&format!("pause-{wake}"));
+    let scn = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm-200.toml"));
+    let child = columba()
+        .args(["run", "--json", "--wake", wake, "--uavs-per-agent", "20", "--run-id", &id, "--scenario"])
+        .arg(scn)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let until = Instant::now() + Duration::from_secs(20);
+    let victim = loop {
+        let found =
+            processes_of(&id).into_iter().find(|&p| cmdline(p).windows(2).any(|w| w[0] == "--agent" && w[1] == "0"));
+        if let Some(p) = found {
+            break p;
+        }
+        assert!(Instant::now() < until, "agent 0 never appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    // Pauses spread over the run, so some find the agent blocked in its wait.
+    let mut pauses = 0;
+    for _ in 0..8 {
+        std::thread::sleep(Duration::from_millis(250));
+        if !alive(victim as u64) {
+            break;
+        }
+        unsafe { libc::kill(victim as i32, libc::SIGSTOP) };
+        std::thread::sleep(Duration::from_millis(100));
+        unsafe { libc::kill(victim as i32, libc::SIGCONT) };
+        pauses += 1;
+    }
+    let out = child.wait_with_output().unwrap();
+    let v = json(&out);
+    assert!(pauses >= 4, "the run ended after {pauses} pauses: {v}");
+    // (1: flown to the end but not clean; swarm-200 seed 1 has close pairs in `columba sim` too.)
+    assert!(matches!(out.status.code(), Some(0 | 1)), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(v["faults"]["losses"].as_array().unwrap().len(), 0, "{}", v["faults"]);
+    assert_eq!(agent(&v, 0)["exit"], "exit 0");
+    assert_eq!(v["trajectory_hash"].as_str().unwrap(), sim_hash(scn));
+    assert_clean_exit(&v, &id);
+}
+
+#[test]
+fn a_paused_and_resumed_agent_flies_on_with_events() {
+    a_paused_and_resumed_agent_flies_on("events");
+}
+
+#[test]
+fn a_paused_and_resumed_agent_flies_on_with_the_gate() {
+    a_paused_and_resumed_agent_flies_on("gate");
+}

@@ -5,7 +5,7 @@ use anyhow::{Context, Result, bail};
 use columba_core::gate::Gate;
 use columba_core::ipc::{HOST_NODE, READY_TICK, RunSpace, STOP_TICK, Svc, mono_ns, node_liveness};
 use columba_core::wire::{Command, View, WIRE_VERSION};
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -192,9 +192,13 @@ impl AgentLink for IoxAgent {
             g.wait_wake(self.agent, self.seen, timeout);
             return Ok(());
         }
-        // One listener, so block on it directly; timed_wait drains every pending event.
-        self.listener.timed_wait(|_| {}, timeout).map_err(|e| anyhow::anyhow!("wake-up listener: {e:?}"))?;
-        Ok(())
+        // One listener, so block on it directly; timed_wait drains every pending event. A signal
+        // that interrupts the wait (SIGSTOP/SIGCONT: a debugger, Ctrl-Z and fg, a benchmark
+        // pausing processes) is a spurious wake-up, as with the gate: the loop looks again.
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(anyhow::anyhow!("wake-up listener: {e:?}")),
+        }
     }
 
     /// Gone when our parent changed (we were reparented) or, for an agent started by hand, no
