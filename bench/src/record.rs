@@ -2,14 +2,13 @@
 //! recorder on the host's `on_tick` hook, alternated in the same run (median of the repeats).
 //! The recorded rate counts the time the writer needs after the last tick to drain its queue
 //! and close the file, so a writer that falls behind cannot hide in its buffer.
-use columba_core::ipc::{RunSpace, Wait};
+use columba_core::ipc::Wait;
 use columba_core::record::{Finish, Recorder, ScenarioRecord};
-use columba_core::world::Variant;
-use columba_host::{Agents, HostConfig, Mode, Transport};
+use columba_host::Transport;
 use serde::Serialize;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct RecordBench {
@@ -58,25 +57,15 @@ pub fn measure(
         let order = if k % 2 == 0 { [false, true] } else { [true, false] };
         let (mut p, mut r) = (0.0, 0.0);
         for record in order {
-            let cfg = HostConfig {
-                seed: 1,
-                scenario: scn.clone(),
-                variant: Variant::Pigeon,
-                mode: Mode::Lockstep,
-                wait: Wait::Block,
-                transport: Transport::Iceoryx2,
-                wake: columba_host::Wake::Gate,
-                uavs_per_agent: 1,
-                agents: Agents::Spawn { exe: exe.to_path_buf() },
-                space: RunSpace::generate(),
-                tick_timeout: Duration::from_secs(10),
-                ready_timeout: Duration::from_secs(60),
-                warmup_ticks: warmup,
-                kills: vec![],
-                chaos: None,
-                restart: Default::default(),
-                misbehave: vec![],
-            };
+            let cfg = crate::lockstep_config(
+                scn.clone(),
+                exe,
+                Transport::Iceoryx2,
+                columba_host::Wake::Gate,
+                Wait::Block,
+                1,
+                warmup,
+            );
             let stop = Arc::new(AtomicBool::new(false));
             if record {
                 let meta = ScenarioRecord::new(&cfg.scenario, cfg.seed, cfg.variant, "scale", "lockstep");

@@ -1,12 +1,10 @@
 //! Throughput of the distributed runtime: lockstep ticks per second of a host and its agent
 //! processes, for a swarm size and a packing, over a fixed number of ticks after a warm-up.
-use columba_core::ipc::{RunSpace, Wait};
-use columba_core::world::Variant;
-use columba_host::{Agents, HostConfig, HostReport, Mode, Transport, Wake};
+use columba_core::ipc::Wait;
+use columba_host::{HostReport, Transport, Wake};
 use serde::Serialize;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
-use std::time::Duration;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct RuntimeRow {
@@ -41,25 +39,7 @@ pub fn measure(
 ) -> anyhow::Result<(RuntimeRow, HostReport)> {
     let mut scn = crate::scaled::scaled_swarm(n)?;
     scn.mission.t_max = (warmup + ticks) as f64 * scn.params.dt_ctrl;
-    let cfg = HostConfig {
-        seed: 1,
-        scenario: scn,
-        variant: Variant::Pigeon,
-        mode: Mode::Lockstep,
-        wait,
-        transport,
-        wake,
-        uavs_per_agent,
-        agents: Agents::Spawn { exe: exe.to_path_buf() },
-        space: RunSpace::generate(),
-        tick_timeout: Duration::from_secs(10),
-        ready_timeout: Duration::from_secs(60),
-        warmup_ticks: warmup,
-        kills: vec![],
-        chaos: None,
-        restart: Default::default(),
-        misbehave: vec![],
-    };
+    let cfg = crate::lockstep_config(scn, exe, transport, wake, wait, uavs_per_agent, warmup);
     let r = columba_host::run(&cfg, Arc::new(AtomicBool::new(false)), |_| {})?;
     let row = RuntimeRow {
         transport: transport.name().into(),

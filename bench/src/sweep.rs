@@ -2,9 +2,8 @@
 //! transport × wait strategy × N × packing with warm-up and a fixed number of ticks; reports
 //! throughput, latency, CPU per tick and memory, and the ratios that say what distribution costs.
 use crate::pingpong::{OneWay, iceoryx2_pingpong_until, pipe_pingpong_until};
-use columba_core::ipc::{RunSpace, Wait};
-use columba_core::world::Variant;
-use columba_host::{Agents, HostConfig, Mode, Transport};
+use columba_core::ipc::Wait;
+use columba_host::Transport;
 use serde::Serialize;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -216,25 +215,7 @@ pub fn measure_once(exe: &std::path::Path, c: Config, b: Budget, stop: &Arc<Atom
     let end = b.warmup + b.ticks;
     // Half a tick of slack, so that the tick that ends the measurement always runs.
     scn.mission.t_max = (end as f64 + 0.5) * scn.params.dt_ctrl;
-    let cfg = HostConfig {
-        seed: 1,
-        scenario: scn,
-        variant: Variant::Pigeon,
-        mode: Mode::Lockstep,
-        wait: c.wait,
-        transport: c.transport,
-        wake: columba_host::Wake::Gate,
-        uavs_per_agent: c.k,
-        agents: Agents::Spawn { exe: exe.to_path_buf() },
-        space: RunSpace::generate(),
-        tick_timeout: Duration::from_secs(10),
-        ready_timeout: Duration::from_secs(60),
-        warmup_ticks: b.warmup,
-        kills: vec![],
-        chaos: None,
-        restart: Default::default(),
-        misbehave: vec![],
-    };
+    let cfg = crate::lockstep_config(scn, exe, c.transport, columba_host::Wake::Gate, c.wait, c.k, b.warmup);
     // The host stops on this flag: set by `stop` or when the wall budget is spent.
     let row_stop = Arc::new(AtomicBool::new(false));
     let done = Arc::new(AtomicBool::new(false));
