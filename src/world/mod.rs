@@ -555,18 +555,7 @@ impl World {
 
     /// Holds UAV `i`'s command until the next tick and keeps its controller state for the echo.
     pub fn apply_command(&mut self, i: usize, c: &Command) {
-        let h = &mut self.held[i];
-        if self.point_mass {
-            h.u = c.u;
-        } else {
-            h.v_c = c.v_c;
-            h.psi_c = c.psi_c;
-            h.h_c = c.h_c;
-        }
-        self.ctrl[i] = c.state;
-        self.mode_h[i] = c.state.mode_h != 0;
-        self.metrics.activations += c.activated as u64;
-        self.metrics.add_effort(c.force);
+        self.apply_command_head(i, c, true);
     }
 
     /// Records the tick, integrates dt_ctrl in dt_sim steps, checks penetrations and collisions
