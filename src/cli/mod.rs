@@ -175,3 +175,61 @@ pub fn progress(len: u64, json: bool, what: &str) -> Option<indicatif::ProgressB
 pub fn ticks_of(s: &columba_core::Scenario) -> u64 {
     (s.mission.t_max / s.params.dt_ctrl).round().max(1.0) as u64
 }
+
+/// What `sim` and `run` do with every tick: record it (`--record`), move the progress bar and
+/// write the CSV trace (`--out`). The first write error is kept and reported by [`TickSinks::close`].
+pub struct TickSinks {
+    pub recorder: Option<columba_core::record::Recorder>,
+    bar: Option<indicatif::ProgressBar>,
+    trace: Option<columba_core::sim::CsvTrace<std::io::BufWriter<std::fs::File>>>,
+    io_err: Option<std::io::Error>,
+}
+
+impl TickSinks {
+    /// `trace_dir`: the `--out` directory (it must exist) for `trajectory.csv`.
+    pub fn new(
+        scenario: &columba_core::Scenario,
+        json: bool,
+        trace_dir: Option<&std::path::Path>,
+        recorder: Option<columba_core::record::Recorder>,
+    ) -> Result<TickSinks, Failure> {
+        let trace = match trace_dir {
+            Some(dir) => {
+                let f = std::fs::File::create(dir.join("trajectory.csv")).map_err(Failure::runtime)?;
+                Some(columba_core::sim::CsvTrace::new(std::io::BufWriter::new(f)).map_err(Failure::runtime)?)
+            }
+            None => None,
+        };
+        let bar = progress(ticks_of(scenario), json, &scenario.name);
+        Ok(TickSinks { recorder, bar, trace, io_err: None })
+    }
+
+    pub fn on_tick(&mut self, w: &columba_core::world::World) {
+        if let Some(r) = self.recorder.as_mut() {
+            r.on_tick(w);
+        }
+        if let Some(b) = &self.bar {
+            b.set_position(w.tick());
+        }
+        if let Some(t) = self.trace.as_mut()
+            && let Err(e) = t.write(w)
+        {
+            self.io_err.get_or_insert(e);
+        }
+    }
+
+    /// Clears the bar and flushes the trace; the recorder back for its finish, or the first
+    /// trace write error.
+    pub fn close(self) -> Result<Option<columba_core::record::Recorder>, Failure> {
+        if let Some(b) = self.bar {
+            b.finish_and_clear();
+        }
+        if let Some(e) = self.io_err {
+            return Err(Failure::runtime(e));
+        }
+        if let Some(t) = self.trace {
+            t.finish().map_err(Failure::runtime)?;
+        }
+        Ok(self.recorder)
+    }
+}

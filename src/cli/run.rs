@@ -2,7 +2,6 @@
 use super::{ControllerArg, EXIT_INCOMPLETE, EXIT_OK, Failure, ScenarioArgs};
 use columba_core::ipc::{RunSpace, Wait};
 use columba_core::record::{Finish, Recorder, ScenarioRecord};
-use columba_core::sim::CsvTrace;
 use columba_host::{Agents, HostConfig, HostReport, Mode};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -250,14 +249,7 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, stop.clone()).map_err(Failure::runtime)?;
     }
-    let mut trace = match &a.out {
-        Some(dir) => {
-            let f = std::fs::File::create(dir.join("trajectory.csv")).map_err(Failure::runtime)?;
-            Some(CsvTrace::new(std::io::BufWriter::new(f)).map_err(Failure::runtime)?)
-        }
-        None => None,
-    };
-    let mut recorder = match &a.record {
+    let recorder = match &a.record {
         Some(path) => {
             let rules = a.scenario.rules.rules().name();
             let mut meta = ScenarioRecord::new(&cfg.scenario, cfg.seed, cfg.variant, rules, cfg.mode.name());
@@ -266,35 +258,14 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         }
         None => None,
     };
-    let bar = super::progress(super::ticks_of(&cfg.scenario), a.json, &cfg.scenario.name);
-    let mut io_err = None;
-    let report = columba_host::run(&cfg, stop, |w| {
-        if let Some(r) = recorder.as_mut() {
-            r.on_tick(w);
-        }
-        if let Some(b) = &bar {
-            b.set_position(w.tick());
-        }
-        if let Some(t) = trace.as_mut()
-            && let Err(e) = t.write(w)
-        {
-            io_err.get_or_insert(e);
-        }
-    })
-    .map_err(Failure::runtime)?;
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
-    if let Some(e) = io_err {
-        return Err(Failure::runtime(e));
-    }
-    if let Some(r) = recorder {
+    let mut sinks = super::TickSinks::new(&cfg.scenario, a.json, a.out.as_deref(), recorder)?;
+    let report = columba_host::run(&cfg, stop, |w| sinks.on_tick(w)).map_err(Failure::runtime)?;
+    if let Some(r) = sinks.close()? {
         let v = serde_json::to_value(&report).map_err(Failure::runtime)?;
         r.finish(Finish::from_report(v)).map_err(Failure::runtime)?;
     }
     let json = serde_json::to_string(&report).map_err(Failure::runtime)?;
-    if let (Some(t), Some(dir)) = (trace, &a.out) {
-        t.finish().map_err(Failure::runtime)?;
+    if let Some(dir) = &a.out {
         let pretty = serde_json::to_string_pretty(&report).map_err(Failure::runtime)?;
         std::fs::write(dir.join("summary.json"), pretty + "\n").map_err(Failure::runtime)?;
     }

@@ -1,7 +1,6 @@
 //! `columba sim`: the in-process simulator.
 use super::{EXIT_INCOMPLETE, EXIT_OK, Failure};
 use columba_core::record::{Finish, Recorder, ScenarioRecord};
-use columba_core::sim::CsvTrace;
 use columba_core::world::Summary;
 use std::path::PathBuf;
 
@@ -33,18 +32,12 @@ pub struct Args {
 pub fn run(a: Args) -> Result<u8, Failure> {
     let scn = a.scenario.load()?;
     let seed = a.seed.unwrap_or(scn.seed);
-    let mut trace = match &a.out {
-        Some(dir) => {
-            std::fs::create_dir_all(dir)
-                .map_err(|e| Failure::bad_input(anyhow::anyhow!("--out {}: {e}", dir.display())))?;
-            let f = std::fs::File::create(dir.join("trajectory.csv")).map_err(Failure::runtime)?;
-            Some(CsvTrace::new(std::io::BufWriter::new(f)).map_err(Failure::runtime)?)
-        }
-        None => None,
-    };
-    let mut io_err = None;
+    if let Some(dir) = &a.out {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Failure::bad_input(anyhow::anyhow!("--out {}: {e}", dir.display())))?;
+    }
     columba_core::compare::check_losses(&scn, &a.lose).map_err(Failure::bad_input)?;
-    let mut recorder = match &a.record {
+    let recorder = match &a.record {
         Some(path) => {
             let mut meta =
                 ScenarioRecord::new(&scn, seed, a.controller.variant(), a.scenario.rules.rules().name(), "sim");
@@ -53,33 +46,14 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         }
         None => None,
     };
-    let bar = super::progress(super::ticks_of(&scn), a.json, &scn.name);
-    let summary = columba_core::compare::run_one(&scn, seed, a.controller.variant(), &a.lose, |w| {
-        if let Some(r) = recorder.as_mut() {
-            r.on_tick(w);
-        }
-        if let Some(b) = &bar {
-            b.set_position(w.tick());
-        }
-        if let Some(t) = trace.as_mut()
-            && let Err(e) = t.write(w)
-        {
-            io_err.get_or_insert(e);
-        }
-    })
-    .map_err(Failure::bad_input)?;
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
-    if let Some(e) = io_err {
-        return Err(Failure::runtime(e));
-    }
-    if let Some(r) = recorder {
+    let mut sinks = super::TickSinks::new(&scn, a.json, a.out.as_deref(), recorder)?;
+    let summary = columba_core::compare::run_one(&scn, seed, a.controller.variant(), &a.lose, |w| sinks.on_tick(w))
+        .map_err(Failure::bad_input)?;
+    if let Some(r) = sinks.close()? {
         let summary = serde_json::to_value(&summary).map_err(Failure::runtime)?;
         r.finish(Finish { summary, ..Default::default() }).map_err(Failure::runtime)?;
     }
-    if let (Some(t), Some(dir)) = (trace, &a.out) {
-        t.finish().map_err(Failure::runtime)?;
+    if let Some(dir) = &a.out {
         let js = serde_json::to_string_pretty(&summary).map_err(Failure::runtime)?;
         std::fs::write(dir.join("summary.json"), js + "\n").map_err(Failure::runtime)?;
         // The scenario as flown (rules applied), so `columba plot DIR` can draw its obstacles.
