@@ -79,6 +79,20 @@ fn kill_3_at_20_on_paper_is_detected_and_the_other_nine_arrive(t: &str) {
 }
 
 /// Processes only: the agent of a UAV has a pid of its own to kill.
+/// The process of run `id` whose command line has `flag value`, once it appears.
+fn wait_for_process(id: &str, flag: &str, value: &str, within: Duration) -> u32 {
+    let until = Instant::now() + within;
+    loop {
+        let found =
+            processes_of(id).into_iter().find(|&p| cmdline(p).windows(2).any(|w| w[0] == flag && w[1] == value));
+        if let Some(p) = found {
+            return p;
+        }
+        assert!(Instant::now() < until, "no process with {flag} {value} appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 fn kill_9_by_hand_is_handled_like_an_injected_kill(t: &str) {
     let id = tid(t, "byhand");
     let dir = tempfile::tempdir().unwrap();
@@ -93,16 +107,7 @@ fn kill_9_by_hand_is_handled_like_an_injected_kill(t: &str) {
         .spawn()
         .unwrap();
     // Find the agent of UAV 5 by its command line and kill it.
-    let until = Instant::now() + Duration::from_secs(10);
-    let victim = loop {
-        let found =
-            processes_of(&id).into_iter().find(|&p| cmdline(p).windows(2).any(|w| w[0] == "--uavs" && w[1] == "5-5"));
-        if let Some(p) = found {
-            break p;
-        }
-        assert!(Instant::now() < until, "agent of UAV 5 never appeared");
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let victim = wait_for_process(&id, "--uavs", "5-5", Duration::from_secs(10));
     std::thread::sleep(Duration::from_millis(300));
     unsafe { libc::kill(victim as i32, libc::SIGKILL) };
     let out = child.wait_with_output().unwrap();
@@ -464,16 +469,7 @@ fn a_paused_and_resumed_agent_flies_on(wake: &str) {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let until = Instant::now() + Duration::from_secs(20);
-    let victim = loop {
-        let found =
-            processes_of(&id).into_iter().find(|&p| cmdline(p).windows(2).any(|w| w[0] == "--agent" && w[1] == "0"));
-        if let Some(p) = found {
-            break p;
-        }
-        assert!(Instant::now() < until, "agent 0 never appeared");
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let victim = wait_for_process(&id, "--agent", "0", Duration::from_secs(20));
     // Pauses spread over the run, so some find the agent blocked in its wait.
     let mut pauses = 0;
     for _ in 0..8 {
