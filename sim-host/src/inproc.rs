@@ -214,14 +214,7 @@ impl HostLink for InprocHost {
         !self.inbox[i].is_empty()
     }
     fn wait(&mut self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()> {
-        woken.clear();
-        // Commands already pulled into an inbox (by a drain for another UAV) count first.
-        for (i, q) in self.inbox.iter().enumerate() {
-            let a = self.uav_agent[i];
-            if !q.is_empty() && !woken.contains(&a) {
-                woken.push(a);
-            }
-        }
+        crate::link::agents_with_inbox(&self.inbox, &self.uav_agent, woken);
         if !woken.is_empty() {
             return Ok(());
         }

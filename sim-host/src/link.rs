@@ -61,3 +61,18 @@ pub trait HostLink {
         self.flush_wakes();
     }
 }
+
+/// Sets `woken` to the agents that have a command already read into an inbox (by a drain for
+/// another UAV of theirs): a transport's wait reports them before it blocks.
+pub(crate) fn agents_with_inbox<T>(
+    inbox: &[std::collections::VecDeque<T>],
+    uav_agent: &[usize],
+    woken: &mut Vec<usize>,
+) {
+    woken.clear();
+    for (q, &a) in inbox.iter().zip(uav_agent) {
+        if !q.is_empty() && !woken.contains(&a) {
+            woken.push(a);
+        }
+    }
+}
