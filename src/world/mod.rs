@@ -356,9 +356,8 @@ impl World {
             let my_rank = me.rank;
             let cands = &mut self.scratch_cands;
             // Everyone within R_comm (horizontal, strictly) that this UAV hears, with d² as its
-            // bits (d² ≥ +0, so the bits order like the values), and how many are leaders.
+            // bits (d² ≥ +0, so the bits order like the values).
             let mut nc = 0usize;
-            let mut n_lead = 0usize;
             if loss > 0.0 {
                 self.grid.for_each_run_within([xi, yi], r_comm, |ids, xs, ys, keys| {
                     for k in 0..ids.len() {
@@ -368,7 +367,6 @@ impl World {
                         if d2 < r2 && j as usize != i && !link_dropped(seed, tick, i as u32, j, loss) {
                             cands[nc] = Cand::new(d2, j, keys[k]);
                             nc += 1;
-                            n_lead += (keys[k] < my_rank) as usize;
                         }
                     }
                 });
@@ -384,7 +382,6 @@ impl World {
                         // w ≤ the points seen so far < out.len(): the index is always in range.
                         out[w.min(out.len() - 1)] = Cand::new(d2, j, key);
                         w += hit as usize;
-                        n_lead += (hit & (key < my_rank)) as usize;
                     }
                     nc += w;
                 });
@@ -392,12 +389,11 @@ impl World {
             // The k_max nearest first, ties by id; cands[nb..] are the others.
             let nb = nearest_first(&cands[..nc], k_max, r2, &mut self.scratch_sort);
             let cands = &self.scratch_sort[..];
-            if !leaders_in_range {
-                n_lead = cands[..nb].iter().filter(|c| c.key() < my_rank).count();
-            }
+            // How many leaders (better ranked, not lost) are among those that count.
+            let pool = if leaders_in_range { cands } else { &cands[..nb] };
+            let n_lead = pool.iter().filter(|c| c.key() < my_rank).count();
             // The leaders kept are the max_leaders best ranked (ranks are distinct).
             let rank_cut = if n_lead > max_leaders {
-                let pool = if leaders_in_range { cands } else { &cands[..nb] };
                 let leaders = &mut self.scratch_leaders;
                 leaders.clear();
                 leaders.extend(pool.iter().map(|c| c.key()).filter(|&k| k < my_rank));
