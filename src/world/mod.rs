@@ -87,7 +87,6 @@ pub struct World {
     key_of: Vec<u32>,
     /// The UAVs within R_comm of the UAV at hand.
     scratch_cands: Vec<Cand>,
-    scratch_sort: Vec<Cand>,
     /// Ranks of the leaders within R_comm (when more than max_leaders).
     scratch_leaders: Vec<u32>,
     /// rank << 32 | id of the leaders outside the neighbours.
@@ -201,7 +200,6 @@ impl World {
             sub_pos: Vec::new(),
             key_of: Vec::new(),
             scratch_cands: Vec::new(),
-            scratch_sort: Vec::new(),
             scratch_leaders: Vec::new(),
             scratch_extra: Vec::new(),
             hasher: xxhash_rust::xxh3::Xxh3::new(),
@@ -387,8 +385,9 @@ impl World {
                 });
             }
             // The k_max nearest first, ties by id; cands[nb..] are the others.
-            let nb = nearest_first(&cands[..nc], k_max, r2, &mut self.scratch_sort);
-            let cands = &self.scratch_sort[..];
+            let cands = &mut cands[..nc];
+            let nb = nearest_first(cands, k_max);
+            let cands = &cands[..];
             // How many leaders (better ranked, not lost) are among those that count.
             let pool = if leaders_in_range { cands } else { &cands[..nb] };
             let n_lead = pool.iter().filter(|c| c.key() < my_rank).count();
@@ -814,10 +813,6 @@ impl Cand {
         Cand((d2.to_bits() as u128) << 64 | (j as u128) << 32 | key as u128)
     }
     #[inline]
-    fn d2(self) -> f64 {
-        f64::from_bits((self.0 >> 64) as u64)
-    }
-    #[inline]
     fn j(self) -> u32 {
         (self.0 >> 32) as u32
     }
@@ -827,65 +822,18 @@ impl Cand {
     }
 }
 
-/// Buckets of d² for [`nearest_first`].
-const D2_BUCKETS: usize = 64;
-
-/// Writes the candidates `c` into `out`, the `k` smallest (by d², then id) first and in order,
-/// and returns how many that is (min(k, len)); the others follow in no particular order. Every
-/// d² is below `r2`. A counting sort on d² buckets (monotone in d², so it never misorders two
-/// candidates) puts the buckets up to the one holding the k-th smallest in place, nearly in
-/// order; an insertion sort then finishes that prefix. The rest go after it as they come.
-fn nearest_first(c: &[Cand], k: usize, r2: f64, out: &mut Vec<Cand>) -> usize {
+/// Moves the `k` smallest candidates (by d², then id) to the front of `c`, in order, and returns
+/// how many that is (min(k, len)); the others follow in no particular order. Candidates are
+/// distinct (ids are), so the order is total and the front is the same whatever the method.
+fn nearest_first(c: &mut [Cand], k: usize) -> usize {
     let n = c.len();
-    let kk = k.min(n);
-    out.clear();
-    out.extend_from_slice(c);
-    if n <= 16 {
-        out.sort_unstable();
-        return kk;
+    if n <= k {
+        c.sort_unstable();
+        return n;
     }
-    let scale = D2_BUCKETS as f64 / r2;
-    let bucket = |c: &Cand| ((c.d2() * scale) as u32 as usize).min(D2_BUCKETS - 1);
-    let mut counts = [0u32; D2_BUCKETS];
-    for x in c {
-        counts[bucket(x)] += 1;
-    }
-    // Bucket starts up to the bucket that holds the k-th smallest (`last`); the prefix to sort
-    // ends with it.
-    let mut starts = [0u32; D2_BUCKETS];
-    let mut end = 0u32;
-    let mut last = D2_BUCKETS - 1;
-    for (b, (&count, start)) in counts.iter().zip(starts.iter_mut()).enumerate() {
-        *start = end;
-        end += count;
-        if end as usize >= kk {
-            last = b;
-            break;
-        }
-    }
-    let end = end as usize;
-    let mut tail = end;
-    for x in c {
-        let b = bucket(x);
-        if b <= last {
-            out[starts[b] as usize] = *x;
-            starts[b] += 1;
-        } else {
-            out[tail] = *x;
-            tail += 1;
-        }
-    }
-    let prefix = &mut out[..end];
-    for q in 1..prefix.len() {
-        let x = prefix[q];
-        let mut p = q;
-        while p > 0 && x < prefix[p - 1] {
-            prefix[p] = prefix[p - 1];
-            p -= 1;
-        }
-        prefix[p] = x;
-    }
-    kk
+    c.select_nth_unstable(k);
+    c[..k].sort_unstable();
+    k
 }
 
 #[inline]
@@ -979,7 +927,7 @@ mod loss_policy_tests {
     }
 
     proptest::proptest! {
-        /// The bucketed selection agrees with a full sort: the k smallest (by d², then id) first
+        /// The selection agrees with a full sort: the k smallest (by d², then id) first
         /// and in order, and every candidate kept once (ties in d² included).
         #[test]
         fn nearest_first_matches_a_full_sort(
@@ -993,8 +941,8 @@ mod loss_policy_tests {
                 .enumerate()
                 .map(|(j, &(q, key))| Cand::new(r2 * q as f64 / 200.0, (j as u32 * 7919) % 10007, key))
                 .collect();
-            let mut out = Vec::new();
-            let nb = nearest_first(&c, k, r2, &mut out);
+            let mut out = c.clone();
+            let nb = nearest_first(&mut out, k);
             let mut want = c.clone();
             want.sort_unstable();
             proptest::prop_assert_eq!(nb, k.min(c.len()));
