@@ -95,6 +95,8 @@ pub mod rule {
     pub const TARGET_TURN: u32 = 1 << 9;
     /// Issue 8: a UAV that lost every leader flies to where its leaders should be now.
     pub const REJOIN: u32 = 1 << 10;
+    /// Issue 8: the obstacle look-ahead pushes to one side of the heading, not per obstacle.
+    pub const LOOKAHEAD_ONE_SIDE: u32 = 1 << 11;
 }
 
 /// [`ControllerParams::variant`]: the full pigeon model (mode switch and temporary targets).

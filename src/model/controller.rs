@@ -29,6 +29,47 @@ pub(crate) fn control_on_state(view: &View, cmd: &mut Command) {
     if view.params.variant == VARIANT_OLFATI_SABER {
         return super::olfati::control_olfati(view, cmd);
     }
+    let terms = force_terms(view, &mut cmd.state);
+    write_command(view, &terms, cmd);
+}
+
+/// The force terms of one control tick (MODEL.md §2) and what the command step needs, for
+/// tracing which term dominated (`examples/forces.rs`) as well as for the command itself.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Terms {
+    /// Formation f_f.
+    pub f_f: Vec2,
+    /// Migration f_t (mission, temporary target or rejoin point), after its rules.
+    pub f_t: Vec2,
+    /// Obstacles f_o: Eq. 8, look-ahead and tangent.
+    pub f_o: Vec2,
+    /// Collision avoidance f_c with its look-ahead.
+    pub f_c: Vec2,
+    /// Neighbour alignment f_a_vn.
+    pub f_vn: Vec2,
+    /// Expected-velocity alignment f_a_ve (3-D).
+    pub f_ve: Vec3,
+    /// Altitude hold f_a_he (z).
+    pub f_he: f64,
+    /// The summed force.
+    pub force: Vec3,
+    /// H this tick, with leaders in view (the H interaction set is used).
+    pub use_h: bool,
+    /// Leaders in view.
+    pub n_leaders: usize,
+    /// Flock neighbours in view.
+    pub n_flock: usize,
+    /// Mean speed of the flock neighbours (0 with none).
+    pub mean_speed: f64,
+    /// A temporary target was chosen this tick.
+    pub activated: bool,
+    /// The point an uninformed UAV steers to under `rejoin`.
+    pub rejoin: Option<Vec2>,
+}
+
+/// The pigeon controller's forces for `view`, updating `st` (which must start as `view.state`)
+/// as [`control`] does. Not for the Olfati-Saber variant.
+pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms {
     let p = &view.params;
     let me = &view.own;
     let own = &view.own_params;
@@ -38,7 +79,6 @@ pub(crate) fn control_on_state(view: &View, cmd: &mut Command) {
     let vh = horizontal(me.vel);
     let h = Vec2::new(me.heading.cos(), me.heading.sin());
     let informed = own.informed != 0;
-    let st = &mut cmd.state;
 
     // Sensed obstacles (within R_sense of their surface, 3-D).
     let sensed_obstacles = || {
@@ -185,7 +225,9 @@ pub(crate) fn control_on_state(view: &View, cmd: &mut Command) {
     let mut f_o = obstacle_force(obstacles(), x, p.k_o, own.r_sense, p.rho_min);
     if p.rule(rule::OBSTACLE_LOOKAHEAD) {
         let len = p.obstacle_lookahead_radii * me.speed / own.turn_rate;
-        f_o += obstacle_lookahead_force(obstacles(), xh, h, len, p.obstacle_lookahead_range, p.k_o, p.rho_min);
+        let one_side = p.rule(rule::LOOKAHEAD_ONE_SIDE).then_some(f_o);
+        f_o +=
+            obstacle_lookahead_force(obstacles(), xh, h, len, p.obstacle_lookahead_range, p.k_o, p.rho_min, one_side);
     }
     if p.rule(rule::OBSTACLE_TANGENT) {
         let reference = if p.rule(rule::TANGENT_FLOW) {
@@ -223,7 +265,33 @@ pub(crate) fn control_on_state(view: &View, cmd: &mut Command) {
 
     let fh = f_f + f_c + f_vn + f_t + f_o + f_ve.xy();
     let force = Vec3::new(fh.x, fh.y, f_he + f_ve.z);
+    Terms {
+        f_f,
+        f_t,
+        f_o,
+        f_c,
+        f_vn,
+        f_ve,
+        f_he,
+        force,
+        use_h,
+        n_leaders,
+        n_flock,
+        mean_speed: if n_flock > 0 { sum_speed / n_flock as f64 } else { 0.0 },
+        activated,
+        rejoin,
+    }
+}
 
+/// Steps 4–6 of MODEL.md §6: the command from the summed force.
+fn write_command(view: &View, terms: &Terms, cmd: &mut Command) {
+    let p = &view.params;
+    let me = &view.own;
+    let own = &view.own_params;
+    let v = v3(me.vel);
+    let informed = own.informed != 0;
+    let force = terms.force;
+    let (n_flock, activated) = (terms.n_flock, terms.activated);
     cmd.version = WIRE_VERSION;
     cmd.uav = view.uav;
     cmd.tick = view.tick;
@@ -242,7 +310,7 @@ pub(crate) fn control_on_state(view: &View, cmd: &mut Command) {
         let vd = desired_velocity(v, force, p.t_c, p.mass);
         let mut sp = fixed_wing_setpoints(vd, me.pos[2], own.v_min, own.v_max, own.climb_max, p.t_h);
         if informed && p.rule(rule::LEAD_SPEED_MARGIN) {
-            let ms = (n_flock > 0).then(|| sum_speed / n_flock as f64);
+            let ms = (n_flock > 0).then_some(terms.mean_speed);
             sp.v_c = lead_speed_cap(sp.v_c, ms, p.lead_speed_margin, own.v_min);
         }
         cmd.v_c = sp.v_c;

@@ -124,6 +124,12 @@ pub fn obstacle_force(
 
 /// [SCALE] `obstacle_lookahead_*`: K_o (1/ρ_Q − 1/range) n_Q for each obstacle whose closest
 /// point Q on the path X_h → X_h + L·ĥ lies ahead (s* > 0) and within `range` of its surface.
+///
+/// `one_side` (docs/scale.md, `obstacle_lookahead_one_side`): the Eq. 8 sum f_o. When the terms
+/// push to both sides of the heading (the path meets an oblique row of touching cylinders, whose
+/// axes lie on either side of it), they act together, Σ K_o (1/ρ_Q − 1/range), along the normal
+/// of ĥ on the side f_o points to (on a tie, the side of the plain sum; then the left).
+#[allow(clippy::too_many_arguments)]
 pub fn obstacle_lookahead_force(
     obstacles: impl IntoIterator<Item = Obstacle>,
     x: Vec2,
@@ -132,8 +138,12 @@ pub fn obstacle_lookahead_force(
     range: f64,
     k_o: f64,
     rho_min: f64,
+    one_side: Option<Vec2>,
 ) -> Vec2 {
     let mut f = Vec2::zeros();
+    let nl = left_normal(h);
+    let mut mag = 0.0;
+    let (mut left, mut right) = (false, false);
     for o in obstacles {
         let s = o.closest_on_ray(x, h, len);
         if s <= 0.0 {
@@ -146,10 +156,22 @@ pub fn obstacle_lookahead_force(
         }
         let away = q - o.anchor_h(q);
         let nq = away.norm();
-        let n = if nq > 1e-6 { away / nq } else { left_normal(h) };
-        f += n * (k_o * (1.0 / rho_q - 1.0 / range));
+        let n = if nq > 1e-6 { away / nq } else { nl };
+        let m = k_o * (1.0 / rho_q - 1.0 / range);
+        f += n * m;
+        mag += m;
+        let lat = n.dot(&nl);
+        left |= lat > 0.0;
+        right |= lat < 0.0;
     }
-    f
+    match one_side {
+        Some(f8) if left && right => {
+            let lat = f8.dot(&nl);
+            let side = if lat != 0.0 { lat } else { f.dot(&nl) };
+            nl * if side < 0.0 { -mag } else { mag }
+        }
+        _ => f,
+    }
 }
 
 /// [SCALE] `obstacle_tangent_gain` κ: f_o + κ |f_o| max(0, −f̂_o·ĥ) t̂, t̂ = f̂_o turned ±90° so
@@ -381,15 +403,37 @@ mod tests {
     fn lookahead_acts_only_on_a_collision_course() {
         let o = [Obstacle::Cylinder { center: Vec2::new(50.0, 2.0), radius: 10.0, height: 300.0 }];
         let h = Vec2::new(1.0, 0.0);
-        let f = obstacle_lookahead_force(o, Vec2::zeros(), h, 60.0, 15.0, 300.0, 0.5);
+        let f = obstacle_lookahead_force(o, Vec2::zeros(), h, 60.0, 15.0, 300.0, 0.5, None);
         // Q = (50, 0): 2 m from the axis, inside the cylinder: ρ_Q = ρ_min, pushed to −y.
         assert!((f - Vec2::new(0.0, -300.0 * (2.0 - 1.0 / 15.0))).norm() < 1e-9);
         // Heading away: s* = 0, no term.
-        let f = obstacle_lookahead_force(o, Vec2::zeros(), -h, 60.0, 15.0, 300.0, 0.5);
+        let f = obstacle_lookahead_force(o, Vec2::zeros(), -h, 60.0, 15.0, 300.0, 0.5, None);
         assert_eq!(f, Vec2::zeros());
         // Passing 20 m clear of the surface: no term.
         let o2 = [Obstacle::Cylinder { center: Vec2::new(50.0, 30.0), radius: 10.0, height: 300.0 }];
-        assert_eq!(obstacle_lookahead_force(o2, Vec2::zeros(), h, 60.0, 15.0, 300.0, 0.5), Vec2::zeros());
+        assert_eq!(obstacle_lookahead_force(o2, Vec2::zeros(), h, 60.0, 15.0, 300.0, 0.5, None), Vec2::zeros());
+    }
+
+    #[test]
+    fn lookahead_one_side_joins_terms_that_straddle_the_path() {
+        // Two cylinders whose axes lie on either side of the path: the plain terms cancel.
+        let c = |x: f64, y: f64| Obstacle::Cylinder { center: Vec2::new(x, y), radius: 10.0, height: 300.0 };
+        let row = [c(40.0, 12.0), c(60.0, -12.0)];
+        let h = Vec2::new(1.0, 0.0);
+        let m = 300.0 * (1.0 / 2.0 - 1.0 / 15.0);
+        let plain = obstacle_lookahead_force(row, Vec2::zeros(), h, 80.0, 15.0, 300.0, 0.5, None);
+        assert!(plain.norm() < 1e-9, "{plain:?}");
+        // One side: both magnitudes along the normal of ĥ on the side of the Eq. 8 sum.
+        let f = obstacle_lookahead_force(row, Vec2::zeros(), h, 80.0, 15.0, 300.0, 0.5, Some(Vec2::new(-1.0, 0.5)));
+        assert!((f - Vec2::new(0.0, 2.0 * m)).norm() < 1e-9, "{f:?}");
+        let f = obstacle_lookahead_force(row, Vec2::zeros(), h, 80.0, 15.0, 300.0, 0.5, Some(Vec2::new(-1.0, -0.5)));
+        assert!((f - Vec2::new(0.0, -2.0 * m)).norm() < 1e-9, "{f:?}");
+        // Terms on one side only: unchanged.
+        let same = [c(40.0, 12.0), c(60.0, 12.0)];
+        let a = obstacle_lookahead_force(same, Vec2::zeros(), h, 80.0, 15.0, 300.0, 0.5, None);
+        let b = obstacle_lookahead_force(same, Vec2::zeros(), h, 80.0, 15.0, 300.0, 0.5, Some(Vec2::new(0.0, 1.0)));
+        assert_eq!(a, b);
+        assert!((a - Vec2::new(0.0, -2.0 * m)).norm() < 1e-9);
     }
 
     #[test]

@@ -165,6 +165,7 @@ pub const SCALE_RULE_NAMES: &[&str] = &[
     "collision_lookahead",
     "target_turn",
     "rejoin",
+    "obstacle_lookahead_one_side",
 ];
 
 /// A [SCALE] rule's number, or `"off"`.
@@ -256,6 +257,10 @@ pub struct ScaleRules {
     /// The time constant (s) of the leaders' course the rejoin guess moves along: their mean
     /// velocity averaged so that detours round single obstacles do not count.
     pub rejoin_course_time: f64,
+    /// docs/scale.md: when the look-ahead path meets obstacles on both sides of the heading (an
+    /// oblique row of touching cylinders, a corner), their look-ahead terms all push to one side,
+    /// the side the Eq. 8 sum already points to, instead of each from its own axis.
+    pub obstacle_lookahead_one_side: bool,
 }
 
 /// The Olfati-Saber (2006) flocking baseline, algorithm 3 (src/model/olfati.rs). Lengths in m.
@@ -376,6 +381,7 @@ impl Scenario {
         r.collision_lookahead = Toggle::Off;
         r.target_turn_gain = Toggle::Off;
         r.rejoin_horizon = Toggle::Off;
+        r.obstacle_lookahead_one_side = false;
         self.params.target_floor = self.params.spec_target_floor;
         self.params.w_h = self.params.spec_w_h;
     }
@@ -397,6 +403,7 @@ impl Scenario {
             "collision_lookahead" => r.collision_lookahead = Toggle::Off,
             "target_turn" => r.target_turn_gain = Toggle::Off,
             "rejoin" => r.rejoin_horizon = Toggle::Off,
+            "obstacle_lookahead_one_side" => r.obstacle_lookahead_one_side = false,
             _ => return Err(format!("unknown rule `{name}` (one of {})", SCALE_RULE_NAMES.join(", "))),
         }
         Ok(())

@@ -65,6 +65,9 @@ pub fn controller_params(s: &Scenario, variant: Variant) -> ControllerParams {
     if r.formation_includes_leaders {
         rules |= rule::FORMATION_INCLUDES_LEADERS;
     }
+    if r.obstacle_lookahead_one_side {
+        rules |= rule::LOOKAHEAD_ONE_SIDE;
+    }
     if r.obstacle_tangent_reference == TangentReference::Flow {
         rules |= rule::TANGENT_FLOW;
     }
