@@ -97,6 +97,10 @@ pub mod rule {
     pub const REJOIN: u32 = 1 << 10;
     /// Issue 8: the obstacle look-ahead pushes to one side of the heading, not per obstacle.
     pub const LOOKAHEAD_ONE_SIDE: u32 = 1 << 11;
+    /// Issue 8: a temporary target whose segment is blocked walks to a visible side point.
+    pub const TEMP_TARGET_WALK: u32 = 1 << 12;
+    /// Issue 8: the speed command is the desired velocity along the heading, not its magnitude.
+    pub const SPEED_ALONG_HEADING: u32 = 1 << 13;
 }
 
 /// [`ControllerParams::variant`]: the full pigeon model (mode switch and temporary targets).

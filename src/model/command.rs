@@ -25,6 +25,14 @@ pub fn fixed_wing_setpoints(v_d: Vec3, z: f64, v_min: f64, v_max: f64, climb_max
     }
 }
 
+/// docs/scale.md `speed_along_heading`: V_c = clamp(v_d,h · ĥ, V_min, V_max), the desired
+/// velocity's component along the heading ψ instead of its magnitude. A hard turn command (v_d
+/// across or behind the heading) then slows the UAV, so it turns on a tighter circle
+/// (V/ψ̇_max), instead of speeding it up to V_max.
+pub fn speed_along_heading(v_d: Vec3, heading: f64, v_min: f64, v_max: f64) -> f64 {
+    (v_d.x * heading.cos() + v_d.y * heading.sin()).clamp(v_min, v_max)
+}
+
 /// Step 6 [SCALE] `lead_speed_margin`: an informed UAV caps V_c at the mean speed of its view's
 /// neighbours plus the margin, never below V_min; no neighbours, no cap.
 pub fn lead_speed_cap(v_c: f64, neighbour_mean_speed: Option<f64>, margin: f64, v_min: f64) -> f64 {
@@ -63,6 +71,23 @@ mod tests {
         assert_eq!(s.v_c, 12.0);
         assert_eq!(s.h_c, 90.0);
         assert!((s.psi_c + 0.75 * std::f64::consts::PI).abs() < 1e-12);
+    }
+
+    #[test]
+    fn speed_along_heading_slows_hard_turns() {
+        use std::f64::consts::FRAC_PI_2;
+        // Along the heading: the magnitude, clamped as before.
+        assert_eq!(speed_along_heading(Vec3::new(18.0, 0.0, 3.0), 0.0, 12.0, 25.0), 18.0);
+        assert_eq!(speed_along_heading(Vec3::new(40.0, 0.0, 0.0), 0.0, 12.0, 25.0), 25.0);
+        // At 60°: half the magnitude.
+        let a = 60f64.to_radians();
+        let vd = Vec3::new(40.0 * a.cos(), 40.0 * a.sin(), 0.0);
+        assert!((speed_along_heading(vd, 0.0, 12.0, 25.0) - 20.0).abs() < 1e-9);
+        // Across or behind the heading: V_min (|v_d| would command V_max).
+        assert_eq!(speed_along_heading(Vec3::new(0.0, 200.0, 0.0), 0.0, 12.0, 25.0), 12.0);
+        assert_eq!(speed_along_heading(Vec3::new(-30.0, 5.0, 0.0), 0.0, 12.0, 25.0), 12.0);
+        assert_eq!(speed_along_heading(Vec3::new(0.0, 20.0, 0.0), FRAC_PI_2, 12.0, 25.0), 20.0);
+        assert_eq!(fixed_wing_setpoints(Vec3::new(0.0, 200.0, 0.0), 100.0, 12.0, 25.0, 5.0, 2.0).v_c, 25.0);
     }
 
     #[test]

@@ -1,5 +1,5 @@
 //! One control tick of one UAV (MODEL.md §6): view in, command out, nothing else.
-use super::command::{desired_velocity, fixed_wing_setpoints, lead_speed_cap, point_mass_input};
+use super::command::{desired_velocity, fixed_wing_setpoints, lead_speed_cap, point_mass_input, speed_along_heading};
 use super::forces::{
     Approach, Mate, altitude_force, collision_force, collision_lookahead_force, course_update, expected_velocity_force,
     formation_force, migration_force, obstacle_force, obstacle_lookahead_force, obstacle_tangent, rejoin_point,
@@ -104,6 +104,9 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
             stall_progress: p.stall_progress,
             blocked_penalty: p.blocked_penalty,
             disabled: p.variant == VARIANT_NO_TEMP_TARGETS,
+            walk: p.rule(rule::TEMP_TARGET_WALK),
+            heading: h,
+            turn_radius: me.speed / own.turn_rate,
         };
         let mut buf = [Sensed { id: 0, obstacle: Obstacle::Box { min: Vec3::zeros(), max: Vec3::zeros() }, rho: 0.0 };
             MAX_OBSTACLES];
@@ -309,6 +312,9 @@ fn write_command(view: &View, terms: &Terms, cmd: &mut Command) {
         cmd.u = [0.0; 3];
         let vd = desired_velocity(v, force, p.t_c, p.mass);
         let mut sp = fixed_wing_setpoints(vd, me.pos[2], own.v_min, own.v_max, own.climb_max, p.t_h);
+        if p.rule(rule::SPEED_ALONG_HEADING) {
+            sp.v_c = speed_along_heading(vd, me.heading, own.v_min, own.v_max);
+        }
         if informed && p.rule(rule::LEAD_SPEED_MARGIN) {
             let ms = (n_flock > 0).then_some(terms.mean_speed);
             sp.v_c = lead_speed_cap(sp.v_c, ms, p.lead_speed_margin, own.v_min);

@@ -25,7 +25,21 @@ pub struct TempTargetParams {
     pub blocked_penalty: f64,
     /// `no-temp-targets` variant: never choose.
     pub disabled: bool,
+    /// docs/scale.md `temp_target_walk`: a chosen point whose segment from X is blocked is
+    /// replaced by a side point of the obstacle that blocks it, up to [`WALK_STEPS`] times.
+    pub walk: bool,
+    /// The UAV's heading ĥ and turning radius V/ψ̇_max (the release of a walked target).
+    pub heading: Vec2,
+    pub turn_radius: f64,
 }
+
+/// `temp_target_walk`: at most this many replacements per choice.
+pub const WALK_STEPS: usize = 8;
+
+/// [`ControllerState::temp_blocked`] bits: chosen because the line to T was blocked; moved by
+/// the walk.
+pub const TEMP_BLOCKED: u32 = 1;
+pub const TEMP_WALKED: u32 = 2;
 
 /// Blocked: the segment X→T passes within r_o + margin/2 of the obstacle (distance to the
 /// footprint below margin/2).
@@ -43,40 +57,23 @@ pub fn choose_side_point(
     sensed: &[Sensed],
     p: &TempTargetParams,
     avoid_side: Option<f64>,
-) -> Option<Vec2> {
+) -> Option<(Vec2, bool)> {
     let e = t - x;
     let l = e.norm();
     if l < 1e-9 {
         return None;
     }
     let n = left_normal(e / l);
-    let c0 = o.center_h();
-    let mut cands: [(f64, f64, Vec2); 2] = [(0.0, 0.0, Vec2::zeros()); 2];
+    let mut cands: [(f64, f64, Vec2, bool); 2] = [(0.0, 0.0, Vec2::zeros(), false); 2];
     for (k, sg) in [1.0, -1.0].into_iter().enumerate() {
-        let mut tcoord = sg * (o.half_width(n) + p.margin);
-        for _ in 0..60 {
-            let mut moved = false;
-            for s in sensed {
-                let q = c0 + n * tcoord;
-                if s.obstacle.footprint_distance(q) < p.margin - 1e-9 {
-                    let tn = (s.obstacle.center_h() - c0).dot(&n) + sg * (s.obstacle.half_width(n) + p.margin);
-                    if sg * (tn - tcoord) > 0.0 {
-                        tcoord = tn;
-                        moved = true;
-                    }
-                }
-            }
-            if !moved {
-                break;
-            }
-        }
-        let c = c0 + n * tcoord;
+        let c0 = side_point(o, n, sg, sensed, p.margin);
+        let (c, walked) = if p.walk { walk_to_visible(x, t, c0, sensed, p.margin) } else { (c0, false) };
         let seg_blocked = sensed.iter().any(|s| blocks(&s.obstacle, x, c, p.margin));
         let cost = (x - c).norm() + (c - t).norm() + if seg_blocked { p.blocked_penalty } else { 0.0 };
-        cands[k] = (signum0(n.dot(&(c - x))), cost, c);
+        cands[k] = (signum0(n.dot(&(c0 - x))), cost, c, walked);
     }
-    let mut pool: &[(f64, f64, Vec2)] = &cands;
-    let other: Vec<(f64, f64, Vec2)>;
+    let mut pool: &[(f64, f64, Vec2, bool)] = &cands;
+    let other: Vec<(f64, f64, Vec2, bool)>;
     if let Some(cs) = avoid_side {
         other = cands.iter().copied().filter(|c| c.0 != cs).collect();
         if !other.is_empty() {
@@ -89,7 +86,71 @@ pub fn choose_side_point(
             best = *c;
         }
     }
-    Some(best.2)
+    Some((best.2, best.3))
+}
+
+/// The side point c_o + sg·(r_o + margin)·n of `o`, pushed further out along sg·n past every
+/// sensed obstacle it lies within margin of, repeatedly (a row of touching obstacles is rounded
+/// as one).
+fn side_point(o: &Obstacle, n: Vec2, sg: f64, sensed: &[Sensed], margin: f64) -> Vec2 {
+    let c0 = o.center_h();
+    let mut tcoord = sg * (o.half_width(n) + margin);
+    for _ in 0..60 {
+        let mut moved = false;
+        for s in sensed {
+            let q = c0 + n * tcoord;
+            if s.obstacle.footprint_distance(q) < margin - 1e-9 {
+                let tn = (s.obstacle.center_h() - c0).dot(&n) + sg * (s.obstacle.half_width(n) + margin);
+                if sg * (tn - tcoord) > 0.0 {
+                    tcoord = tn;
+                    moved = true;
+                }
+            }
+        }
+        if !moved {
+            break;
+        }
+    }
+    c0 + n * tcoord
+}
+
+/// docs/scale.md `temp_target_walk`: while the segment X→c is blocked by a sensed obstacle, c is
+/// replaced by that obstacle's side point (n ⟂ c − X, pushed past touching obstacles), the
+/// obstacle nearest to X first; at most [`WALK_STEPS`] times. The side is the side of the line
+/// X→T that c lies on, kept at every step, so the direction X→c turns one way only: inside a
+/// concave trap the point walks along the wall to where the wall ends. Returns the point and
+/// whether it moved.
+pub fn walk_to_visible(x: Vec2, t: Vec2, c: Vec2, sensed: &[Sensed], margin: f64) -> (Vec2, bool) {
+    let e = t - x;
+    let d0 = c - x;
+    let sg = if e.x * d0.y - e.y * d0.x < 0.0 { -1.0 } else { 1.0 };
+    let mut c = c;
+    let mut moved = false;
+    for _ in 0..WALK_STEPS {
+        let mut nearest: Option<(f64, &Sensed)> = None;
+        for s in sensed {
+            if blocks(&s.obstacle, x, c, margin) {
+                let d = s.obstacle.footprint_distance(x);
+                if nearest.is_none_or(|(b, _)| d < b) {
+                    nearest = Some((d, s));
+                }
+            }
+        }
+        let Some((_, s)) = nearest else { break };
+        let dir = c - x;
+        let l = dir.norm();
+        if l < 1e-9 {
+            break;
+        }
+        let n = left_normal(dir / l);
+        let next = side_point(&s.obstacle, n, sg, sensed, margin);
+        if (next - c).norm() < 1e-6 {
+            break;
+        }
+        c = next;
+        moved = true;
+    }
+    (c, moved)
 }
 
 fn signum0(v: f64) -> f64 {
@@ -130,7 +191,14 @@ pub fn update_temp_target(
     // Release.
     let mut active = st.temp_active != 0;
     let c = Vec2::new(st.temp_target[0], st.temp_target[1]);
-    if active && ((c - x).norm() < p.r_lim2 || (c - x).dot(&e) <= 0.0 || (st.temp_blocked != 0 && blocking.is_none())) {
+    // A walked target may lie behind the line to T (the way out of a trap): it is released once
+    // passed, behind the heading within one turning radius, not once behind the line to T.
+    let behind = if st.temp_blocked & TEMP_WALKED != 0 {
+        (c - x).dot(&p.heading) <= 0.0 && (c - x).norm() < p.r_lim2 + p.turn_radius
+    } else {
+        (c - x).dot(&e) <= 0.0
+    };
+    if active && ((c - x).norm() < p.r_lim2 || behind || (st.temp_blocked & TEMP_BLOCKED != 0 && blocking.is_none())) {
         active = false;
     }
     // An active target inside or within margin of a newly sensed obstacle is invalid.
@@ -164,9 +232,9 @@ pub fn update_temp_target(
             None
         };
         match chosen.and_then(|(o, blk)| choose_side_point(&o.obstacle, x, t, sensed, p, avoid).map(|c| (c, blk))) {
-            Some((c, blk)) => {
+            Some(((c, walked), blk)) => {
                 st.temp_target = [c.x, c.y];
-                st.temp_blocked = blk as u32;
+                st.temp_blocked = if blk { TEMP_BLOCKED } else { 0 } | if walked { TEMP_WALKED } else { 0 };
                 active = true;
                 st.stall_window_start = time;
                 activated = true;
@@ -201,6 +269,9 @@ mod tests {
             stall_progress: 10.0,
             blocked_penalty: 1e6,
             disabled: false,
+            walk: false,
+            heading: Vec2::new(1.0, 0.0),
+            turn_radius: 50.0,
         }
     }
 
@@ -231,7 +302,8 @@ mod tests {
             [cyl(0, 700.0, 0.0, 60.0, 100.0), cyl(1, 700.0, 110.0, 55.0, 110.0), cyl(2, 700.0, -110.0, 55.0, 110.0)];
         let c =
             choose_side_point(&row[0].obstacle, Vec2::new(500.0, 5.0), Vec2::new(2000.0, 0.0), &row, &params(), None)
-                .unwrap();
+                .unwrap()
+                .0;
         assert!(c.y.abs() > 195.0, "{c:?}");
     }
 
@@ -270,6 +342,59 @@ mod tests {
         assert!(update_temp_target(&mut st, x, t, &obs, 200, 20.0, &p));
         assert!((first[1] + 15.0).abs() < 1e-9, "{first:?}");
         assert!((st.temp_target[1] - 95.0).abs() < 1e-9, "{:?}", st.temp_target);
+    }
+
+    /// A U open toward the UAV: a back wall across x = 800 from y = −150 to 150 and two arms
+    /// along y = ±150 from x = 500 to 800, touching cylinders of radius 20 m every 30 m.
+    fn pocket() -> Vec<Sensed> {
+        let mut v = Vec::new();
+        let mut id = 0;
+        for k in 0..=10 {
+            v.push(cyl(id, 800.0, -150.0 + 30.0 * k as f64, 20.0, 50.0));
+            id += 1;
+        }
+        for k in 0..10 {
+            for sg in [1.0, -1.0] {
+                v.push(cyl(id, 500.0 + 30.0 * k as f64, sg * 150.0, 20.0, 50.0));
+                id += 1;
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn walk_leads_out_of_a_pocket() {
+        let obs = pocket();
+        let x = Vec2::new(700.0, 20.0);
+        let t = Vec2::new(2000.0, 0.0);
+        let p = TempTargetParams { walk: true, ..params() };
+        // Without the walk the side point lies behind the wall's end, through an arm.
+        let (c0, w0) = choose_side_point(&obs[5].obstacle, x, t, &obs, &params(), None).unwrap();
+        assert!(!w0 && obs.iter().any(|s| blocks(&s.obstacle, x, c0, 35.0)), "{c0:?}");
+        // With it: a point reachable in a straight line, past the end of an arm.
+        let (c, walked) = choose_side_point(&obs[5].obstacle, x, t, &obs, &p, None).unwrap();
+        assert!(walked);
+        assert!(!obs.iter().any(|s| blocks(&s.obstacle, x, c, 35.0)), "{c:?}");
+        assert!(c.x < 600.0, "back toward the mouth: {c:?}");
+        let mut st = ControllerState::initial();
+        let p = TempTargetParams { heading: Vec2::new(-1.0, 0.0), ..p };
+        assert!(update_temp_target(&mut st, x, t, &obs, 1, 0.1, &p));
+        assert_eq!(st.temp_blocked, TEMP_BLOCKED | TEMP_WALKED);
+        // A walked target behind the line to T is kept while ahead of the heading ...
+        let mut st = ControllerState::initial();
+        st.temp_active = 1;
+        st.temp_blocked = TEMP_WALKED;
+        st.temp_target = [500.0, 0.0];
+        update_temp_target(&mut st, Vec2::new(600.0, 0.0), t, &[], 2, 0.2, &p);
+        assert_eq!(st.temp_active, 1, "kept while ahead of the heading");
+        // ... and released once passed: behind the heading within R_lim2 + one turning radius.
+        update_temp_target(&mut st, Vec2::new(460.0, 0.0), t, &[], 3, 0.3, &p);
+        assert_eq!(st.temp_active, 0);
+        // Not walked: released as soon as it is behind the line to T.
+        st.temp_active = 1;
+        st.temp_blocked = 0;
+        update_temp_target(&mut st, Vec2::new(600.0, 0.0), t, &[], 4, 0.4, &p);
+        assert_eq!(st.temp_active, 0);
     }
 
     #[test]

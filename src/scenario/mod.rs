@@ -166,6 +166,8 @@ pub const SCALE_RULE_NAMES: &[&str] = &[
     "target_turn",
     "rejoin",
     "obstacle_lookahead_one_side",
+    "temp_target_walk",
+    "speed_along_heading",
 ];
 
 /// A [SCALE] rule's number, or `"off"`.
@@ -261,6 +263,13 @@ pub struct ScaleRules {
     /// oblique row of touching cylinders, a corner), their look-ahead terms all push to one side,
     /// the side the Eq. 8 sum already points to, instead of each from its own axis.
     pub obstacle_lookahead_one_side: bool,
+    /// docs/scale.md: a chosen temporary target whose segment from the UAV is blocked is moved
+    /// to a side point of the obstacle that blocks it, until the segment is clear (a walk along a
+    /// trap's wall to its end); such a target is released once passed, not once behind.
+    pub temp_target_walk: bool,
+    /// docs/scale.md: the speed command is the desired velocity's component along the heading
+    /// (MODEL.md §6 step 5 takes its magnitude), so a hard turn slows the UAV and tightens it.
+    pub speed_along_heading: bool,
 }
 
 /// The Olfati-Saber (2006) flocking baseline, algorithm 3 (src/model/olfati.rs). Lengths in m.
@@ -382,6 +391,8 @@ impl Scenario {
         r.target_turn_gain = Toggle::Off;
         r.rejoin_horizon = Toggle::Off;
         r.obstacle_lookahead_one_side = false;
+        r.temp_target_walk = false;
+        r.speed_along_heading = false;
         self.params.target_floor = self.params.spec_target_floor;
         self.params.w_h = self.params.spec_w_h;
     }
@@ -404,6 +415,8 @@ impl Scenario {
             "target_turn" => r.target_turn_gain = Toggle::Off,
             "rejoin" => r.rejoin_horizon = Toggle::Off,
             "obstacle_lookahead_one_side" => r.obstacle_lookahead_one_side = false,
+            "temp_target_walk" => r.temp_target_walk = false,
+            "speed_along_heading" => r.speed_along_heading = false,
             _ => return Err(format!("unknown rule `{name}` (one of {})", SCALE_RULE_NAMES.join(", "))),
         }
         Ok(())

@@ -65,6 +65,12 @@ pub fn controller_params(s: &Scenario, variant: Variant) -> ControllerParams {
     if r.formation_includes_leaders {
         rules |= rule::FORMATION_INCLUDES_LEADERS;
     }
+    if r.speed_along_heading {
+        rules |= rule::SPEED_ALONG_HEADING;
+    }
+    if r.temp_target_walk {
+        rules |= rule::TEMP_TARGET_WALK;
+    }
     if r.obstacle_lookahead_one_side {
         rules |= rule::LOOKAHEAD_ONE_SIDE;
     }
