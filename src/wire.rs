@@ -222,7 +222,8 @@ pub struct ControllerState {
     pub mode_h: u32,
     /// 1 when a temporary target is active.
     pub temp_active: u32,
-    /// 1 when the active temporary target was chosen because the line to T was blocked.
+    /// Bits: 1 when the active temporary target was chosen because the line to T was blocked;
+    /// 2 when `temp_target_walk` moved it (`model::temp_target::TEMP_BLOCKED`, `TEMP_WALKED`).
     pub temp_blocked: u32,
     /// Number of valid entries in `sensed_prev`.
     pub n_sensed_prev: u32,
