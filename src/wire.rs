@@ -95,6 +95,12 @@ pub mod rule {
     pub const TARGET_TURN: u32 = 1 << 9;
     /// Issue 8: a UAV that lost every leader flies to where its leaders should be now.
     pub const REJOIN: u32 = 1 << 10;
+    /// Issue 8: the obstacle look-ahead pushes to one side of the heading, not per obstacle.
+    pub const LOOKAHEAD_ONE_SIDE: u32 = 1 << 11;
+    /// Issue 8: a temporary target whose segment is blocked walks to a visible side point.
+    pub const TEMP_TARGET_WALK: u32 = 1 << 12;
+    /// Issue 8: the speed command is the desired velocity along the heading, not its magnitude.
+    pub const SPEED_ALONG_HEADING: u32 = 1 << 13;
 }
 
 /// [`ControllerParams::variant`]: the full pigeon model (mode switch and temporary targets).
@@ -216,7 +222,8 @@ pub struct ControllerState {
     pub mode_h: u32,
     /// 1 when a temporary target is active.
     pub temp_active: u32,
-    /// 1 when the active temporary target was chosen because the line to T was blocked.
+    /// Bits: 1 when the active temporary target was chosen because the line to T was blocked;
+    /// 2 when `temp_target_walk` moved it (`model::temp_target::TEMP_BLOCKED`, `TEMP_WALKED`).
     pub temp_blocked: u32,
     /// Number of valid entries in `sensed_prev`.
     pub n_sensed_prev: u32,

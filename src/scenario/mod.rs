@@ -165,6 +165,9 @@ pub const SCALE_RULE_NAMES: &[&str] = &[
     "collision_lookahead",
     "target_turn",
     "rejoin",
+    "obstacle_lookahead_one_side",
+    "temp_target_walk",
+    "speed_along_heading",
 ];
 
 /// A [SCALE] rule's number, or `"off"`.
@@ -256,6 +259,17 @@ pub struct ScaleRules {
     /// The time constant (s) of the leaders' course the rejoin guess moves along: their mean
     /// velocity averaged so that detours round single obstacles do not count.
     pub rejoin_course_time: f64,
+    /// docs/scale.md: when the look-ahead path meets obstacles on both sides of the heading (an
+    /// oblique row of touching cylinders, a corner), their look-ahead terms all push to one side,
+    /// the side the Eq. 8 sum already points to, instead of each from its own axis.
+    pub obstacle_lookahead_one_side: bool,
+    /// docs/scale.md: a chosen temporary target whose segment from the UAV is blocked is moved
+    /// to a side point of the obstacle that blocks it, until the segment is clear (a walk along a
+    /// trap's wall to its end); such a target is released once passed, not once behind.
+    pub temp_target_walk: bool,
+    /// docs/scale.md: the speed command is the desired velocity's component along the heading
+    /// (MODEL.md §6 step 5 takes its magnitude), so a hard turn slows the UAV and tightens it.
+    pub speed_along_heading: bool,
 }
 
 /// The Olfati-Saber (2006) flocking baseline, algorithm 3 (src/model/olfati.rs). Lengths in m.
@@ -376,6 +390,9 @@ impl Scenario {
         r.collision_lookahead = Toggle::Off;
         r.target_turn_gain = Toggle::Off;
         r.rejoin_horizon = Toggle::Off;
+        r.obstacle_lookahead_one_side = false;
+        r.temp_target_walk = false;
+        r.speed_along_heading = false;
         self.params.target_floor = self.params.spec_target_floor;
         self.params.w_h = self.params.spec_w_h;
     }
@@ -397,6 +414,9 @@ impl Scenario {
             "collision_lookahead" => r.collision_lookahead = Toggle::Off,
             "target_turn" => r.target_turn_gain = Toggle::Off,
             "rejoin" => r.rejoin_horizon = Toggle::Off,
+            "obstacle_lookahead_one_side" => r.obstacle_lookahead_one_side = false,
+            "temp_target_walk" => r.temp_target_walk = false,
+            "speed_along_heading" => r.speed_along_heading = false,
             _ => return Err(format!("unknown rule `{name}` (one of {})", SCALE_RULE_NAMES.join(", "))),
         }
         Ok(())
