@@ -4,8 +4,10 @@
 //! and `columba sim` execute the same arithmetic on the same bits. Layouts: `docs/wire.md`.
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Bumped whenever a layout below changes; also part of the type names.
-pub const WIRE_VERSION: u32 = 3;
+/// The protocol version in every view and command: bumped whenever a layout below changes (the
+/// type names carry the layout's number) or the meaning of a field does (4: rule bits 11–13 and
+/// bit 2 of `temp_blocked`, issue 8, on layouts v3). The host rejects commands of another version.
+pub const WIRE_VERSION: u32 = 4;
 /// Capacity of [`View::neighbours`] (the K_max nearest within R_comm).
 pub const MAX_NEIGHBOURS: usize = 32;
 /// Capacity of [`View::extra_leaders`] (leaders that are not among the neighbours).
