@@ -24,25 +24,21 @@ def main():
     def ctx(k):
         return '; '.join(f'inf{i} ({pos[k,i,0]:.0f},{pos[k,i,1]:.0f}) hd {math.degrees(a["heading"][k,i]):.0f} tmp {a["temp_active"][k,i]}:({a["temp_x"][k,i]:.0f},{a["temp_y"][k,i]:.0f})' for i in np.nonzero(inf)[0])
     if '--pairs-only' not in sys.argv:
-        inside_prev = {}
+        # (label, inside[tick, uav]) per obstacle; a penetration is a tick where a UAV enters one.
+        inside = []
         for oi, c in enumerate(cyl):
             dd = np.hypot(pos[:, :, 0] - c['x'], pos[:, :, 1] - c['y']) - c['radius']
-            ins = (dd < 0) & (pos[:, :, 2] < c['height'])
-            for i in range(n):
-                ent = np.nonzero(ins[1:, i] & ~ins[:-1, i])[0] + 1
-                for k in ent:
-                    k0 = max(0, k - 30)
-                    print(f'PEN t={t[k]:6.1f} uav {i}{"*" if inf[i] else ""} {types[i]} at ({pos[k,i,0]:.0f},{pos[k,i,1]:.0f}) cyl{oi} ({c["x"]:.0f},{c["y"]:.0f},r{c["radius"]:.0f}) '
-                          f'hd {math.degrees(a["heading"][k,i]):.0f} (3s before {math.degrees(a["heading"][k0,i]):.0f}) v {a["speed"][k,i]:.1f} mode {a["mode"][k,i]} rank {a["rank"][k,i]} | {ctx(k)}')
+            inside.append((f'cyl{oi} ({c["x"]:.0f},{c["y"]:.0f},r{c["radius"]:.0f})', (dd < 0) & (pos[:, :, 2] < c['height'])))
         for oi, b in enumerate(box):
             lo, hi = np.array(b['min']), np.array(b['max'])
-            ins = np.all((pos > lo) & (pos < hi), -1)
+            inside.append((f'box{oi} {b["min"][:2]}-{b["max"][:2]}', np.all((pos > lo) & (pos < hi), -1)))
+        for label, ins in inside:
             for i in range(n):
                 ent = np.nonzero(ins[1:, i] & ~ins[:-1, i])[0] + 1
                 for k in ent:
                     k0 = max(0, k - 30)
-                    print(f'PEN t={t[k]:6.1f} uav {i}{"*" if inf[i] else ""} {types[i]} at ({pos[k,i,0]:.0f},{pos[k,i,1]:.0f}) box{oi} {b["min"][:2]}-{b["max"][:2]} '
-                          f'hd {math.degrees(a["heading"][k,i]):.0f} (3s before {math.degrees(a["heading"][k0,i]):.0f}) v {a["speed"][k,i]:.1f} mode {a["mode"][k,i]} | {ctx(k)}')
+                    print(f'PEN t={t[k]:6.1f} uav {i}{"*" if inf[i] else ""} {types[i]} at ({pos[k,i,0]:.0f},{pos[k,i,1]:.0f}) {label} '
+                          f'hd {math.degrees(a["heading"][k,i]):.0f} (3s before {math.degrees(a["heading"][k0,i]):.0f}) v {a["speed"][k,i]:.1f} mode {a["mode"][k,i]} rank {a["rank"][k,i]} | {ctx(k)}')
     if '--pen-only' not in sys.argv:
         seen = set()
         for k in range(len(t)):

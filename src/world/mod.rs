@@ -348,109 +348,107 @@ impl World {
         let loss = self.scenario.comm.loss;
         let r2 = r_comm * r_comm;
         let (seed, tick) = (self.seed, self.tick);
-        {
-            let me = &self.current[i];
-            let (xi, yi) = (me.pos[0], me.pos[1]);
-            let my_rank = me.rank;
-            let cands = &mut self.scratch_cands;
-            // Everyone within R_comm (horizontal, strictly) that this UAV hears, with d² as its
-            // bits (d² ≥ +0, so the bits order like the values).
-            let mut nc = 0usize;
-            if loss > 0.0 {
-                self.grid.for_each_run_within([xi, yi], r_comm, |ids, xs, ys, keys| {
-                    for k in 0..ids.len() {
-                        let (dx, dy) = (xs[k] - xi, ys[k] - yi);
-                        let d2 = dx * dx + dy * dy;
-                        let j = ids[k];
-                        if d2 < r2 && j as usize != i && !link_dropped(seed, tick, i as u32, j, loss) {
-                            cands[nc] = Cand::new(d2, j, keys[k]);
-                            nc += 1;
-                        }
-                    }
-                });
-            } else {
-                self.grid.for_each_run_within([xi, yi], r_comm, |ids, xs, ys, keys| {
-                    // One bounds check per run: the run's points fit after the ones kept so far.
-                    let out = &mut cands[nc..nc + ids.len()];
-                    let mut w = 0usize;
-                    for (((&j, &x), &y), &key) in ids.iter().zip(xs).zip(ys).zip(keys) {
-                        let (dx, dy) = (x - xi, y - yi);
-                        let d2 = dx * dx + dy * dy;
-                        let hit = (d2 < r2) & (j as usize != i);
-                        // w ≤ the points seen so far < out.len(): the index is always in range.
-                        out[w.min(out.len() - 1)] = Cand::new(d2, j, key);
-                        w += hit as usize;
-                    }
-                    nc += w;
-                });
-            }
-            // The k_max nearest first, ties by id; cands[nb..] are the others.
-            let cands = &mut cands[..nc];
-            let nb = nearest_first(cands, k_max);
-            let cands = &cands[..];
-            // How many leaders (better ranked, not lost) are among those that count.
-            let pool = if leaders_in_range { cands } else { &cands[..nb] };
-            let n_lead = pool.iter().filter(|c| c.key() < my_rank).count();
-            // The leaders kept are the max_leaders best ranked (ranks are distinct).
-            let rank_cut = if n_lead > max_leaders {
-                let leaders = &mut self.scratch_leaders;
-                leaders.clear();
-                leaders.extend(pool.iter().map(|c| c.key()).filter(|&k| k < my_rank));
-                *leaders.select_nth_unstable(max_leaders - 1).1
-            } else {
-                u32::MAX
-            };
-            // Neighbours, flagged when they are leaders; the remaining leaders go to `extra`.
-            let base = i * MAX_NEIGHBOURS;
-            for (k, c) in cands[..nb].iter().enumerate() {
-                let key = c.key();
-                let is_leader = key < my_rank && key <= rank_cut;
-                self.nbr[base + k] = c.j() | if is_leader { 1 << 31 } else { 0 };
-            }
-            self.n_nbr[i] = nb as u8;
-            let mut ne = 0usize;
-            if leaders_in_range && nb == k_max {
-                let extra = &mut self.scratch_extra;
-                extra.clear();
-                for c in &cands[nb..] {
-                    let key = c.key();
-                    if key < my_rank && key <= rank_cut {
-                        extra.push((key as u64) << 32 | c.j() as u64);
+        let me = &self.current[i];
+        let (xi, yi) = (me.pos[0], me.pos[1]);
+        let my_rank = me.rank;
+        let cands = &mut self.scratch_cands;
+        // Everyone within R_comm (horizontal, strictly) that this UAV hears, with d² as its
+        // bits (d² ≥ +0, so the bits order like the values).
+        let mut nc = 0usize;
+        if loss > 0.0 {
+            self.grid.for_each_run_within([xi, yi], r_comm, |ids, xs, ys, keys| {
+                for k in 0..ids.len() {
+                    let (dx, dy) = (xs[k] - xi, ys[k] - yi);
+                    let d2 = dx * dx + dy * dy;
+                    let j = ids[k];
+                    if d2 < r2 && j as usize != i && !link_dropped(seed, tick, i as u32, j, loss) {
+                        cands[nc] = Cand::new(d2, j, keys[k]);
+                        nc += 1;
                     }
                 }
-                extra.sort_unstable();
-                let ebase = i * MAX_LEADERS;
-                for (k, &e) in extra.iter().enumerate() {
-                    self.extra[ebase + k] = e as u32;
+            });
+        } else {
+            self.grid.for_each_run_within([xi, yi], r_comm, |ids, xs, ys, keys| {
+                // One bounds check per run: the run's points fit after the ones kept so far.
+                let out = &mut cands[nc..nc + ids.len()];
+                let mut w = 0usize;
+                for (((&j, &x), &y), &key) in ids.iter().zip(xs).zip(ys).zip(keys) {
+                    let (dx, dy) = (x - xi, y - yi);
+                    let d2 = dx * dx + dy * dy;
+                    let hit = (d2 < r2) & (j as usize != i);
+                    // w ≤ the points seen so far < out.len(): the index is always in range.
+                    out[w.min(out.len() - 1)] = Cand::new(d2, j, key);
+                    w += hit as usize;
                 }
-                ne = extra.len();
-            }
-            self.n_extra[i] = ne as u8;
-            // Sensed obstacles, nearest first.
-            let x = Vec3::from(me.pos);
-            let r_sense = self.own[i].r_sense;
-            let sbase = i * MAX_OBSTACLES;
-            let mut ns = 0usize;
-            for &k in self.obstacle_cells.near([xi, yi]) {
-                let rho = self.obstacles[k as usize].surface_distance(x).rho;
-                if rho < r_sense {
-                    if ns < MAX_OBSTACLES {
-                        self.sensed[sbase + ns] = (rho, k);
-                        ns += 1;
-                    } else if lt(((rho), k), self.sensed[sbase + ns - 1]) {
-                        self.sensed[sbase + ns - 1] = (rho, k);
-                    } else {
-                        continue;
-                    }
-                    let mut q = ns - 1;
-                    while q > 0 && lt(self.sensed[sbase + q], self.sensed[sbase + q - 1]) {
-                        self.sensed.swap(sbase + q, sbase + q - 1);
-                        q -= 1;
-                    }
-                }
-            }
-            self.n_sensed[i] = ns as u8;
+                nc += w;
+            });
         }
+        // The k_max nearest first, ties by id; cands[nb..] are the others.
+        let cands = &mut cands[..nc];
+        let nb = nearest_first(cands, k_max);
+        let cands = &cands[..];
+        // How many leaders (better ranked, not lost) are among those that count.
+        let pool = if leaders_in_range { cands } else { &cands[..nb] };
+        let n_lead = pool.iter().filter(|c| c.key() < my_rank).count();
+        // The leaders kept are the max_leaders best ranked (ranks are distinct).
+        let rank_cut = if n_lead > max_leaders {
+            let leaders = &mut self.scratch_leaders;
+            leaders.clear();
+            leaders.extend(pool.iter().map(|c| c.key()).filter(|&k| k < my_rank));
+            *leaders.select_nth_unstable(max_leaders - 1).1
+        } else {
+            u32::MAX
+        };
+        // Neighbours, flagged when they are leaders; the remaining leaders go to `extra`.
+        let base = i * MAX_NEIGHBOURS;
+        for (k, c) in cands[..nb].iter().enumerate() {
+            let key = c.key();
+            let is_leader = key < my_rank && key <= rank_cut;
+            self.nbr[base + k] = c.j() | if is_leader { 1 << 31 } else { 0 };
+        }
+        self.n_nbr[i] = nb as u8;
+        let mut ne = 0usize;
+        if leaders_in_range && nb == k_max {
+            let extra = &mut self.scratch_extra;
+            extra.clear();
+            for c in &cands[nb..] {
+                let key = c.key();
+                if key < my_rank && key <= rank_cut {
+                    extra.push((key as u64) << 32 | c.j() as u64);
+                }
+            }
+            extra.sort_unstable();
+            let ebase = i * MAX_LEADERS;
+            for (k, &e) in extra.iter().enumerate() {
+                self.extra[ebase + k] = e as u32;
+            }
+            ne = extra.len();
+        }
+        self.n_extra[i] = ne as u8;
+        // Sensed obstacles, nearest first.
+        let x = Vec3::from(me.pos);
+        let r_sense = self.own[i].r_sense;
+        let sbase = i * MAX_OBSTACLES;
+        let mut ns = 0usize;
+        for &k in self.obstacle_cells.near([xi, yi]) {
+            let rho = self.obstacles[k as usize].surface_distance(x).rho;
+            if rho < r_sense {
+                if ns < MAX_OBSTACLES {
+                    self.sensed[sbase + ns] = (rho, k);
+                    ns += 1;
+                } else if lt(((rho), k), self.sensed[sbase + ns - 1]) {
+                    self.sensed[sbase + ns - 1] = (rho, k);
+                } else {
+                    continue;
+                }
+                let mut q = ns - 1;
+                while q > 0 && lt(self.sensed[sbase + q], self.sensed[sbase + q - 1]) {
+                    self.sensed.swap(sbase + q, sbase + q - 1);
+                    q -= 1;
+                }
+            }
+        }
+        self.n_sensed[i] = ns as u8;
     }
 
     /// Writes UAV `i`'s view of this tick into `v` (every field the controller reads).
@@ -935,7 +933,7 @@ mod loss_policy_tests {
             k in 1usize..30,
         ) {
             let r2 = 250.0f64 * 250.0;
-            // Few distinct d² (several per bucket, ties common); ids distinct, not in input order.
+            // Few distinct d² (ties common); ids distinct, not in input order.
             let c: Vec<Cand> = d
                 .iter()
                 .enumerate()
