@@ -63,6 +63,58 @@ fn every_wait_strategy_gives_the_same_trajectory_in_lockstep() {
 }
 
 #[test]
+fn spread_placement_pins_host_and_agents_and_keeps_the_trajectory() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 10.0);
+    let expect = sim_hash(&scn);
+    let id = run_id("place");
+    let out = columba()
+        .args(["run", "--json", "--placement", "spread", "--run-id", &id])
+        .arg("--scenario")
+        .arg(&scn)
+        .output()
+        .unwrap();
+    let v = json(&out);
+    assert_eq!(v["trajectory_hash"].as_str().unwrap(), expect);
+    assert_clean_exit(&v, &id);
+    // The cores this test may use (CI and this machine: 2), read from the kernel as the host does.
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    let allowed = status.lines().find_map(|l| l.strip_prefix("Cpus_allowed_list:")).unwrap().trim().to_string();
+    let cpus: Vec<u64> = allowed
+        .split(',')
+        .flat_map(|r| {
+            let (a, b) = r.split_once('-').unwrap_or((r, r));
+            a.parse::<u64>().unwrap()..=b.parse::<u64>().unwrap()
+        })
+        .collect();
+    let agents = v["agents"].as_array().unwrap();
+    let agent_cpus: Vec<Vec<u64>> =
+        agents.iter().map(|a| a["cpus"].as_array().unwrap().iter().map(|c| c.as_u64().unwrap()).collect()).collect();
+    if cpus.len() < 2 {
+        assert_eq!(v["placement"], "none");
+        return;
+    }
+    assert_eq!(v["placement"], "spread");
+    assert_eq!(v["host_cpu"].as_u64(), Some(cpus[0]));
+    // Each agent on one core, read back from the kernel; the host's core takes the last block.
+    assert!(agent_cpus.iter().all(|c| c.len() == 1), "{agent_cpus:?}");
+    let on_host = agent_cpus.iter().filter(|c| c[0] == cpus[0]).count();
+    assert!(on_host >= 1 && on_host < agents.len(), "{agent_cpus:?}");
+    assert!(agent_cpus[agents.len() - on_host..].iter().all(|c| c[0] == cpus[0]), "{agent_cpus:?}");
+    // Without --placement nothing is pinned: agents may use every allowed core.
+    let id = run_id("noplace");
+    let out = columba().args(["run", "--json", "--run-id", &id]).arg("--scenario").arg(&scn).output().unwrap();
+    let v = json(&out);
+    assert_eq!(v["placement"], "none");
+    assert_eq!(v["trajectory_hash"].as_str().unwrap(), expect);
+    assert_clean_exit(&v, &id);
+    for a in v["agents"].as_array().unwrap() {
+        assert_eq!(a["cpus"].as_array().unwrap().len(), cpus.len());
+    }
+}
+
+#[test]
 fn realtime_run_ticks_at_wall_rate_and_reports_command_age() {
     let _g = serial();
     let dir = tempfile::tempdir().unwrap();

@@ -44,5 +44,6 @@ pub fn lockstep_config(
         chaos: None,
         restart: Default::default(),
         misbehave: vec![],
+        placement: columba_host::placement::PlacementPolicy::None,
     }
 }

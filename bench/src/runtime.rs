@@ -1,6 +1,7 @@
 //! Throughput of the distributed runtime: lockstep ticks per second of a host and its agent
 //! processes, for a swarm size and a packing, over a fixed number of ticks after a warm-up.
 use columba_core::ipc::Wait;
+use columba_host::placement::PlacementPolicy;
 use columba_host::{HostReport, Transport, Wake};
 use serde::Serialize;
 use std::sync::Arc;
@@ -15,6 +16,8 @@ pub struct RuntimeRow {
     pub wait: String,
     /// How agents were woken (`gate`, `events`, `socket`, `channel`).
     pub wake: String,
+    /// CPU placement in force (`spread` or `none`).
+    pub placement: String,
     pub ticks: u64,
     pub ticks_per_s: f64,
     pub uav_updates_per_s: f64,
@@ -31,6 +34,7 @@ pub fn measure(
     exe: &std::path::Path,
     transport: Transport,
     wake: Wake,
+    placement: PlacementPolicy,
     n: usize,
     uavs_per_agent: usize,
     wait: Wait,
@@ -39,7 +43,8 @@ pub fn measure(
 ) -> anyhow::Result<(RuntimeRow, HostReport)> {
     let mut scn = crate::scaled::scaled_swarm(n)?;
     scn.mission.t_max = (warmup + ticks) as f64 * scn.params.dt_ctrl;
-    let cfg = crate::lockstep_config(scn, exe, transport, wake, wait, uavs_per_agent, warmup);
+    let mut cfg = crate::lockstep_config(scn, exe, transport, wake, wait, uavs_per_agent, warmup);
+    cfg.placement = placement;
     let r = columba_host::run(&cfg, Arc::new(AtomicBool::new(false)), |_| {})?;
     let row = RuntimeRow {
         transport: transport.name().into(),
@@ -48,6 +53,7 @@ pub fn measure(
         agents: r.agents.len(),
         wait: wait.name().into(),
         wake: r.wake.clone(),
+        placement: r.placement.clone(),
         ticks,
         ticks_per_s: r.ticks_per_s,
         uav_updates_per_s: r.ticks_per_s * n as f64,

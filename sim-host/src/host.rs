@@ -5,6 +5,7 @@ use crate::faults::{ChaosProcess, RestartPolicy, reject_reason};
 use crate::iox::{DoneWaiter, IoxHost, IoxLink};
 use crate::latency::Latencies;
 use crate::link::HostLink;
+use crate::placement::PlacementPolicy;
 use crate::supervisor::Supervisor;
 use crate::{
     AgentInfo, Agents, Faults, HostConfig, HostReport, Loss, Mode, Outcome, Realtime, RestartEvent, Transport, Wake,
@@ -112,6 +113,8 @@ struct Host<'a> {
     own: Vec<columba_core::wire::OwnParams>,
     /// Commands drained from one UAV's subscriber (reused, no allocation per poll).
     inbox: Vec<(Command, u128)>,
+    /// The CPU plan in force (empty: nothing pinned).
+    plan: crate::placement::Plan,
 }
 
 pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&World)) -> Result<HostReport> {
@@ -234,6 +237,7 @@ fn fly_over(
         last_cmd_ns: 0,
         own,
         inbox: Vec::with_capacity(INBOX),
+        plan: crate::placement::Plan::default(),
     };
     let result = h.fly(&stop, t_start, on_tick);
     // Whatever happened: stop every agent, then the files go with `_files`.
@@ -283,9 +287,10 @@ impl Host<'_> {
                 args.extend(["--misbehave".into(), kind.clone()]);
             }
         }
+        let placement = self.plan.agent_cpu.get(a).map(|&c| crate::placement::ChildPlacement::new(c));
         let pid = self
             .sup
-            .spawn(exe, &args, a, r, slot.incarnation)
+            .spawn(exe, &args, a, r, slot.incarnation, placement)
             .with_context(|| format!("spawning agent {a} ({})", exe.display()))?;
         let slot = &mut self.agents[a];
         slot.pid = pid;
@@ -298,6 +303,24 @@ impl Host<'_> {
     }
 
     fn fly(&mut self, stop: &AtomicBool, t_start: Instant, on_tick: &mut impl FnMut(&World)) -> Result<HostReport> {
+        // Lockstep with spawned agent processes: pin as planned (the guard unpins at the end).
+        let _pin = if self.cfg.placement == PlacementPolicy::Spread
+            && self.cfg.mode == Mode::Lockstep
+            && matches!(self.cfg.agents, Agents::Spawn { .. })
+            && self.link.processes()
+        {
+            let plan = crate::placement::spread(&crate::placement::allowed_cpus(), self.agents.len());
+            match plan.host_cpu.map(crate::placement::HostPin::pin) {
+                Some(Ok(g)) => {
+                    self.plan = plan;
+                    Some(g)
+                }
+                // Not allowed to pin (or one core): run unpinned.
+                _ => None,
+            }
+        } else {
+            None
+        };
         for a in 0..self.agents.len() {
             // Spawning hundreds of agents on a busy machine takes seconds: stay interruptible.
             if stop.load(Ordering::Relaxed) {
@@ -732,6 +755,7 @@ impl Host<'_> {
                 uavs: self.agents[a].uavs.clone().collect(),
                 incarnation: self.agents[a].incarnation,
                 exit: self.link.exit_of(a),
+                cpus: Vec::new(),
             })
             .collect();
         let agents = self
@@ -744,6 +768,7 @@ impl Host<'_> {
                 uavs: p.uavs.clone().collect(),
                 incarnation: p.incarnation,
                 exit: p.exit.map_or("running".into(), describe_exit),
+                cpus: p.cpus.clone(),
             })
             .chain(threads)
             .collect();
@@ -777,6 +802,8 @@ impl Host<'_> {
             transport: self.link.name().into(),
             wake: self.link.wake_name().into(),
             wait: self.cfg.wait.name().into(),
+            placement: if self.plan.host_cpu.is_some() { "spread" } else { "none" }.into(),
+            host_cpu: self.plan.host_cpu,
             agents,
             latency: self.lat.report(),
             faults: std::mem::take(&mut self.faults),

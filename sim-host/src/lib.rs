@@ -8,6 +8,7 @@ pub mod inproc;
 pub mod iox;
 pub mod latency;
 pub mod link;
+pub mod placement;
 pub mod supervisor;
 pub mod uds;
 
@@ -117,6 +118,8 @@ pub struct HostConfig {
     pub restart: Restart,
     /// Agents started misbehaving on purpose (test doubles): (agent, kind).
     pub misbehave: Vec<(usize, String)>,
+    /// CPU placement of the host and its spawned agents (lockstep only; see `placement`).
+    pub placement: placement::PlacementPolicy,
 }
 
 /// One agent as reported in the result (its last incarnation).
@@ -128,6 +131,8 @@ pub struct AgentInfo {
     pub incarnation: u32,
     /// How the process ended (`exit 0`, `signal 9`, …).
     pub exit: String,
+    /// The cores it was allowed to run on (read back from the kernel after the spawn).
+    pub cpus: Vec<usize>,
 }
 
 /// A UAV whose agent was lost.
@@ -203,6 +208,10 @@ pub struct HostReport {
     /// `gate`, `events` (iceoryx2) or the transport's own channel (`socket`, `channel`).
     pub wake: String,
     pub wait: String,
+    /// `spread` when the host and its agents were pinned (see `placement`), else `none`.
+    pub placement: String,
+    /// The core the host ran on under `spread`.
+    pub host_cpu: Option<usize>,
     pub agents: Vec<AgentInfo>,
     pub latency: LatencyReport,
     pub ticks_per_s: f64,

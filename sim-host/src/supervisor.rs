@@ -12,6 +12,8 @@ pub struct AgentProc {
     pub uavs: std::ops::Range<usize>,
     pub incarnation: u32,
     pub pid: u32,
+    /// The cores the kernel lets it run on, read back after the spawn.
+    pub cpus: Vec<usize>,
     child: Option<Child>,
     pub exit: Option<ExitStatus>,
 }
@@ -36,14 +38,18 @@ impl Supervisor {
         agent: usize,
         uavs: std::ops::Range<usize>,
         incarnation: u32,
+        placement: Option<crate::placement::ChildPlacement>,
     ) -> std::io::Result<u32> {
         let mut cmd = Command::new(exe);
         cmd.args(args).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit());
         // SAFETY: only async-signal-safe calls between fork and exec.
         unsafe {
-            cmd.pre_exec(|| {
+            cmd.pre_exec(move || {
                 // Own process group: the terminal's Ctrl-C goes to the host, which stops us.
                 libc::setpgid(0, 0);
+                if let Some(p) = &placement {
+                    p.apply();
+                }
                 // Die with the host, even when it is SIGKILLed.
                 libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
                 // iceoryx2 opens files and sockets without O_CLOEXEC: do not inherit them.
@@ -53,7 +59,9 @@ impl Supervisor {
         }
         let child = cmd.spawn()?;
         let pid = child.id();
-        let proc = AgentProc { agent, uavs, incarnation, pid, child: Some(child), exit: None };
+        // The exec has happened (spawn waits for it), so pre_exec's placement is in force.
+        let cpus = crate::placement::cpus_of(pid as libc::pid_t).unwrap_or_default();
+        let proc = AgentProc { agent, uavs, incarnation, pid, cpus, child: Some(child), exit: None };
         if let Some(slot) = self.agents.iter_mut().find(|a| a.agent == agent) {
             *slot = proc;
         } else {

@@ -68,6 +68,10 @@ pub enum What {
         /// services), or both (every configuration twice, side by side).
         #[arg(long, default_value = "gate")]
         wake: String,
+        /// CPU placement: none (the kernel decides, as `columba run` by default), spread (host
+        /// and agents pinned, `columba run --placement spread`), or both (side by side).
+        #[arg(long, default_value = "none")]
+        placement: String,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -126,7 +130,9 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             columba_bench::pingpong::peer(&run, spin).map_err(Failure::runtime)?;
             Ok(EXIT_OK)
         }
-        What::Runtime { configs, ticks, wait, wake, json } => runtime(configs, ticks, &wait, &wake, json),
+        What::Runtime { configs, ticks, wait, wake, placement, json } => {
+            runtime(configs, ticks, &wait, &wake, &placement, json)
+        }
         What::Record { n, ticks, repeats, json } => record(n, ticks, repeats, json),
         What::Soak { runs, scenario, t_max, timeout_s, json } => {
             let positive = |v: f64| v.is_finite() && v > 0.0;
@@ -213,10 +219,24 @@ fn parse_wait(w: &str) -> Result<columba_core::ipc::Wait, Failure> {
     }
 }
 
-fn runtime(configs: Vec<String>, ticks: u64, wait: &str, wake: &str, json: bool) -> Result<u8, Failure> {
+fn runtime(
+    configs: Vec<String>,
+    ticks: u64,
+    wait: &str,
+    wake: &str,
+    placement: &str,
+    json: bool,
+) -> Result<u8, Failure> {
     use columba_bench::{pingpong, runtime};
     use columba_host::Wake;
+    use columba_host::placement::PlacementPolicy;
     let wait = parse_wait(wait)?;
+    let placements = match placement {
+        "spread" => vec![PlacementPolicy::Spread],
+        "none" => vec![PlacementPolicy::None],
+        "both" => vec![PlacementPolicy::None, PlacementPolicy::Spread],
+        _ => return Err(Failure::bad_input(anyhow::anyhow!("--placement {placement}: expected spread, none or both"))),
+    };
     let wakes = match wake {
         "gate" => vec![Wake::Gate],
         "events" => vec![Wake::Events],
@@ -246,15 +266,18 @@ fn runtime(configs: Vec<String>, ticks: u64, wait: &str, wake: &str, json: bool)
     }
     let fanout_of = |agents: usize| fanouts.iter().find(|f| f.processes == agents).expect("measured above");
     let mut rows = Vec::new();
-    let bar = super::progress((parsed.len() * wakes.len()) as u64, json, "bench runtime");
+    let bar = super::progress((parsed.len() * wakes.len() * placements.len()) as u64, json, "bench runtime");
     for (n, k) in parsed {
         for &wake in &wakes {
-            if let Some(b) = &bar {
-                b.inc(1);
+            for &place in &placements {
+                if let Some(b) = &bar {
+                    b.inc(1);
+                }
+                let t = columba_host::Transport::Iceoryx2;
+                let (row, _) =
+                    runtime::measure(&exe, t, wake, place, n, k, wait, 50, ticks).map_err(Failure::runtime)?;
+                rows.push(row);
             }
-            let t = columba_host::Transport::Iceoryx2;
-            let (row, _) = runtime::measure(&exe, t, wake, n, k, wait, 50, ticks).map_err(Failure::runtime)?;
-            rows.push(row);
         }
     }
     if let Some(b) = bar {
@@ -283,11 +306,12 @@ fn runtime(configs: Vec<String>, ticks: u64, wait: &str, wake: &str, json: bool)
         );
     }
     println!(
-        "{:>6} {:>4} {:>7} {:>7} {:>10} {:>14} {:>11} {:>11} {:>11} {:>11} {:>15} {:>12}",
+        "{:>6} {:>4} {:>7} {:>7} {:>7} {:>10} {:>14} {:>11} {:>11} {:>11} {:>11} {:>15} {:>12}",
         "N",
         "K",
         "agents",
         "wake",
+        "place",
         "ticks/s",
         "UAV-upd/s",
         "tick p50",
@@ -299,11 +323,12 @@ fn runtime(configs: Vec<String>, ticks: u64, wait: &str, wake: &str, json: bool)
     );
     for r in &rows {
         println!(
-            "{:>6} {:>4} {:>7} {:>7} {:>10.0} {:>14.0} {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>14.1}x {:>11.1}x",
+            "{:>6} {:>4} {:>7} {:>7} {:>7} {:>10.0} {:>14.0} {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>14.1}x {:>11.1}x",
             r.n,
             r.uavs_per_agent,
             r.agents,
             r.wake,
+            r.placement,
             r.ticks_per_s,
             r.uav_updates_per_s,
             r.tick_p50_us,

@@ -38,6 +38,12 @@ pub enum TransportArg {
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq)]
+pub enum PlacementArg {
+    Spread,
+    None,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq)]
 pub enum AgentsArg {
     /// The host spawns one agent process per UAV (or per k UAVs).
     Spawn,
@@ -75,6 +81,11 @@ pub struct RunArgs {
     /// by hand always use events.
     #[arg(long, value_enum, default_value = "gate")]
     pub wake: WakeArg,
+    /// Lockstep with spawned agents: spread pins the host to a core and the agents, in blocks,
+    /// to the others and last to the host's (SCHED_BATCH, so they do not preempt the host);
+    /// none leaves placement to the kernel. The cores are those the host may use (see taskset).
+    #[arg(long, value_enum, default_value = "none")]
+    pub placement: PlacementArg,
     /// Hybrid only: how long to spin before blocking (µs).
     #[arg(long, default_value_t = 50)]
     pub spin_us: u64,
@@ -237,6 +248,10 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         tick_timeout: Duration::from_millis(a.tick_timeout_ms),
         ready_timeout: Duration::from_secs_f64(ready),
         warmup_ticks: 0,
+        placement: match a.placement {
+            PlacementArg::Spread => columba_host::placement::PlacementPolicy::Spread,
+            PlacementArg::None => columba_host::placement::PlacementPolicy::None,
+        },
     };
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir).map_err(|e| bad(format!("--out {}: {e}", dir.display())))?;

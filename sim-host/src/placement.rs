@@ -1,0 +1,209 @@
+//! CPU placement of a lockstep run: which core the host and each spawned agent may run on.
+//!
+//! Left to itself, Linux places the agents a `FUTEX_WAKE` wakes on the waker's core: the woken
+//! agents preempt the host there while the other core idles (a `perf sched` trace of the N = 100
+//! benchmark showed the host switched out after every group of views and a quarter of the CPU
+//! time idle; BENCHMARKS.md). The `spread` plan pins the host to the first core it may use and
+//! the agents, in the order the host publishes to them, in contiguous blocks: the other cores
+//! first, the host's core last, with half a share, since the host keeps it busy while it
+//! publishes. Agents are also made `SCHED_BATCH` (no privilege needed), so an agent woken on
+//! the host's core waits for the host to block instead of preempting it.
+use serde::Serialize;
+
+/// How a run places its processes on the cores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlacementPolicy {
+    /// No pinning: the kernel decides.
+    None,
+    /// The plan of this module (lockstep runs with spawned agents; otherwise none).
+    Spread,
+}
+
+impl PlacementPolicy {
+    pub fn name(self) -> &'static str {
+        match self {
+            PlacementPolicy::None => "none",
+            PlacementPolicy::Spread => "spread",
+        }
+    }
+}
+
+/// The host's core and each agent's core, or nothing to pin.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Default)]
+pub struct Plan {
+    pub host_cpu: Option<usize>,
+    pub agent_cpu: Vec<usize>,
+}
+
+/// The host's core gets this share of agents relative to any other core.
+const HOST_CORE_SHARE: f64 = 0.5;
+
+/// The spread plan for `n_agents` agents (in publish order) on the cores `cpus` the host may
+/// use. One core: nothing to pin.
+pub fn spread(cpus: &[usize], n_agents: usize) -> Plan {
+    if cpus.len() < 2 || n_agents == 0 {
+        return Plan::default();
+    }
+    let host = cpus[0];
+    let others = &cpus[1..];
+    let weight = others.len() as f64 + HOST_CORE_SHARE;
+    let on_host = ((n_agents as f64 * HOST_CORE_SHARE / weight).round() as usize).min(n_agents);
+    let rest = n_agents - on_host;
+    let mut agent_cpu = Vec::with_capacity(n_agents);
+    for (k, &c) in others.iter().enumerate() {
+        // Blocks of near-equal size, the first ones one larger.
+        let size = rest / others.len() + usize::from(k < rest % others.len());
+        agent_cpu.extend(std::iter::repeat_n(c, size));
+    }
+    agent_cpu.extend(std::iter::repeat_n(host, on_host));
+    Plan { host_cpu: Some(host), agent_cpu }
+}
+
+/// The cores the calling thread may run on.
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: a zeroed cpu_set_t filled by sched_getaffinity for this thread.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Vec::new();
+        }
+        (0..libc::CPU_SETSIZE as usize).filter(|&c| libc::CPU_ISSET(c, &set)).collect()
+    }
+}
+
+/// The cores process (or thread) `pid` may run on (0: the caller), as the kernel has them.
+pub fn cpus_of(pid: libc::pid_t) -> std::io::Result<Vec<usize>> {
+    // SAFETY: as in allowed_cpus.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(pid, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        Ok((0..libc::CPU_SETSIZE as usize).filter(|&c| libc::CPU_ISSET(c, &set)).collect())
+    }
+}
+
+fn set_of(cpus: &[usize]) -> libc::cpu_set_t {
+    // SAFETY: a zeroed cpu_set_t is an empty set; CPU_SET only writes bits below CPU_SETSIZE.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for &c in cpus.iter().filter(|&&c| c < libc::CPU_SETSIZE as usize) {
+            libc::CPU_SET(c, &mut set);
+        }
+        set
+    }
+}
+
+/// Pins the calling thread to `cpus`.
+pub fn pin_self(cpus: &[usize]) -> std::io::Result<()> {
+    let set = set_of(cpus);
+    // SAFETY: a valid cpu_set_t for this thread.
+    if unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// What a spawned agent applies to itself between fork and exec: its core and SCHED_BATCH.
+/// Only async-signal-safe system calls; failures are ignored (the run works unpinned).
+#[derive(Clone, Copy)]
+pub struct ChildPlacement {
+    set: libc::cpu_set_t,
+}
+
+impl ChildPlacement {
+    pub fn new(cpu: usize) -> ChildPlacement {
+        ChildPlacement { set: set_of(&[cpu]) }
+    }
+
+    /// Call in `pre_exec` only.
+    pub fn apply(&self) {
+        // SAFETY: sched_setaffinity and sched_setscheduler are system calls on this process
+        // with valid arguments; SCHED_BATCH at priority 0 needs no privilege.
+        unsafe {
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &self.set);
+            let param = libc::sched_param { sched_priority: 0 };
+            libc::sched_setscheduler(0, libc::SCHED_BATCH, &param);
+        }
+    }
+}
+
+/// Pins the host thread for a run and gives it back its previous cores when dropped (`columba
+/// bench` runs several configurations and forks other benchmarks from the same thread).
+pub struct HostPin {
+    previous: Vec<usize>,
+}
+
+impl HostPin {
+    pub fn pin(cpu: usize) -> std::io::Result<HostPin> {
+        let previous = cpus_of(0)?;
+        pin_self(&[cpu])?;
+        Ok(HostPin { previous })
+    }
+}
+
+impl Drop for HostPin {
+    fn drop(&mut self) {
+        let _ = pin_self(&self.previous);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn two_cores_give_the_host_core_a_third_of_the_agents_last() {
+        let p = spread(&[0, 1], 100);
+        assert_eq!(p.host_cpu, Some(0));
+        assert_eq!(p.agent_cpu.len(), 100);
+        assert!(p.agent_cpu[..67].iter().all(|&c| c == 1));
+        assert!(p.agent_cpu[67..].iter().all(|&c| c == 0));
+        let p = spread(&[0, 1], 10);
+        assert_eq!(p.agent_cpu, [1, 1, 1, 1, 1, 1, 1, 0, 0, 0]);
+    }
+
+    #[test]
+    fn more_cores_get_equal_blocks_in_publish_order() {
+        let p = spread(&[2, 3, 5, 7], 35);
+        assert_eq!(p.host_cpu, Some(2));
+        // weight 3.5: the host core 5 agents, the others 10 each.
+        let count = |c| p.agent_cpu.iter().filter(|&&x| x == c).count();
+        assert_eq!((count(3), count(5), count(7), count(2)), (10, 10, 10, 5));
+        // Blocks are contiguous and the host's comes last.
+        let mut seen = vec![p.agent_cpu[0]];
+        for &c in &p.agent_cpu {
+            if *seen.last().unwrap() != c {
+                assert!(!seen.contains(&c), "{:?}", p.agent_cpu);
+                seen.push(c);
+            }
+        }
+        assert_eq!(seen, [3, 5, 7, 2]);
+    }
+
+    #[test]
+    fn one_core_or_no_agents_pins_nothing() {
+        assert_eq!(spread(&[4], 100), Plan::default());
+        assert_eq!(spread(&[], 3), Plan::default());
+        assert_eq!(spread(&[0, 1], 0), Plan::default());
+        // Fewer agents than cores: every agent still gets a core.
+        let p = spread(&[0, 1, 2, 3], 2);
+        assert_eq!(p.agent_cpu.len(), 2);
+    }
+
+    #[test]
+    fn pinning_a_thread_round_trips_through_the_kernel() {
+        let before = cpus_of(0).unwrap();
+        let first = before[0];
+        let b = before.clone();
+        std::thread::spawn(move || {
+            let g = HostPin::pin(first).unwrap();
+            assert_eq!(cpus_of(0).unwrap(), [first]);
+            drop(g);
+            assert_eq!(cpus_of(0).unwrap(), b);
+        })
+        .join()
+        .unwrap();
+        assert_eq!(cpus_of(0).unwrap(), before);
+    }
+}
