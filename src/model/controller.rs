@@ -1,13 +1,12 @@
 //! One control tick of one UAV (MODEL.md §6): view in, command out, nothing else.
 use super::command::{desired_velocity, fixed_wing_setpoints, lead_speed_cap, point_mass_input, speed_along_heading};
 use super::forces::{
-    Approach, Mate, altitude_force, collision_force, collision_lookahead_force, course_update, expected_velocity_force,
-    formation_force, migration_force, obstacle_force, obstacle_lookahead_force, obstacle_tangent, rejoin_point,
-    target_turn, velocity_alignment,
+    Approach, Mate, altitude_force, collision_lookahead_term, collision_term, course_update, expected_velocity_force,
+    formation_term, formation_total, migration_force, obstacle_force, obstacle_lookahead_force, obstacle_tangent,
+    rejoin_point, square_bound, target_turn, velocity_alignment,
 };
 use super::mode::{Triggers, mode_switch};
 use super::temp_target::{Sensed, TempTargetParams, update_temp_target};
-use crate::geometry::Obstacle;
 use crate::math::{Vec2, Vec3, horizontal, v3, wrap_angle};
 use crate::wire::{
     Body, Command, DYNAMICS_POINT_MASS, FLAG_LEADER, FLAG_LOST, FLAG_MODE_H, MAX_OBSTACLES, VARIANT_EGALITARIAN,
@@ -80,16 +79,22 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
     let h = Vec2::new(me.heading.cos(), me.heading.sin());
     let informed = own.informed != 0;
 
-    // Sensed obstacles (within R_sense of their surface, 3-D).
-    let sensed_obstacles = || {
-        view.obstacles().iter().filter_map(move |w| {
-            let o = w.to_obstacle();
-            let rho = o.surface_distance(x).rho;
-            (rho < own.r_sense).then_some(Sensed { id: w.id, obstacle: o, rho })
-        })
-    };
-    let obstacles = || sensed_obstacles().map(|s| s.obstacle);
-    let n_sensed = sensed_obstacles().count();
+    // Sensed obstacles (within R_sense of their surface, 3-D), each surface distance once.
+    // (Uninitialised storage: most views sense nothing, and zeroing 64 entries would cost more.)
+    let mut sensed_buf = [const { std::mem::MaybeUninit::<Sensed>::uninit() }; MAX_OBSTACLES];
+    let mut n_sensed = 0;
+    for w in view.obstacles() {
+        let o = w.to_obstacle();
+        let rho = o.surface_distance(x).rho;
+        if rho < own.r_sense {
+            sensed_buf[n_sensed].write(Sensed { id: w.id, obstacle: o, rho });
+            n_sensed += 1;
+        }
+    }
+    // SAFETY: the first n_sensed entries were written above (view.obstacles() holds at most
+    // MAX_OBSTACLES), and MaybeUninit<Sensed> has the layout of Sensed.
+    let sensed: &[Sensed] = unsafe { std::slice::from_raw_parts(sensed_buf.as_ptr().cast::<Sensed>(), n_sensed) };
+    let obstacles = || sensed.iter().map(|s| s.obstacle);
 
     // Temporary targets first (§4), so trigger 2 sees this tick's target.
     let mission = horizontal(own.target);
@@ -108,14 +113,7 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
             heading: h,
             turn_radius: me.speed / own.turn_rate,
         };
-        let mut buf = [Sensed { id: 0, obstacle: Obstacle::Box { min: Vec3::zeros(), max: Vec3::zeros() }, rho: 0.0 };
-            MAX_OBSTACLES];
-        let mut n = 0;
-        for s in sensed_obstacles() {
-            buf[n] = s;
-            n += 1;
-        }
-        activated = update_temp_target(st, xh, mission, &buf[..n], view.tick, view.t, &tp);
+        activated = update_temp_target(st, xh, mission, sensed, view.tick, view.t, &tp);
     } else {
         st.temp_active = 0;
     }
@@ -134,15 +132,25 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
     let mut sum_v_lead = Vec2::zeros();
     let mut sum_x_lead = Vec2::zeros();
     let mut leader_in_h = false;
-    for b in neighbours.iter().filter(|b| is_flock(b)) {
+    // One pass for the flock and the leader sums (each in view order: neighbours, then the
+    // extra leaders).
+    for b in neighbours {
+        if !is_flock(b) {
+            continue;
+        }
         let bv = horizontal(b.vel);
         n_flock += 1;
         sum_dv_all += bv - vh;
         sum_v_all += bv;
         sum_speed += b.speed;
+        if b.has(FLAG_LEADER) {
+            n_leaders += 1;
+            sum_v_lead += bv;
+            sum_x_lead += horizontal(b.pos);
+            leader_in_h |= b.has(FLAG_MODE_H);
+        }
     }
-    for b in neighbours.iter().filter(|b| b.has(FLAG_LEADER) && is_flock(b)).chain(extra.iter().filter(|b| is_flock(b)))
-    {
+    for b in extra.iter().filter(|b| is_flock(b)) {
         n_leaders += 1;
         sum_v_lead += horizontal(b.vel);
         sum_x_lead += horizontal(b.pos);
@@ -196,20 +204,52 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
     st.mode_h = mode_h as u32;
     let use_h = mode_h && n_leaders > 0;
 
-    // Formation (Eq. 3) over the neighbours, and in H also the leaders outside them.
-    let mate = |b: &Body, weight: f64| {
-        let rel = horizontal(b.pos) - xh;
-        Mate { rel, dist: rel.norm(), weight }
-    };
+    // Formation (Eq. 3) over the neighbours, and in H also the leaders outside them; collision
+    // avoidance (and its look-ahead) over every body in the view, lost ones included. One pass
+    // over the bodies for the three sums, each in view order (neighbours, then extra leaders).
     let with_extra = use_h && p.rule(rule::FORMATION_INCLUDES_LEADERS);
-    let mates = neighbours
-        .iter()
-        .filter(|b| is_flock(b))
-        .map(|b| mate(b, if use_h && b.has(FLAG_LEADER) { p.w_h } else { 1.0 }))
-        .chain(extra.iter().filter(|b| with_extra && is_flock(b)).map(|b| mate(b, p.w_h)));
     let attraction =
         if informed && p.rule(rule::INFORMED_ATTRACTION_SCALE) { p.informed_attraction_scale } else { 1.0 };
-    let f_f = formation_force(mates, p.k_f, p.r_desire, p.rho_min, attraction);
+    let lookahead = p.rule(rule::COLLISION_LOOKAHEAD);
+    let horizon = p.collision_lookahead / own.turn_rate;
+    let r_safe2 = square_bound(p.r_safe);
+    let range2 = square_bound(p.collision_lookahead_range);
+    let (mut sum_f, mut wsum) = (Vec2::zeros(), 0.0);
+    let mut f_c = Vec2::zeros();
+    let mut f_cl = Vec2::zeros();
+    for (k, b) in neighbours.iter().chain(extra.iter()).enumerate() {
+        let rel3 = v3(b.pos) - x;
+        let in_formation = is_flock(b) && (k < neighbours.len() || with_extra);
+        if in_formation {
+            let weight = if k >= neighbours.len() || (use_h && b.has(FLAG_LEADER)) { p.w_h } else { 1.0 };
+            let rel = horizontal(b.pos) - xh;
+            let m = Mate { rel, dist: rel.norm(), weight };
+            sum_f += formation_term(&m, p.r_desire, p.rho_min, attraction);
+            wsum += weight;
+        }
+        if let Some(t) = collision_term(&rel3, p.k_c, p.r_safe, r_safe2, p.rho_min) {
+            f_c -= t;
+        }
+        if lookahead {
+            let a = Approach { rel: rel3, dv: horizontal(b.vel) - vh };
+            if let Some(t) = collision_lookahead_term(
+                &a,
+                horizon,
+                p.k_c,
+                p.r_safe,
+                p.rho_min,
+                p.collision_lookahead_range,
+                range2,
+                p.collision_lookahead_floor,
+            ) {
+                f_cl -= t;
+            }
+        }
+    }
+    let f_f = formation_total(sum_f, wsum, p.k_f);
+    if lookahead {
+        f_c += f_cl;
+    }
 
     // Migration (Eq. 5).
     let f_t = if informed {
@@ -241,22 +281,6 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
             h
         };
         f_o = obstacle_tangent(f_o, h, reference, p.obstacle_tangent_gain);
-    }
-
-    // Collision avoidance over every body in the view (lost ones included).
-    let bodies = || neighbours.iter().chain(extra.iter());
-    let mut f_c = collision_force(bodies().map(|b| v3(b.pos) - x), p.k_c, p.r_safe, p.rho_min);
-    if p.rule(rule::COLLISION_LOOKAHEAD) {
-        let horizon = p.collision_lookahead / own.turn_rate;
-        f_c += collision_lookahead_force(
-            bodies().map(|b| Approach { rel: v3(b.pos) - x, dv: horizontal(b.vel) - vh }),
-            horizon,
-            p.k_c,
-            p.r_safe,
-            p.rho_min,
-            p.collision_lookahead_range,
-            p.collision_lookahead_floor,
-        );
     }
 
     // Alignment.

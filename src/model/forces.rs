@@ -36,14 +36,26 @@ pub fn formation_force(
     let mut sum = Vec2::zeros();
     let mut wsum = 0.0;
     for m in mates {
-        let d = m.dist.max(rho_min);
-        let mut phi = formation_phi(d, r_desire);
-        if phi > 0.0 {
-            phi *= attraction_scale;
-        }
-        sum += m.rel * (m.weight * phi / d);
+        sum += formation_term(&m, r_desire, rho_min, attraction_scale);
         wsum += m.weight;
     }
+    formation_total(sum, wsum, k_f)
+}
+
+/// One mate's summand of Eq. 3, w_j φ(d) (X^j − X^i)_h / d (see [`formation_force`]).
+#[inline]
+pub fn formation_term(m: &Mate, r_desire: f64, rho_min: f64, attraction_scale: f64) -> Vec2 {
+    let d = m.dist.max(rho_min);
+    let mut phi = formation_phi(d, r_desire);
+    if phi > 0.0 {
+        phi *= attraction_scale;
+    }
+    m.rel * (m.weight * phi / d)
+}
+
+/// Eq. 3 from its sums: K_f · Σ (terms) / Σ w_j, or zero without mates.
+#[inline]
+pub fn formation_total(sum: Vec2, wsum: f64, k_f: f64) -> Vec2 {
     if wsum > 0.0 { sum * (k_f / wsum) } else { Vec2::zeros() }
 }
 
@@ -190,26 +202,37 @@ pub fn obstacle_tangent(f_o: Vec2, h: Vec2, reference: Vec2, gain: f64) -> Vec2 
 /// 3-D distance R_safe, D clamped below by ρ_min. `others` = (X^j − X^i) in 3-D.
 pub fn collision_force(others: impl Iterator<Item = Vec3>, k_c: f64, r_safe: f64, rho_min: f64) -> Vec2 {
     let mut f = Vec2::zeros();
-    // |r|² ≥ fl(R_safe²) implies |r| ≥ R_safe (sqrt is monotone and sqrt(fl(x²)) = x without
-    // underflow), so the square root is taken only for the few within reach.
     let r_safe2 = square_bound(r_safe);
     for r in others {
-        let n2 = r.norm_squared();
-        if n2 >= r_safe2 {
-            continue;
-        }
-        let d3 = n2.sqrt();
-        if d3 < r_safe {
-            let dc = d3.max(rho_min);
-            f -= Vec2::new(r.x, r.y) * (k_c * (1.0 / dc - 1.0 / r_safe) / dc);
+        if let Some(t) = collision_term(&r, k_c, r_safe, r_safe2, rho_min) {
+            f -= t;
         }
     }
     f
 }
 
+/// One UAV's part of [`collision_force`] (to subtract), or `None` beyond R_safe.
+/// `r_safe2` = `square_bound(r_safe)`: |r|² ≥ fl(R_safe²) implies |r| ≥ R_safe (sqrt is monotone
+/// and sqrt(fl(x²)) = x without underflow), so the square root is taken only for the few within
+/// reach.
+#[inline]
+pub fn collision_term(r: &Vec3, k_c: f64, r_safe: f64, r_safe2: f64, rho_min: f64) -> Option<Vec2> {
+    let n2 = r.norm_squared();
+    if n2 >= r_safe2 {
+        return None;
+    }
+    let d3 = n2.sqrt();
+    if d3 < r_safe {
+        let dc = d3.max(rho_min);
+        Some(Vec2::new(r.x, r.y) * (k_c * (1.0 / dc - 1.0 / r_safe) / dc))
+    } else {
+        None
+    }
+}
+
 /// fl(x²) as a bound b with |r|² ≥ b ⇒ |r| ≥ x, or +∞ (no bound) where x² could underflow.
 #[inline]
-fn square_bound(x: f64) -> f64 {
+pub fn square_bound(x: f64) -> f64 {
     if x > 1e-150 { x * x } else { f64::INFINITY }
 }
 
@@ -235,33 +258,51 @@ pub fn collision_lookahead_force(
     floor: f64,
 ) -> Vec2 {
     let mut f = Vec2::zeros();
-    // As in collision_force: |r|² ≥ fl(range²) implies |r| ≥ range.
     let range2 = square_bound(range);
     for a in others {
-        let r = Vec2::new(a.rel.x, a.rel.y);
-        let n2 = r.norm_squared();
-        if n2 >= range2 || n2.sqrt() >= range {
-            continue;
+        if let Some(t) = collision_lookahead_term(&a, horizon, k_c, r_safe, rho_min, range, range2, floor) {
+            f -= t;
         }
-        let w = a.dv;
-        let w2 = w.norm_squared();
-        let tstar = (-r.dot(&w) / w2.max(1e-9)).clamp(0.0, horizon);
-        if tstar <= 0.0 {
-            continue;
-        }
-        let rstar = r + w * tstar;
-        let dstar = rstar.norm();
-        if dstar >= r_safe {
-            continue;
-        }
-        let d3 = a.rel.norm();
-        let g0 = if d3 < r_safe { 1.0 / d3.max(rho_min) - 1.0 / r_safe } else { 0.0 };
-        let gstar = 1.0 / dstar.max(floor) - 1.0 / r_safe;
-        let extra = (gstar - g0).max(0.0);
-        let n = if dstar < 1e-6 { left_normal(w) / w2.max(1e-9).sqrt() } else { rstar / dstar };
-        f -= n * (k_c * extra);
     }
     f
+}
+
+/// One neighbour's part of [`collision_lookahead_force`] (to subtract), or `None`. `range2` =
+/// `square_bound(range)`: as in [`collision_term`], |r|² ≥ fl(range²) implies |r| ≥ range.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn collision_lookahead_term(
+    a: &Approach,
+    horizon: f64,
+    k_c: f64,
+    r_safe: f64,
+    rho_min: f64,
+    range: f64,
+    range2: f64,
+    floor: f64,
+) -> Option<Vec2> {
+    let r = Vec2::new(a.rel.x, a.rel.y);
+    let n2 = r.norm_squared();
+    if n2 >= range2 || n2.sqrt() >= range {
+        return None;
+    }
+    let w = a.dv;
+    let w2 = w.norm_squared();
+    let tstar = (-r.dot(&w) / w2.max(1e-9)).clamp(0.0, horizon);
+    if tstar <= 0.0 {
+        return None;
+    }
+    let rstar = r + w * tstar;
+    let dstar = rstar.norm();
+    if dstar >= r_safe {
+        return None;
+    }
+    let d3 = a.rel.norm();
+    let g0 = if d3 < r_safe { 1.0 / d3.max(rho_min) - 1.0 / r_safe } else { 0.0 };
+    let gstar = 1.0 / dstar.max(floor) - 1.0 / r_safe;
+    let extra = (gstar - g0).max(0.0);
+    let n = if dstar < 1e-6 { left_normal(w) / w2.max(1e-9).sqrt() } else { rstar / dstar };
+    Some(n * (k_c * extra))
 }
 
 /// Neighbour velocity alignment f_a_vn (MODEL.md §2–3). Egalitarian: K_vn_E · mean(v^j − v^i)_h
