@@ -186,6 +186,12 @@ impl AgentLink for IoxAgent {
         self.ports.iter().any(|p| p.view.has_samples().unwrap_or(false))
     }
 
+    /// With the gate: `seen` was read before the pass looked for views, and the host bumps the
+    /// word after writing them, so a view of the pass's time makes the wait return at once.
+    fn block_covers_last_pass(&self) -> bool {
+        self.gate.is_some()
+    }
+
     fn block(&mut self, timeout: Duration) -> Result<()> {
         if let Some(g) = &self.gate {
             // `seen` was read before serve_ready looked for views: a wake-up since is not lost.

@@ -66,6 +66,11 @@ pub trait AgentLink {
     fn block(&mut self, timeout: Duration) -> Result<()>;
     /// Whether the host is gone.
     fn host_gone(&mut self) -> bool;
+    /// Whether [`AgentLink::block`] right after a pass that served views cannot miss a view
+    /// that came during the pass (so the agent need not look again before blocking).
+    fn block_covers_last_pass(&self) -> bool {
+        false
+    }
 }
 
 /// The agent loop: serve views as they come, wait as configured, watch the host.
@@ -103,6 +108,10 @@ pub fn serve(link: &mut dyn AgentLink, cfg: &AgentConfig) -> Result<AgentExit> {
                     link.notify_done()?;
                 }
                 last_activity = Instant::now();
+                // Blocking on the tick gate: the next tick's wake-up is all there is to wait for.
+                if cfg.wait == Wait::Block && link.block_covers_last_pass() {
+                    link.block(cfg.watchdog)?;
+                }
                 continue;
             }
             Served::Views(_) => {}
