@@ -6,6 +6,7 @@ pub mod dynamics;
 pub mod grid;
 pub mod metrics;
 pub mod setup;
+mod verlet;
 
 use crate::geometry::Obstacle;
 use crate::math::{Vec2, Vec3};
@@ -85,8 +86,13 @@ pub struct World {
     sub_pos: Vec<[f64; 3]>,
     /// Per UAV: its rank, or u32::MAX when lost (as seen this tick).
     key_of: Vec<u32>,
-    /// The UAVs within R_comm of the UAV at hand.
+    /// The candidates of the UAV at hand, then those within R_comm, nearest first.
     scratch_cands: Vec<Cand>,
+    /// Horizontal positions as seen this tick (after the delay) and as they are.
+    seen_xy: Vec<[f64; 2]>,
+    own_xy: Vec<[f64; 2]>,
+    /// Per UAV, every UAV that can be within R_comm until the lists are rebuilt.
+    candidates: verlet::Candidates,
     /// Ranks of the leaders within R_comm (when more than max_leaders).
     scratch_leaders: Vec<u32>,
     /// rank << 32 | id of the leaders outside the neighbours.
@@ -200,6 +206,9 @@ impl World {
             sub_pos: Vec::new(),
             key_of: Vec::new(),
             scratch_cands: Vec::new(),
+            seen_xy: Vec::new(),
+            own_xy: Vec::new(),
+            candidates: verlet::Candidates::default(),
             scratch_leaders: Vec::new(),
             scratch_extra: Vec::new(),
             hasher: xxhash_rust::xxh3::Xxh3::new(),
@@ -328,13 +337,11 @@ impl World {
         // A leader is a better-ranked UAV that is not lost: key = rank, or u32::MAX when lost.
         self.key_of.clear();
         self.key_of.extend(seen.iter().map(|b| if b.flags & FLAG_LOST != 0 { u32::MAX } else { b.rank }));
-        self.grid.rebuild_keyed(
-            seen.iter().zip(&self.key_of).map(|(b, &k)| ([b.pos[0], b.pos[1]], k)),
-            r_comm / grid::CELLS_PER_RADIUS,
-        );
-        // Room for every point a query can return, so the scan writes without branching.
-        self.scratch_cands.clear();
-        self.scratch_cands.resize(self.n + 1, Cand::default());
+        self.seen_xy.clear();
+        self.seen_xy.extend(seen.iter().map(|b| [b.pos[0], b.pos[1]]));
+        self.own_xy.clear();
+        self.own_xy.extend(self.current.iter().map(|b| [b.pos[0], b.pos[1]]));
+        self.candidates.refresh(&self.own_xy, &self.seen_xy, r_comm, &mut self.grid);
     }
 
     /// UAV `i`'s neighbours, leaders and sensed obstacles for this tick (after
@@ -351,42 +358,41 @@ impl World {
         let me = &self.current[i];
         let (xi, yi) = (me.pos[0], me.pos[1]);
         let my_rank = me.rank;
-        let cands = &mut self.scratch_cands;
-        // Everyone within R_comm (horizontal, strictly) that this UAV hears, with d² as its
-        // bits (d² ≥ +0, so the bits order like the values).
-        let mut nc = 0usize;
-        if loss > 0.0 {
-            self.grid.for_each_run_within([xi, yi], r_comm, |ids, xs, ys, keys| {
-                for k in 0..ids.len() {
-                    let (dx, dy) = (xs[k] - xi, ys[k] - yi);
-                    let d2 = dx * dx + dy * dy;
-                    let j = ids[k];
-                    if d2 < r2 && j as usize != i && !link_dropped(seed, tick, i as u32, j, loss) {
-                        cands[nc] = Cand::new(d2, j, keys[k]);
-                        nc += 1;
-                    }
-                }
-            });
-        } else {
-            self.grid.for_each_run_within([xi, yi], r_comm, |ids, xs, ys, keys| {
-                // One bounds check per run: the run's points fit after the ones kept so far.
-                let out = &mut cands[nc..nc + ids.len()];
-                let mut w = 0usize;
-                for (((&j, &x), &y), &key) in ids.iter().zip(xs).zip(ys).zip(keys) {
-                    let (dx, dy) = (x - xi, y - yi);
-                    let d2 = dx * dx + dy * dy;
-                    let hit = (d2 < r2) & (j as usize != i);
-                    // w ≤ the points seen so far < out.len(): the index is always in range.
-                    out[w.min(out.len() - 1)] = Cand::new(d2, j, key);
-                    w += hit as usize;
-                }
-                nc += w;
-            });
+        // Everyone within R_comm (horizontal, strictly) that this UAV hears, nearest first (d²,
+        // then id; d² ≥ +0, so its bits order like the values).
+        let fresh = self.candidates.fresh();
+        let list = self.candidates.list_mut(i);
+        let sorted = &mut self.scratch_cands;
+        sorted.resize(list.len(), Cand::default());
+        let (seen_xy, key_of) = (&self.seen_xy, &self.key_of);
+        for (c, &j) in sorted.iter_mut().zip(list.iter()) {
+            let p = seen_xy[j as usize];
+            let (dx, dy) = (p[0] - xi, p[1] - yi);
+            *c = Cand::new(dx * dx + dy * dy, j, key_of[j as usize]);
         }
-        // The k_max nearest first, ties by id; cands[nb..] are the others.
-        let cands = &mut cands[..nc];
-        let nb = nearest_first(cands, k_max);
-        let cands = &cands[..];
+        if fresh {
+            sorted.sort_unstable();
+        } else {
+            // In the order of the last tick, so nearly sorted: an insertion sort is a pass.
+            insertion_sort(sorted);
+        }
+        for (slot, c) in list.iter_mut().zip(sorted.iter()) {
+            *slot = c.j();
+        }
+        let mut nc = sorted.partition_point(|c| c.d2() < r2);
+        if loss > 0.0 {
+            let mut w = 0;
+            for k in 0..nc {
+                let c = sorted[k];
+                if !link_dropped(seed, tick, i as u32, c.j(), loss) {
+                    sorted[w] = c;
+                    w += 1;
+                }
+            }
+            nc = w;
+        }
+        let cands = &sorted[..nc];
+        let nb = nc.min(k_max);
         // How many leaders (better ranked, not lost) are among those that count.
         let pool = if leaders_in_range { cands } else { &cands[..nb] };
         let n_lead = pool.iter().filter(|c| c.key() < my_rank).count();
@@ -818,20 +824,23 @@ impl Cand {
     fn key(self) -> u32 {
         self.0 as u32
     }
+    #[inline]
+    fn d2(self) -> f64 {
+        f64::from_bits((self.0 >> 64) as u64)
+    }
 }
 
-/// Moves the `k` smallest candidates (by d², then id) to the front of `c`, in order, and returns
-/// how many that is (min(k, len)); the others follow in no particular order. Candidates are
-/// distinct (ids are), so the order is total and the front is the same whatever the method.
-fn nearest_first(c: &mut [Cand], k: usize) -> usize {
-    let n = c.len();
-    if n <= k {
-        c.sort_unstable();
-        return n;
+/// Sorts `v`; a pass when it is nearly sorted already (the candidates in last tick's order).
+fn insertion_sort(v: &mut [Cand]) {
+    for a in 1..v.len() {
+        let x = v[a];
+        let mut b = a;
+        while b > 0 && v[b - 1].0 > x.0 {
+            v[b] = v[b - 1];
+            b -= 1;
+        }
+        v[b] = x;
     }
-    c.select_nth_unstable(k);
-    c[..k].sort_unstable();
-    k
 }
 
 #[inline]
@@ -924,30 +933,54 @@ mod loss_policy_tests {
         (w, start)
     }
 
-    proptest::proptest! {
-        /// The selection agrees with a full sort: the k smallest (by d², then id) first
-        /// and in order, and every candidate kept once (ties in d² included).
-        #[test]
-        fn nearest_first_matches_a_full_sort(
-            d in proptest::collection::vec((0u32..200, 0u32..3), 0..120),
-            k in 1usize..30,
-        ) {
-            let r2 = 250.0f64 * 250.0;
-            // Few distinct d² (ties common); ids distinct, not in input order.
-            let c: Vec<Cand> = d
-                .iter()
-                .enumerate()
-                .map(|(j, &(q, key))| Cand::new(r2 * q as f64 / 200.0, (j as u32 * 7919) % 10007, key))
-                .collect();
-            let mut out = c.clone();
-            let nb = nearest_first(&mut out, k);
-            let mut want = c.clone();
-            want.sort_unstable();
-            proptest::prop_assert_eq!(nb, k.min(c.len()));
-            proptest::prop_assert_eq!(&out[..nb], &want[..nb]);
-            let mut all = out.clone();
-            all.sort_unstable();
-            proptest::prop_assert_eq!(all, want);
+    /// The k_max nearest within R_comm of every UAV by brute force over all pairs (ties by id),
+    /// from the positions the world saw this tick; link loss applied as the world does.
+    fn brute_neighbours(w: &World, i: usize) -> Vec<u32> {
+        let r2 = w.scenario.params.r_comm * w.scenario.params.r_comm;
+        let (xi, yi) = (w.own_xy[i][0], w.own_xy[i][1]);
+        let mut all: Vec<Cand> = (0..w.n)
+            .filter(|&j| j != i)
+            .map(|j| {
+                let (dx, dy) = (w.seen_xy[j][0] - xi, w.seen_xy[j][1] - yi);
+                Cand::new(dx * dx + dy * dy, j as u32, 0)
+            })
+            .filter(|c| c.d2() < r2)
+            .filter(|c| {
+                w.scenario.comm.loss == 0.0 || !link_dropped(w.seed, w.tick, i as u32, c.j(), w.scenario.comm.loss)
+            })
+            .collect();
+        all.sort_unstable();
+        all.truncate(w.scenario.params.k_max as usize);
+        all.iter().map(|c| c.j()).collect()
+    }
+
+    /// The candidate lists change the cost, never the result: every tick, every UAV's
+    /// neighbours are the brute-force k nearest, through rebuilds, a communication delay (own
+    /// and seen positions differ) and link loss.
+    #[test]
+    fn neighbours_from_candidate_lists_equal_brute_force_every_tick() {
+        for (scn, delay, loss) in [("swarm30", 0, 0.0), ("swarm30", 3, 0.0), ("swarm-200", 0, 0.1), ("paper", 2, 0.2)] {
+            let mut s = crate::scenario::load(scn).unwrap();
+            s.comm.delay_ticks = delay;
+            s.comm.loss = loss;
+            let mut w = World::new(&s, 3, Variant::Pigeon).unwrap();
+            let mut v = View::boxed();
+            let mut c = Box::new(Command::zeroed());
+            for t in 0..300 {
+                w.prepare_tick();
+                for i in 0..w.n {
+                    let got: Vec<u32> =
+                        w.nbr[i * MAX_NEIGHBOURS..][..w.n_nbr[i] as usize].iter().map(|e| e & !(1 << 31)).collect();
+                    assert_eq!(got, brute_neighbours(&w, i), "{scn} delay {delay} loss {loss}: tick {t}, UAV {i}");
+                }
+                for i in 0..w.n {
+                    w.fill_view(i, &mut v);
+                    crate::model::control(&v, &mut c);
+                    w.apply_command(i, &c);
+                }
+                w.step();
+            }
+            assert!(w.candidates.rebuilds > 3, "{scn}: {} rebuilds in 300 ticks", w.candidates.rebuilds);
         }
     }
 
