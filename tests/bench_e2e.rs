@@ -1,5 +1,5 @@
-//! `columba bench` end to end: a sweep killed by SIGTERM (or Ctrl-C) stops the run it is in,
-//! exits 130 and leaves no agent process and no shared memory of any of its runs.
+//! `columba bench` end to end: a sweep or a runtime benchmark killed by SIGTERM (or Ctrl-C) stops
+//! the run it is in, exits 130 and leaves no agent process and no shared memory of any of its runs.
 mod common;
 use common::*;
 use std::process::Stdio;
@@ -22,58 +22,67 @@ fn sigterm_stops_the_sweep_and_leaves_nothing() {
     // The full sweep with long rows takes minutes on any machine, so the signal always lands
     // inside it (a quick sweep can finish before a fixed delay on a fast, quiet machine).
     for (sig, after_ms) in [(libc::SIGTERM, 4000), (libc::SIGINT, 9000)] {
-        let child = columba()
-            .args(["bench", "--json", "--repeats", "3", "--ticks", "5000"])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let pid = child.id();
-        // The sweep's run ids start with its pid in hex (`RunSpace::generate`).
-        let prefix = format!("{pid:x}-");
-        let mine = |n: &str| n.starts_with(&format!("cb_{prefix}")) || n.starts_with(&format!("cb-{prefix}"));
-        // Wait into the sweep, remembering every process it started.
-        let mut seen = Vec::new();
-        let until = Instant::now() + Duration::from_millis(after_ms);
-        while Instant::now() < until {
-            for p in descendants(pid) {
-                if !seen.contains(&p) {
-                    seen.push(p);
-                }
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        assert!(!seen.is_empty(), "the sweep started no process in {after_ms} ms");
-        unsafe { libc::kill(pid as i32, sig) };
-        // Watchdog: a sweep that ignores the signal fails the test instead of hanging it.
-        let waited = Instant::now();
-        let mut child = child;
-        let status = loop {
-            if let Some(st) = child.try_wait().unwrap() {
-                break st;
-            }
-            if waited.elapsed() > Duration::from_secs(60) {
-                let _ = child.kill();
-                panic!("the sweep did not exit within 60 s of signal {sig}");
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        let out = child.wait_with_output().unwrap();
-        assert_eq!(status.code(), Some(130), "{}", String::from_utf8_lossy(&out.stderr));
-        // (Every process of the sweep names its run id; a pid reused since by another does not.)
-        // Its children die with it (parent-death signal): give the kernel a moment.
-        let left = || -> Vec<u32> {
-            seen.iter()
-                .copied()
-                .filter(|&p| alive(p as u64) && cmdline(p).iter().any(|a| a.starts_with(&prefix)))
-                .collect()
-        };
-        let grace = Instant::now() + Duration::from_secs(2);
-        while !left().is_empty() && Instant::now() < grace {
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let left = left();
-        assert_eq!(left, Vec::<u32>::new(), "processes of the sweep left behind");
-        assert_eq!(shm_matching(mine), Vec::<String>::new(), "shared memory of the sweep left behind");
+        signal_stops_and_leaves_nothing(&["bench", "--json", "--repeats", "3", "--ticks", "5000"], sig, after_ms);
     }
+}
+
+#[test]
+fn sigterm_stops_the_runtime_benchmark_and_leaves_nothing() {
+    let _g = serial();
+    // Early: in the raw ping-pong floor; later: inside the 100-agent run (a million ticks
+    // would take many minutes).
+    let args = ["bench", "runtime", "--configs", "100:1", "--ticks", "1000000"];
+    for (sig, after_ms) in [(libc::SIGINT, 300), (libc::SIGTERM, 7000)] {
+        signal_stops_and_leaves_nothing(&args, sig, after_ms);
+    }
+}
+
+/// Starts `columba ARGS`, sends `sig` after `after_ms`, and checks the exit code 130 and that no
+/// process and no shared memory of any of its runs is left.
+fn signal_stops_and_leaves_nothing(args: &[&str], sig: i32, after_ms: u64) {
+    let child = columba().args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let pid = child.id();
+    // Its run ids start with its pid in hex (`RunSpace::generate`).
+    let prefix = format!("{pid:x}-");
+    let mine = |n: &str| n.starts_with(&format!("cb_{prefix}")) || n.starts_with(&format!("cb-{prefix}"));
+    // Wait into the benchmark, remembering every process it started.
+    let mut seen = Vec::new();
+    let until = Instant::now() + Duration::from_millis(after_ms);
+    while Instant::now() < until {
+        for p in descendants(pid) {
+            if !seen.contains(&p) {
+                seen.push(p);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(!seen.is_empty(), "{args:?} started no process in {after_ms} ms");
+    unsafe { libc::kill(pid as i32, sig) };
+    // Watchdog: a benchmark that ignores the signal fails the test instead of hanging it.
+    let waited = Instant::now();
+    let mut child = child;
+    let status = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        if waited.elapsed() > Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("{args:?} did not exit within 60 s of signal {sig}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(status.code(), Some(130), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    // (Every process of the benchmark names its run id; a pid reused since by another does not.)
+    // Its children die with it (parent-death signal): give the kernel a moment.
+    let left = || -> Vec<u32> {
+        seen.iter().copied().filter(|&p| alive(p as u64) && cmdline(p).iter().any(|a| a.starts_with(&prefix))).collect()
+    };
+    let grace = Instant::now() + Duration::from_secs(2);
+    while !left().is_empty() && Instant::now() < grace {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let left = left();
+    assert_eq!(left, Vec::<u32>::new(), "processes of {args:?} left behind");
+    assert_eq!(shm_matching(mine), Vec::<String>::new(), "shared memory of {args:?} left behind");
 }

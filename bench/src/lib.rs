@@ -47,3 +47,45 @@ pub fn lockstep_config(
         placement: columba_host::placement::PlacementPolicy::None,
     }
 }
+
+/// Set by SIGINT or SIGTERM (the handlers are registered on first use): the running host then
+/// stops its agents and removes its files, and the benchmark reports [`Interrupted`].
+pub fn interrupt_flag() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+    use std::sync::atomic::AtomicBool;
+    use std::sync::{Arc, OnceLock};
+    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    FLAG.get_or_init(|| {
+        let f = Arc::new(AtomicBool::new(false));
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            // Without the handler a signal ends the process as before (and leaves the files).
+            let _ = signal_hook::flag::register(sig, f.clone());
+        }
+        f
+    })
+    .clone()
+}
+
+/// A benchmark stopped by SIGINT/SIGTERM after its host cleaned up.
+#[derive(Debug)]
+pub struct Interrupted;
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("interrupted; agents stopped, shared memory removed")
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
+/// Runs a host under [`interrupt_flag`]; an interrupted run is an [`Interrupted`] error.
+pub fn run_host(
+    cfg: &HostConfig,
+    on_tick: impl FnMut(&columba_core::world::World),
+) -> anyhow::Result<columba_host::HostReport> {
+    let stop = interrupt_flag();
+    let r = columba_host::run(cfg, stop.clone(), on_tick);
+    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        return Err(Interrupted.into());
+    }
+    r
+}

@@ -6,8 +6,6 @@ use columba_core::ipc::Wait;
 use columba_core::record::{Finish, Recorder, ScenarioRecord};
 use columba_host::Transport;
 use serde::Serialize;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 #[derive(Debug, Clone, Serialize)]
@@ -66,11 +64,10 @@ pub fn measure(
                 1,
                 warmup,
             );
-            let stop = Arc::new(AtomicBool::new(false));
             if record {
                 let meta = ScenarioRecord::new(&cfg.scenario, cfg.seed, cfg.variant, "scale", "lockstep");
                 let mut rec = Recorder::create(&path, &cfg.scenario, meta)?;
-                let rep = columba_host::run(&cfg, stop, |w| rec.on_tick(w))?;
+                let rep = crate::run_host(&cfg, |w| rec.on_tick(w))?;
                 let t0 = Instant::now();
                 let stats = rec.finish(Finish::from_report(serde_json::to_value(&rep)?))?;
                 let drain = t0.elapsed().as_secs_f64();
@@ -80,7 +77,7 @@ pub fn measure(
                 recorded.push(r);
                 drains.push(drain * 1e3);
             } else {
-                p = columba_host::run(&cfg, stop, |_| {})?.ticks_per_s;
+                p = crate::run_host(&cfg, |_| {})?.ticks_per_s;
                 plain.push(p);
             }
             step();

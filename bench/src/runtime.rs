@@ -4,8 +4,6 @@ use columba_core::ipc::Wait;
 use columba_host::placement::PlacementPolicy;
 use columba_host::{HostReport, Transport, Wake};
 use serde::Serialize;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct RuntimeRow {
@@ -45,7 +43,7 @@ pub fn measure(
     scn.mission.t_max = (warmup + ticks) as f64 * scn.params.dt_ctrl;
     let mut cfg = crate::lockstep_config(scn, exe, transport, wake, wait, uavs_per_agent, warmup);
     cfg.placement = placement;
-    let r = columba_host::run(&cfg, Arc::new(AtomicBool::new(false)), |_| {})?;
+    let r = crate::run_host(&cfg, |_| {})?;
     let row = RuntimeRow {
         transport: transport.name().into(),
         n,

@@ -230,6 +230,7 @@ fn runtime(
     use columba_bench::{pingpong, runtime};
     use columba_host::Wake;
     use columba_host::placement::PlacementPolicy;
+    use std::sync::atomic::Ordering;
     let wait = parse_wait(wait)?;
     let placements = match placement {
         "spread" => vec![PlacementPolicy::Spread],
@@ -255,13 +256,22 @@ fn runtime(
         return Err(Failure::bad_input(anyhow::anyhow!("--ticks must be positive")));
     }
     let exe = std::env::current_exe().map_err(Failure::runtime)?;
-    let floor_block = pingpong::iceoryx2_pingpong(&exe, false, 5000, None).map_err(Failure::runtime)?;
-    let floor_spin = pingpong::iceoryx2_pingpong(&exe, true, 5000, Some((0, 1))).map_err(Failure::runtime)?;
+    // SIGINT/SIGTERM from here on: the step running cleans up and we exit 130.
+    let stop = columba_bench::interrupt_flag();
+    let check =
+        || if stop.load(Ordering::Relaxed) { Err(Failure::runtime(columba_bench::Interrupted)) } else { Ok(()) };
+    let floor_block =
+        pingpong::iceoryx2_pingpong_until(&exe, false, 5000, None, &stop, None).map_err(Failure::runtime)?;
+    check()?;
+    let floor_spin =
+        pingpong::iceoryx2_pingpong_until(&exe, true, 5000, Some((0, 1)), &stop, None).map_err(Failure::runtime)?;
+    check()?;
     let mut fanouts = Vec::new();
     for &(n, k) in &parsed {
         let agents = n.div_ceil(k);
         if !fanouts.iter().any(|f: &columba_bench::fanout::FanOut| f.processes == agents) {
             fanouts.push(columba_bench::fanout::pipe_fanout(agents, 2000).map_err(Failure::runtime)?);
+            check()?;
         }
     }
     let fanout_of = |agents: usize| fanouts.iter().find(|f| f.processes == agents).expect("measured above");

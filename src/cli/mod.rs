@@ -62,8 +62,11 @@ impl Failure {
     pub fn bad_input(e: impl Into<anyhow::Error>) -> Self {
         Failure { code: EXIT_BAD_INPUT, error: e.into() }
     }
+    /// A runtime error; a benchmark stopped by SIGINT/SIGTERM exits 130 like `columba run`.
     pub fn runtime(e: impl Into<anyhow::Error>) -> Self {
-        Failure { code: EXIT_RUNTIME, error: e.into() }
+        let error = e.into();
+        let code = if error.is::<columba_bench::Interrupted>() { 130 } else { EXIT_RUNTIME };
+        Failure { code, error }
     }
 }
 
