@@ -1,5 +1,5 @@
 //! From forces to commands (MODEL.md §6, steps 4–6) and Eq. 2's damping cancellation.
-use crate::math::Vec3;
+use crate::math::{Vec2, Vec3};
 
 /// Step 4: propagate Eq. 1 (with u of Eq. 2, whose k·v cancels the damping) over T_c:
 /// v_d = v + (T_c/m) Σf.
@@ -30,7 +30,13 @@ pub fn fixed_wing_setpoints(v_d: Vec3, z: f64, v_min: f64, v_max: f64, climb_max
 /// across or behind the heading) then slows the UAV, so it turns on a tighter circle
 /// (V/ψ̇_max), instead of speeding it up to V_max.
 pub fn speed_along_heading(v_d: Vec3, heading: f64, v_min: f64, v_max: f64) -> f64 {
-    (v_d.x * heading.cos() + v_d.y * heading.sin()).clamp(v_min, v_max)
+    speed_along(v_d, Vec2::new(heading.cos(), heading.sin()), v_min, v_max)
+}
+
+/// [`speed_along_heading`] with the heading given as its unit vector ĥ = (cos ψ, sin ψ).
+#[inline]
+pub fn speed_along(v_d: Vec3, h: Vec2, v_min: f64, v_max: f64) -> f64 {
+    (v_d.x * h.x + v_d.y * h.y).clamp(v_min, v_max)
 }
 
 /// Step 6 [SCALE] `lead_speed_margin`: an informed UAV caps V_c at the mean speed of its view's

@@ -1,9 +1,9 @@
 //! One control tick of one UAV (MODEL.md §6): view in, command out, nothing else.
-use super::command::{desired_velocity, fixed_wing_setpoints, lead_speed_cap, point_mass_input, speed_along_heading};
+use super::command::{desired_velocity, fixed_wing_setpoints, lead_speed_cap, point_mass_input, speed_along};
 use super::forces::{
-    Approach, Mate, altitude_force, collision_lookahead_term, collision_term, course_update, expected_velocity_force,
-    formation_term, formation_total, migration_force, obstacle_force, obstacle_lookahead_force, obstacle_tangent,
-    rejoin_point, square_bound, target_turn, velocity_alignment,
+    Approach, Mate, altitude_force, collision_lookahead_term, collision_term, course_update,
+    expected_velocity_force_along, formation_term, formation_total, migration_force, obstacle_force,
+    obstacle_lookahead_force, obstacle_tangent, rejoin_point, square_bound, target_turn, velocity_alignment,
 };
 use super::mode::{Triggers, mode_switch};
 use super::temp_target::{Sensed, TempTargetParams, update_temp_target};
@@ -52,6 +52,8 @@ pub struct Terms {
     pub f_he: f64,
     /// The summed force.
     pub force: Vec3,
+    /// The heading's unit vector (cos ψ, sin ψ).
+    pub h: Vec2,
     /// H this tick, with leaders in view (the H interaction set is used).
     pub use_h: bool,
     /// Leaders in view.
@@ -287,7 +289,8 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
     let mean_all = if n_flock > 0 { sum_dv_all / n_flock as f64 } else { Vec2::zeros() };
     let mean_lead = use_h.then(|| sum_v_lead / n_leaders as f64 - vh);
     let f_vn = velocity_alignment(mean_all, mean_lead, p.k_vn_e, p.k_vn_h, p.lambda);
-    let f_ve = expected_velocity_force(v, me.heading, p.k_ve, p.v_ref);
+    // (h = (cos ψ, sin ψ) of this tick: the same values, computed once.)
+    let f_ve = expected_velocity_force_along(v, h, p.k_ve, p.v_ref);
     let f_he = altitude_force(me.pos[2], p.h_ref, p.k_he);
 
     let fh = f_f + f_c + f_vn + f_t + f_o + f_ve.xy();
@@ -301,6 +304,7 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
         f_ve,
         f_he,
         force,
+        h,
         use_h,
         n_leaders,
         n_flock,
@@ -337,7 +341,7 @@ fn write_command(view: &View, terms: &Terms, cmd: &mut Command) {
         let vd = desired_velocity(v, force, p.t_c, p.mass);
         let mut sp = fixed_wing_setpoints(vd, me.pos[2], own.v_min, own.v_max, own.climb_max, p.t_h);
         if p.rule(rule::SPEED_ALONG_HEADING) {
-            sp.v_c = speed_along_heading(vd, me.heading, own.v_min, own.v_max);
+            sp.v_c = speed_along(vd, terms.h, own.v_min, own.v_max);
         }
         if informed && p.rule(rule::LEAD_SPEED_MARGIN) {
             let ms = (n_flock > 0).then_some(terms.mean_speed);

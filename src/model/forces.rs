@@ -317,7 +317,13 @@ pub fn velocity_alignment(mean_all: Vec2, mean_leaders: Option<Vec2>, k_vn_e: f6
 
 /// Expected-velocity alignment f_a_ve = K_ve (v_ref − v), v_ref = V_ref (cos ψ, sin ψ, 0); 3-D.
 pub fn expected_velocity_force(v: Vec3, heading: f64, k_ve: f64, v_ref: f64) -> Vec3 {
-    (Vec3::new(v_ref * heading.cos(), v_ref * heading.sin(), 0.0) - v) * k_ve
+    expected_velocity_force_along(v, Vec2::new(heading.cos(), heading.sin()), k_ve, v_ref)
+}
+
+/// [`expected_velocity_force`] with the heading given as its unit vector h = (cos ψ, sin ψ).
+#[inline]
+pub fn expected_velocity_force_along(v: Vec3, h: Vec2, k_ve: f64, v_ref: f64) -> Vec3 {
+    (Vec3::new(v_ref * h.x, v_ref * h.y, 0.0) - v) * k_ve
 }
 
 /// Altitude hold f_a_he = (0, 0, K_he (h_ref − z)).
