@@ -516,7 +516,9 @@ impl Host<'_> {
             }
             events.push((*c, p));
         })?;
-        for &(c, publisher) in &events {
+        // By reference: a command is 1.5 kB.
+        for (c, publisher) in events.iter() {
+            let (c, publisher) = (c, *publisher);
             let agent = &mut self.agents[a];
             if c.tick == READY_TICK {
                 if c.incarnation == agent.incarnation && c.uav as usize == i && agent.status == Status::Starting {
@@ -538,7 +540,7 @@ impl Host<'_> {
             let own = self.own[i];
             let z = self.world.uav_state(i).pos[2];
             let reason = reject_reason(
-                &c,
+                c,
                 i,
                 tick,
                 agent.incarnation,
@@ -561,13 +563,13 @@ impl Host<'_> {
                         self.last_cmd_ns = recv_ns;
                     }
                     self.uavs[i].last_tick = Some(c.tick);
-                    self.cmds[i] = c;
+                    self.cmds[i] = *c;
                 }
                 Some(_) if late && realtime && newer && c.incarnation == agent.incarnation => {
                     // Realtime: a late command applies at the next tick.
                     agent.last_seen = Instant::now();
                     self.uavs[i].last_tick = Some(c.tick);
-                    self.cmds[i] = c;
+                    self.cmds[i] = *c;
                 }
                 Some(r) => {
                     let r = if late { "late" } else { r };

@@ -1,13 +1,18 @@
-//! CPU placement of a lockstep run: which core the host and each spawned agent may run on.
+//! CPU placement of a lockstep run (`--placement spread`): which core the host and each spawned
+//! agent may run on.
 //!
-//! Left to itself, Linux places the agents a `FUTEX_WAKE` wakes on the waker's core: the woken
-//! agents preempt the host there while the other core idles (a `perf sched` trace of the N = 100
-//! benchmark showed the host switched out after every group of views and a quarter of the CPU
-//! time idle; BENCHMARKS.md). The `spread` plan pins the host to the first core it may use and
-//! the agents, in the order the host publishes to them, in contiguous blocks: the other cores
-//! first, the host's core last, with half a share, since the host keeps it busy while it
-//! publishes. Agents are also made `SCHED_BATCH` (no privilege needed), so an agent woken on
-//! the host's core waits for the host to block instead of preempting it.
+//! Left to itself, Linux often places the agents a `FUTEX_WAKE` wakes on the waker's core: a
+//! `perf sched` trace of the N = 100 benchmark showed the host switched out after every group of
+//! views it published, its wakees running on its core, while the other core idled (a quarter of
+//! the CPU time idle). The `spread` plan pins the host to the first core it may use and the
+//! agents, in the order the host publishes to them, in contiguous blocks: the other cores first,
+//! the host's core last, with half a share, since the host keeps it busy while it publishes.
+//! Agents are also made `SCHED_BATCH` (no privilege needed), so an agent woken on the host's core
+//! waits for the host to block instead of preempting it.
+//!
+//! Measured on the 2-core VM of BENCHMARKS.md it did not pay: within noise at N = 100, slower at
+//! N = 10 and with 50 UAVs per agent (a static plan cannot follow the load), so it is off by
+//! default; `columba bench runtime --placement both` measures it on other machines.
 use serde::Serialize;
 
 /// How a run places its processes on the cores.
