@@ -95,8 +95,10 @@ pub struct World {
     candidates: verlet::Candidates,
     /// Ranks of the leaders within R_comm (when more than max_leaders).
     scratch_leaders: Vec<u32>,
-    /// rank << 32 | id of the leaders outside the neighbours.
-    scratch_extra: Vec<u64>,
+    /// A bit per rank (1..=n), all clear between uses: sorts the leaders outside the neighbours.
+    rank_bits: Vec<u64>,
+    /// The UAV of each rank.
+    id_of_rank: Vec<u32>,
     hasher: xxhash_rust::xxh3::Xxh3,
     outcome: Option<Outcome>,
 }
@@ -161,6 +163,11 @@ impl World {
         let obstacle_cells = ObstacleCells::new(&obstacles, max_sense);
         let params = controller_params(&s, variant);
         let nsub = (s.params.dt_ctrl / s.params.dt_sim).round().max(1.0) as usize;
+        // Ranks are 1..=n, each once.
+        let mut id_of_rank = vec![u32::MAX; n + 1];
+        for (i, &r) in rank.iter().enumerate() {
+            id_of_rank[r as usize] = i as u32;
+        }
         Ok(World {
             seed,
             variant,
@@ -210,7 +217,8 @@ impl World {
             own_xy: Vec::new(),
             candidates: verlet::Candidates::default(),
             scratch_leaders: Vec::new(),
-            scratch_extra: Vec::new(),
+            rank_bits: vec![0; n / 64 + 1],
+            id_of_rank,
             hasher: xxhash_rust::xxh3::Xxh3::new(),
             outcome: None,
             scenario: s,
@@ -415,20 +423,30 @@ impl World {
         self.n_nbr[i] = nb as u8;
         let mut ne = 0usize;
         if leaders_in_range && nb == k_max {
-            let extra = &mut self.scratch_extra;
-            extra.clear();
+            // In rank order. Ranks are 1..=n and distinct, so a bitmap over ranks sorts them.
+            let bits = &mut self.rank_bits;
+            let (mut lo, mut hi) = (usize::MAX, 0usize);
             for c in &cands[nb..] {
                 let key = c.key();
                 if key < my_rank && key <= rank_cut {
-                    extra.push((key as u64) << 32 | c.j() as u64);
+                    let w = key as usize >> 6;
+                    bits[w] |= 1u64 << (key & 63);
+                    lo = lo.min(w);
+                    hi = hi.max(w);
                 }
             }
-            extra.sort_unstable();
             let ebase = i * MAX_LEADERS;
-            for (k, &e) in extra.iter().enumerate() {
-                self.extra[ebase + k] = e as u32;
+            let words = if lo <= hi { &mut bits[lo..=hi] } else { &mut bits[..0] };
+            for (k, word) in words.iter_mut().enumerate() {
+                let w = lo + k;
+                let mut b = std::mem::take(word);
+                while b != 0 {
+                    let rank = (w << 6) | b.trailing_zeros() as usize;
+                    self.extra[ebase + ne] = self.id_of_rank[rank];
+                    ne += 1;
+                    b &= b - 1;
+                }
             }
-            ne = extra.len();
         }
         self.n_extra[i] = ne as u8;
         // Sensed obstacles, nearest first.

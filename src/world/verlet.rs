@@ -5,7 +5,7 @@
 //! change the cost of a tick, never its result.
 //!
 //! A UAV's list is kept in the order of its last tick's distances, so it is nearly sorted at the
-//! next tick and its sort is about one pass.
+//! next tick and its sort is about one pass; a rebuild keeps that order and appends newcomers.
 use super::grid::{CELLS_PER_RADIUS, Grid};
 
 /// Skin of the lists as a fraction of R_comm. Larger: fewer rebuilds, longer lists. At 0.2 and
@@ -24,8 +24,13 @@ pub struct Candidates {
     seen_ref: Vec<[f64; 2]>,
     /// The R_comm of the last build.
     r_comm: f64,
-    /// Rebuilt by the last refresh (the lists are in grid order, not nearly sorted).
+    /// Built by the last refresh with no lists before (in grid order, not nearly sorted).
     fresh: bool,
+    /// Scratch of the rebuild: the next lists, one UAV's grid query, membership marks.
+    new_start: Vec<u32>,
+    new_ids: Vec<u32>,
+    scratch: Vec<u32>,
+    mark: Vec<u32>,
     pub rebuilds: u64,
 }
 
@@ -46,23 +51,51 @@ impl Candidates {
             || self.r_comm != r_comm
             || moved_beyond(own, &self.own_ref, half * half)
             || moved_beyond(seen, &self.seen_ref, half * half);
-        self.fresh = stale;
         if !stale {
+            self.fresh = false;
             return;
         }
         let reach = r_comm + skin;
         grid.rebuild(seen.iter().copied(), reach / CELLS_PER_RADIUS);
-        self.start.clear();
-        self.ids.clear();
+        // Each new list keeps the order of the old one (last tick's distances) for the UAVs still
+        // on it and appends the newcomers, which come in from the outer edge: nearly sorted, so
+        // no tick pays a full sort but the first.
+        let keep_order = self.start.len() == own.len() + 1;
+        self.fresh = !keep_order;
+        self.mark.clear();
+        self.mark.resize(own.len(), u32::MAX);
+        self.new_start.clear();
+        self.new_ids.clear();
         for (i, &p) in own.iter().enumerate() {
-            self.start.push(self.ids.len() as u32);
+            self.new_start.push(self.new_ids.len() as u32);
+            self.scratch.clear();
             grid.for_each_within(p, reach, |j, _, _, _| {
                 if j as usize != i {
-                    self.ids.push(j);
+                    self.scratch.push(j);
                 }
             });
+            // mark[j] == i: on i's new list, not placed yet.
+            for &j in &self.scratch {
+                self.mark[j as usize] = i as u32;
+            }
+            if keep_order {
+                for &j in &self.ids[self.start[i] as usize..self.start[i + 1] as usize] {
+                    if self.mark[j as usize] == i as u32 {
+                        self.new_ids.push(j);
+                        self.mark[j as usize] = u32::MAX;
+                    }
+                }
+            }
+            for &j in &self.scratch {
+                if self.mark[j as usize] == i as u32 {
+                    self.new_ids.push(j);
+                    self.mark[j as usize] = u32::MAX;
+                }
+            }
         }
-        self.start.push(self.ids.len() as u32);
+        self.new_start.push(self.new_ids.len() as u32);
+        std::mem::swap(&mut self.start, &mut self.new_start);
+        std::mem::swap(&mut self.ids, &mut self.new_ids);
         self.own_ref.clear();
         self.own_ref.extend_from_slice(own);
         self.seen_ref.clear();
@@ -71,7 +104,7 @@ impl Candidates {
         self.rebuilds += 1;
     }
 
-    /// Whether the last refresh rebuilt the lists.
+    /// Whether the last refresh built the lists from nothing (not in any tick's order).
     pub fn fresh(&self) -> bool {
         self.fresh
     }
