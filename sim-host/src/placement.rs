@@ -64,21 +64,14 @@ pub fn spread(cpus: &[usize], n_agents: usize) -> Plan {
     Plan { host_cpu: Some(host), agent_cpu }
 }
 
-/// The cores the calling thread may run on.
+/// The cores the calling thread may run on (none when the kernel will not say).
 pub fn allowed_cpus() -> Vec<usize> {
-    // SAFETY: a zeroed cpu_set_t filled by sched_getaffinity for this thread.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
-            return Vec::new();
-        }
-        (0..libc::CPU_SETSIZE as usize).filter(|&c| libc::CPU_ISSET(c, &set)).collect()
-    }
+    cpus_of(0).unwrap_or_default()
 }
 
 /// The cores process (or thread) `pid` may run on (0: the caller), as the kernel has them.
 pub fn cpus_of(pid: libc::pid_t) -> std::io::Result<Vec<usize>> {
-    // SAFETY: as in allowed_cpus.
+    // SAFETY: a zeroed cpu_set_t filled by sched_getaffinity.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         if libc::sched_getaffinity(pid, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
