@@ -93,8 +93,6 @@ pub struct World {
     own_xy: Vec<[f64; 2]>,
     /// Per UAV, every UAV that can be within R_comm until the lists are rebuilt.
     candidates: verlet::Candidates,
-    /// Ranks of the leaders within R_comm (when more than max_leaders).
-    scratch_leaders: Vec<u32>,
     /// A bit per rank (1..=n), all clear between uses: sorts the leaders outside the neighbours.
     rank_bits: Vec<u64>,
     /// The UAV of each rank.
@@ -216,7 +214,6 @@ impl World {
             seen_xy: Vec::new(),
             own_xy: Vec::new(),
             candidates: verlet::Candidates::default(),
-            scratch_leaders: Vec::new(),
             rank_bits: vec![0; n / 64 + 1],
             id_of_rank,
             hasher: xxhash_rust::xxh3::Xxh3::new(),
@@ -406,10 +403,35 @@ impl World {
         let n_lead = pool.iter().filter(|c| c.key() < my_rank).count();
         // The leaders kept are the max_leaders best ranked (ranks are distinct).
         let rank_cut = if n_lead > max_leaders {
-            let leaders = &mut self.scratch_leaders;
-            leaders.clear();
-            leaders.extend(pool.iter().map(|c| c.key()).filter(|&k| k < my_rank));
-            *leaders.select_nth_unstable(max_leaders - 1).1
+            // The max_leaders-th best rank among them. Ranks are 1..=n and distinct: mark them
+            // in a bitmap and count (every bit is cleared again on the way).
+            let bits = &mut self.rank_bits;
+            let (mut lo, mut hi) = (usize::MAX, 0usize);
+            for c in pool {
+                let key = c.key();
+                if key < my_rank {
+                    let w = key as usize >> 6;
+                    bits[w] |= 1u64 << (key & 63);
+                    lo = lo.min(w);
+                    hi = hi.max(w);
+                }
+            }
+            let (mut need, mut cut) = (max_leaders as u32, u32::MAX);
+            for (k, word) in bits[lo..=hi].iter_mut().enumerate() {
+                let b = std::mem::take(word);
+                if cut == u32::MAX {
+                    if b.count_ones() >= need {
+                        let mut x = b;
+                        for _ in 1..need {
+                            x &= x - 1;
+                        }
+                        cut = ((lo + k) << 6) as u32 | x.trailing_zeros();
+                    } else {
+                        need -= b.count_ones();
+                    }
+                }
+            }
+            cut
         } else {
             u32::MAX
         };
@@ -953,7 +975,7 @@ mod loss_policy_tests {
 
     /// The k_max nearest within R_comm of every UAV by brute force over all pairs (ties by id),
     /// from the positions the world saw this tick; link loss applied as the world does.
-    fn brute_neighbours(w: &World, i: usize) -> Vec<u32> {
+    fn brute_neighbours(w: &World, i: usize) -> (Vec<u32>, Vec<u32>) {
         let r2 = w.scenario.params.r_comm * w.scenario.params.r_comm;
         let (xi, yi) = (w.own_xy[i][0], w.own_xy[i][1]);
         let mut all: Vec<Cand> = (0..w.n)
@@ -968,28 +990,46 @@ mod loss_policy_tests {
             })
             .collect();
         all.sort_unstable();
+        // Leaders: better ranked, not lost, among all within range; the max_leaders best kept.
+        let my_rank = w.rank[i];
+        let mut leaders: Vec<u32> =
+            all.iter().map(|c| c.j()).filter(|&j| !w.lost[j as usize] && w.rank[j as usize] < my_rank).collect();
+        leaders.sort_by_key(|&j| w.rank[j as usize]);
+        leaders.truncate(w.scenario.rules.max_leaders as usize);
         all.truncate(w.scenario.params.k_max as usize);
-        all.iter().map(|c| c.j()).collect()
+        let nbr = all.iter().map(|c| c.j() | if leaders.contains(&c.j()) { 1 << 31 } else { 0 }).collect();
+        // The kept leaders outside the neighbours, best ranked first (only with a full list).
+        let extra = if all.len() == w.scenario.params.k_max as usize {
+            leaders.iter().copied().filter(|j| !all.iter().any(|c| c.j() == *j)).collect()
+        } else {
+            vec![]
+        };
+        (nbr, extra)
     }
 
     /// The candidate lists change the cost, never the result: every tick, every UAV's
-    /// neighbours are the brute-force k nearest, through rebuilds, a communication delay (own
-    /// and seen positions differ) and link loss.
+    /// neighbours are the brute-force k nearest, with the brute-force leader flags and extra
+    /// leaders (few max_leaders, so the cut by rank is exercised), through rebuilds, a
+    /// communication delay (own and seen positions differ) and link loss.
     #[test]
     fn neighbours_from_candidate_lists_equal_brute_force_every_tick() {
-        for (scn, delay, loss) in [("swarm30", 0, 0.0), ("swarm30", 3, 0.0), ("swarm-200", 0, 0.1), ("paper", 2, 0.2)] {
+        let cases =
+            [("swarm30", 0, 0.0, 64), ("swarm30", 3, 0.0, 3), ("swarm-200", 0, 0.1, 64), ("swarm-200", 0, 0.0, 7)];
+        for (scn, delay, loss, max_leaders) in cases.into_iter().chain([("paper", 2, 0.2, 2)]) {
             let mut s = crate::scenario::load(scn).unwrap();
             s.comm.delay_ticks = delay;
             s.comm.loss = loss;
+            s.rules.max_leaders = max_leaders;
             let mut w = World::new(&s, 3, Variant::Pigeon).unwrap();
             let mut v = View::boxed();
             let mut c = Box::new(Command::zeroed());
             for t in 0..300 {
                 w.prepare_tick();
                 for i in 0..w.n {
-                    let got: Vec<u32> =
-                        w.nbr[i * MAX_NEIGHBOURS..][..w.n_nbr[i] as usize].iter().map(|e| e & !(1 << 31)).collect();
-                    assert_eq!(got, brute_neighbours(&w, i), "{scn} delay {delay} loss {loss}: tick {t}, UAV {i}");
+                    let got = w.nbr[i * MAX_NEIGHBOURS..][..w.n_nbr[i] as usize].to_vec();
+                    let extra = w.extra[i * MAX_LEADERS..][..w.n_extra[i] as usize].to_vec();
+                    let at = format!("{scn} delay {delay} loss {loss} max_leaders {max_leaders}: tick {t}, UAV {i}");
+                    assert_eq!((got, extra), brute_neighbours(&w, i), "{at}");
                 }
                 for i in 0..w.n {
                     w.fill_view(i, &mut v);
