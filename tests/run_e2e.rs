@@ -96,12 +96,17 @@ fn spread_placement_pins_host_and_agents_and_keeps_the_trajectory() {
         return;
     }
     assert_eq!(v["placement"], "spread");
-    assert_eq!(v["host_cpu"].as_u64(), Some(cpus[0]));
-    // Each agent on one core, read back from the kernel; the host's core takes the last block.
-    assert!(agent_cpus.iter().all(|c| c.len() == 1), "{agent_cpus:?}");
-    let on_host = agent_cpus.iter().filter(|c| c[0] == cpus[0]).count();
-    assert!(on_host >= 1 && on_host < agents.len(), "{agent_cpus:?}");
-    assert!(agent_cpus[agents.len() - on_host..].iter().all(|c| c[0] == cpus[0]), "{agent_cpus:?}");
+    // As planned for these cores, read back from the kernel: the host's core takes the last block.
+    let cores: Vec<usize> = cpus.iter().map(|&c| c as usize).collect();
+    let plan = columba_host::placement::spread(&cores, agents.len());
+    assert_eq!(v["host_cpu"].as_u64(), plan.host_cpu.map(|c| c as u64));
+    let want: Vec<Vec<u64>> = plan.agent_cpu.iter().map(|&c| vec![c as u64]).collect();
+    assert_eq!(agent_cpus, want);
+    if cores.len() == 2 {
+        // This machine and CI: 7 agents on the other core, then 3 on the host's.
+        assert_eq!(agent_cpus.iter().filter(|c| c[0] == cpus[0]).count(), 3, "{agent_cpus:?}");
+        assert!(agent_cpus[7..].iter().all(|c| c[0] == cpus[0]), "{agent_cpus:?}");
+    }
     // Without --placement nothing is pinned: agents may use every allowed core.
     let id = run_id("noplace");
     let out = columba().args(["run", "--json", "--run-id", &id]).arg("--scenario").arg(&scn).output().unwrap();
