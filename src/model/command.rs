@@ -1,5 +1,6 @@
 //! From forces to commands (MODEL.md §6, steps 4–6) and Eq. 2's damping cancellation.
-use crate::math::{Vec2, Vec3};
+use crate::math::{Vec2, Vec3, v3};
+use crate::wire::{Command, DYNAMICS_POINT_MASS, View, WIRE_VERSION};
 
 /// Step 4: propagate Eq. 1 (with u of Eq. 2, whose k·v cancels the damping) over T_c:
 /// v_d = v + (T_c/m) Σf.
@@ -51,6 +52,38 @@ pub fn lead_speed_cap(v_c: f64, neighbour_mean_speed: Option<f64>, margin: f64, 
 /// Eq. 2: u = Σf + k v (per axis), so that m dv/dt = u − k v = Σf.
 pub fn point_mass_input(force: Vec3, v: Vec3, damping: f64) -> Vec3 {
     force + v * damping
+}
+
+/// MODEL.md §6 steps 4–5 for any controller: the command's header and the summed force mapped to
+/// the inputs of the view's dynamics (point mass: u; fixed wing: V_c, ψ_c, h_c).
+/// `adjust_speed(v_d, V_c)` may change the fixed-wing speed command (the pigeon model's [SCALE]
+/// rules); `activated` and the controller state are the caller's.
+pub fn command_from_force(view: &View, force: Vec3, cmd: &mut Command, adjust_speed: impl FnOnce(Vec3, f64) -> f64) {
+    let p = &view.params;
+    let me = &view.own;
+    let own = &view.own_params;
+    let v = v3(me.vel);
+    cmd.version = WIRE_VERSION;
+    cmd.uav = view.uav;
+    cmd.tick = view.tick;
+    cmd.incarnation = view.incarnation;
+    cmd.kind = p.dynamics;
+    cmd.recv_stamp_ns = 0;
+    cmd.send_stamp_ns = 0;
+    cmd._pad = 0;
+    cmd.force = [force.x, force.y, force.z];
+    if p.dynamics == DYNAMICS_POINT_MASS {
+        let u = point_mass_input(force, v, p.damping);
+        cmd.u = [u.x, u.y, u.z];
+        (cmd.v_c, cmd.psi_c, cmd.h_c) = (0.0, 0.0, 0.0);
+    } else {
+        cmd.u = [0.0; 3];
+        let vd = desired_velocity(v, force, p.t_c, p.mass);
+        let sp = fixed_wing_setpoints(vd, me.pos[2], own.v_min, own.v_max, own.climb_max, p.t_h);
+        cmd.v_c = adjust_speed(vd, sp.v_c);
+        cmd.psi_c = sp.psi_c;
+        cmd.h_c = sp.h_c;
+    }
 }
 
 #[cfg(test)]

@@ -1,5 +1,5 @@
 //! One control tick of one UAV (MODEL.md §6): view in, command out, nothing else.
-use super::command::{desired_velocity, fixed_wing_setpoints, lead_speed_cap, point_mass_input, speed_along};
+use super::command::{command_from_force, lead_speed_cap, speed_along};
 use super::forces::{
     Approach, Mate, altitude_force, collision_lookahead_term, collision_term, course_update,
     expected_velocity_force_along, formation_term, formation_total, migration_force, obstacle_force,
@@ -9,8 +9,8 @@ use super::mode::{Triggers, mode_switch};
 use super::temp_target::{Sensed, TempTargetParams, update_temp_target};
 use crate::math::{Vec2, Vec3, horizontal, v3, wrap_angle};
 use crate::wire::{
-    Body, Command, DYNAMICS_POINT_MASS, FLAG_LEADER, FLAG_LOST, FLAG_MODE_H, MAX_OBSTACLES, VARIANT_EGALITARIAN,
-    VARIANT_HIERARCHICAL, VARIANT_NO_TEMP_TARGETS, VARIANT_OLFATI_SABER, View, WIRE_VERSION, rule,
+    Body, Command, FLAG_LEADER, FLAG_LOST, FLAG_MODE_H, MAX_OBSTACLES, VARIANT_EGALITARIAN, VARIANT_HIERARCHICAL,
+    VARIANT_NO_TEMP_TARGETS, VARIANT_OLFATI_SABER, View, rule,
 };
 
 /// Runs the pigeon controller on `view` and writes the command (with the updated controller
@@ -314,42 +314,20 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
     }
 }
 
-/// Steps 4–6 of MODEL.md §6: the command from the summed force.
+/// Steps 4–6 of MODEL.md §6: the command from the summed force, with the [SCALE] speed rules.
 fn write_command(view: &View, terms: &Terms, cmd: &mut Command) {
     let p = &view.params;
-    let me = &view.own;
     let own = &view.own_params;
-    let v = v3(me.vel);
     let informed = own.informed != 0;
-    let force = terms.force;
-    let (n_flock, activated) = (terms.n_flock, terms.activated);
-    cmd.version = WIRE_VERSION;
-    cmd.uav = view.uav;
-    cmd.tick = view.tick;
-    cmd.incarnation = view.incarnation;
-    cmd.kind = p.dynamics;
-    cmd.recv_stamp_ns = 0;
-    cmd.send_stamp_ns = 0;
-    cmd._pad = 0;
-    cmd.force = [force.x, force.y, force.z];
-    if p.dynamics == DYNAMICS_POINT_MASS {
-        let u = point_mass_input(force, v, p.damping);
-        cmd.u = [u.x, u.y, u.z];
-        (cmd.v_c, cmd.psi_c, cmd.h_c) = (0.0, 0.0, 0.0);
-    } else {
-        cmd.u = [0.0; 3];
-        let vd = desired_velocity(v, force, p.t_c, p.mass);
-        let mut sp = fixed_wing_setpoints(vd, me.pos[2], own.v_min, own.v_max, own.climb_max, p.t_h);
+    command_from_force(view, terms.force, cmd, |vd, mut v_c| {
         if p.rule(rule::SPEED_ALONG_HEADING) {
-            sp.v_c = speed_along(vd, terms.h, own.v_min, own.v_max);
+            v_c = speed_along(vd, terms.h, own.v_min, own.v_max);
         }
         if informed && p.rule(rule::LEAD_SPEED_MARGIN) {
-            let ms = (n_flock > 0).then_some(terms.mean_speed);
-            sp.v_c = lead_speed_cap(sp.v_c, ms, p.lead_speed_margin, own.v_min);
+            let ms = (terms.n_flock > 0).then_some(terms.mean_speed);
+            v_c = lead_speed_cap(v_c, ms, p.lead_speed_margin, own.v_min);
         }
-        cmd.v_c = sp.v_c;
-        cmd.psi_c = sp.psi_c;
-        cmd.h_c = sp.h_c;
-    }
-    cmd.activated = activated as u32;
+        v_c
+    });
+    cmd.activated = terms.activated as u32;
 }

@@ -20,10 +20,10 @@
 //!   top, the nearest point of the top disc); boxes are the paper's walls (hyperplanes) of the
 //!   nearest face, edge or corner. The force is mapped to commands exactly as the pigeon model's
 //!   (MODEL.md §6, `model::command`).
-use super::command::{desired_velocity, fixed_wing_setpoints, point_mass_input};
+use super::command::command_from_force;
 use crate::geometry::Obstacle;
 use crate::math::{Vec3, v3};
-use crate::wire::{Body, Command, DYNAMICS_POINT_MASS, FLAG_LOST, OlfatiParams, View, WIRE_VERSION};
+use crate::wire::{Body, Command, FLAG_LOST, OlfatiParams, View};
 
 /// σ-norm (Eq. 8): ‖z‖_σ = (√(1 + ε‖z‖²) − 1)/ε.
 pub fn sigma_norm(z: Vec3, eps: f64) -> f64 {
@@ -232,35 +232,11 @@ pub fn olfati_force(view: &View) -> Vec3 {
 /// One control tick of the baseline: Σf of algorithm 3, mapped to commands as the pigeon model
 /// (MODEL.md §6 steps 4–5). The controller state is echoed untouched (mode E, no temporary target).
 pub fn control_olfati(view: &View, cmd: &mut Command) {
-    let p = &view.params;
-    let me = &view.own;
-    let own = &view.own_params;
-    let v = v3(me.vel);
     let force = olfati_force(view);
     cmd.state.mode_h = 0;
     cmd.state.temp_active = 0;
-    cmd.version = WIRE_VERSION;
-    cmd.uav = view.uav;
-    cmd.tick = view.tick;
-    cmd.incarnation = view.incarnation;
-    cmd.kind = p.dynamics;
-    cmd.recv_stamp_ns = 0;
-    cmd.send_stamp_ns = 0;
-    cmd._pad = 0;
     cmd.activated = 0;
-    cmd.force = [force.x, force.y, force.z];
-    if p.dynamics == DYNAMICS_POINT_MASS {
-        let u = point_mass_input(force, v, p.damping);
-        cmd.u = [u.x, u.y, u.z];
-        (cmd.v_c, cmd.psi_c, cmd.h_c) = (0.0, 0.0, 0.0);
-    } else {
-        cmd.u = [0.0; 3];
-        let vd = desired_velocity(v, force, p.t_c, p.mass);
-        let sp = fixed_wing_setpoints(vd, me.pos[2], own.v_min, own.v_max, own.climb_max, p.t_h);
-        cmd.v_c = sp.v_c;
-        cmd.psi_c = sp.psi_c;
-        cmd.h_c = sp.h_c;
-    }
+    command_from_force(view, force, cmd, |_, v_c| v_c);
 }
 
 #[cfg(test)]
