@@ -1,5 +1,5 @@
-//! A uniform grid over horizontal positions, rebuilt every tick without allocating, so finding
-//! each UAV's neighbours costs O(k) instead of O(N).
+//! A uniform grid over horizontal positions, rebuilt without allocating, so finding each UAV's
+//! neighbours costs O(k) instead of O(N) (it builds the candidate lists of `verlet.rs`).
 //!
 //! Cells are a fraction of the query radius and a query visits, row by row, only the run of
 //! cells that can meet the disc, so it reads little more than the disc's own points. The
@@ -22,8 +22,6 @@ pub struct Grid {
     /// Positions in `items` order, so a query reads memory sequentially.
     px: Vec<f64>,
     py: Vec<f64>,
-    /// A caller's key per point, in `items` order.
-    keys: Vec<u32>,
     cell_of: Vec<u32>,
     fill: Vec<u32>,
 }
@@ -31,15 +29,9 @@ pub struct Grid {
 impl Grid {
     /// Rebuilds the grid over `pts` with square cells of side `cell`.
     pub fn rebuild(&mut self, pts: impl ExactSizeIterator<Item = [f64; 2]> + Clone, cell: f64) {
-        self.rebuild_keyed(pts.map(|p| (p, 0)), cell);
-    }
-
-    /// Rebuilds the grid over `pts` (position, key) with square cells of side `cell`; the key
-    /// of each point is handed back by [`Grid::for_each_run_within`].
-    pub fn rebuild_keyed(&mut self, pts: impl ExactSizeIterator<Item = ([f64; 2], u32)> + Clone, cell: f64) {
         let n = pts.len();
         let (mut x0, mut y0, mut x1, mut y1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
-        for (p, _) in pts.clone() {
+        for p in pts.clone() {
             x0 = x0.min(p[0]);
             y0 = y0.min(p[1]);
             x1 = x1.max(p[0]);
@@ -64,7 +56,7 @@ impl Grid {
         self.start.clear();
         self.start.resize(cells + 1, 0);
         self.cell_of.clear();
-        for (p, _) in pts.clone() {
+        for p in pts.clone() {
             let c = self.cell_index(p);
             self.cell_of.push(c as u32);
             self.start[c + 1] += 1;
@@ -78,16 +70,13 @@ impl Grid {
         self.px.resize(n, 0.0);
         self.py.clear();
         self.py.resize(n, 0.0);
-        self.keys.clear();
-        self.keys.resize(n, 0);
         self.fill.clear();
         self.fill.extend_from_slice(&self.start[..cells]);
-        for (i, (&c, (p, key))) in self.cell_of.iter().zip(pts).enumerate() {
+        for (i, (&c, p)) in self.cell_of.iter().zip(pts).enumerate() {
             let slot = self.fill[c as usize] as usize;
             self.items[slot] = i as u32;
             self.px[slot] = p[0];
             self.py[slot] = p[1];
-            self.keys[slot] = key;
             self.fill[c as usize] += 1;
         }
     }
@@ -107,7 +96,7 @@ impl Grid {
     /// (dx, dy) = point − p.
     pub fn for_each_within(&self, p: [f64; 2], radius: f64, mut f: impl FnMut(u32, f64, f64, f64)) {
         let r2 = radius * radius;
-        self.for_each_run_within(p, radius, |items, xs, ys, _| {
+        self.for_each_run_within(p, radius, |items, xs, ys| {
             for k in 0..items.len() {
                 let (dx, dy) = (xs[k] - p[0], ys[k] - p[1]);
                 let d2 = dx * dx + dy * dy;
@@ -118,17 +107,11 @@ impl Grid {
         });
     }
 
-    /// Calls `f` with every point index in the cells that may hold points within `radius` of
-    /// `p` (a superset of the points within `radius`).
-    pub fn for_each_near(&self, p: [f64; 2], radius: f64, mut f: impl FnMut(u32)) {
-        self.for_each_run_within(p, radius, |items, _, _, _| items.iter().for_each(|&i| f(i)));
-    }
-
-    /// Calls `f(indices, xs, ys, keys)` with runs of points that together hold every point
+    /// Calls `f(indices, xs, ys)` with runs of points that together hold every point
     /// within `radius` of `p` (and some farther ones): one run per grid row that meets the disc,
     /// clipped to the cells of that row that can meet it.
     #[inline]
-    pub fn for_each_run_within(&self, p: [f64; 2], radius: f64, mut f: impl FnMut(&[u32], &[f64], &[f64], &[u32])) {
+    fn for_each_run_within(&self, p: [f64; 2], radius: f64, mut f: impl FnMut(&[u32], &[f64], &[f64])) {
         if self.nx == 0 {
             return;
         }
@@ -154,7 +137,7 @@ impl Grid {
             let a = self.start[(row + xa) as usize] as usize;
             let b = self.start[(row + xb + 1) as usize] as usize;
             if a < b {
-                f(&self.items[a..b], &self.px[a..b], &self.py[a..b], &self.keys[a..b]);
+                f(&self.items[a..b], &self.px[a..b], &self.py[a..b]);
             }
         }
     }
@@ -175,7 +158,7 @@ mod tests {
         g.rebuild(pts.iter().copied(), 250.0);
         for q in [[0.0, 0.0], [1500.0, 1300.0], [3100.0, 2700.0], [-400.0, 800.0]] {
             let mut found = vec![];
-            g.for_each_near(q, 250.0, |i| found.push(i));
+            g.for_each_within(q, 250.0, |i, _, _, _| found.push(i));
             for (i, p) in pts.iter().enumerate() {
                 let d = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
                 if d < 250.0 {
@@ -190,7 +173,7 @@ mod tests {
         let pts = pts();
         for cell in [250.0 / CELLS_PER_RADIUS, 17.0, 1000.0] {
             let mut g = Grid::default();
-            g.rebuild_keyed(pts.iter().enumerate().map(|(i, p)| (*p, 7 * i as u32)), cell);
+            g.rebuild(pts.iter().copied(), cell);
             for q in [[0.0, 0.0], [1500.0, 1300.0], [3100.0, 2700.0], [-400.0, 800.0], [62.5, 125.0]] {
                 let mut found = vec![];
                 g.for_each_within(q, 250.0, |i, _, _, _| found.push(i));
@@ -202,11 +185,6 @@ mod tests {
                     })
                     .collect();
                 assert_eq!(found, want, "cell {cell} at {q:?}");
-                g.for_each_run_within(q, 250.0, |items, _, _, keys| {
-                    for (i, k) in items.iter().zip(keys) {
-                        assert_eq!(*k, 7 * i);
-                    }
-                });
             }
         }
     }

@@ -16,7 +16,6 @@ use crate::wire::{
     MAX_NEIGHBOURS, MAX_OBSTACLES, ObstacleWire, OwnParams, View, WIRE_VERSION,
 };
 use dynamics::{Autopilot, Limits, UavState, fixed_wing_step, point_mass_step};
-use grid::Grid;
 pub use metrics::{Metrics, Summary};
 pub use setup::{Variant, controller_params, ranks};
 use std::collections::VecDeque;
@@ -67,7 +66,6 @@ pub struct World {
     obstacle_cells: ObstacleCells,
     current: Vec<Body>,
     history: VecDeque<Vec<Body>>,
-    grid: Grid,
     nbr: Vec<u32>,
     n_nbr: Vec<u8>,
     extra: Vec<u32>,
@@ -93,8 +91,8 @@ pub struct World {
     own_xy: Vec<[f64; 2]>,
     /// Per UAV, every UAV that can be within R_comm until the lists are rebuilt.
     candidates: verlet::Candidates,
-    /// A bit per rank (1..=n), all clear between uses: sorts the leaders outside the neighbours.
-    rank_bits: Vec<u64>,
+    /// Ranks (1..=n, each UAV's distinct) in a bitmap: sorts and cuts the leaders by rank.
+    rank_bits: RankSet,
     /// The UAV of each rank.
     id_of_rank: Vec<u32>,
     hasher: xxhash_rust::xxh3::Xxh3,
@@ -194,7 +192,6 @@ impl World {
             obstacle_cells,
             current: vec![Body::zeroed(); n],
             history: VecDeque::new(),
-            grid: Grid::default(),
             nbr: vec![0; n * MAX_NEIGHBOURS],
             n_nbr: vec![0; n],
             extra: vec![0; n * MAX_LEADERS],
@@ -214,7 +211,7 @@ impl World {
             seen_xy: Vec::new(),
             own_xy: Vec::new(),
             candidates: verlet::Candidates::default(),
-            rank_bits: vec![0; n / 64 + 1],
+            rank_bits: RankSet::new(n),
             id_of_rank,
             hasher: xxhash_rust::xxh3::Xxh3::new(),
             outcome: None,
@@ -346,7 +343,7 @@ impl World {
         self.seen_xy.extend(seen.iter().map(|b| [b.pos[0], b.pos[1]]));
         self.own_xy.clear();
         self.own_xy.extend(self.current.iter().map(|b| [b.pos[0], b.pos[1]]));
-        self.candidates.refresh(&self.own_xy, &self.seen_xy, r_comm, &mut self.grid);
+        self.candidates.refresh(&self.own_xy, &self.seen_xy, r_comm);
     }
 
     /// UAV `i`'s neighbours, leaders and sensed obstacles for this tick (after
@@ -403,35 +400,12 @@ impl World {
         let n_lead = pool.iter().filter(|c| c.key() < my_rank).count();
         // The leaders kept are the max_leaders best ranked (ranks are distinct).
         let rank_cut = if n_lead > max_leaders {
-            // The max_leaders-th best rank among them. Ranks are 1..=n and distinct: mark them
-            // in a bitmap and count (every bit is cleared again on the way).
+            // The max_leaders-th best rank among them.
             let bits = &mut self.rank_bits;
-            let (mut lo, mut hi) = (usize::MAX, 0usize);
-            for c in pool {
-                let key = c.key();
-                if key < my_rank {
-                    let w = key as usize >> 6;
-                    bits[w] |= 1u64 << (key & 63);
-                    lo = lo.min(w);
-                    hi = hi.max(w);
-                }
+            for c in pool.iter().filter(|c| c.key() < my_rank) {
+                bits.insert(c.key());
             }
-            let (mut need, mut cut) = (max_leaders as u32, u32::MAX);
-            for (k, word) in bits[lo..=hi].iter_mut().enumerate() {
-                let b = std::mem::take(word);
-                if cut == u32::MAX {
-                    if b.count_ones() >= need {
-                        let mut x = b;
-                        for _ in 1..need {
-                            x &= x - 1;
-                        }
-                        cut = ((lo + k) << 6) as u32 | x.trailing_zeros();
-                    } else {
-                        need -= b.count_ones();
-                    }
-                }
-            }
-            cut
+            bits.take_nth(max_leaders)
         } else {
             u32::MAX
         };
@@ -445,30 +419,16 @@ impl World {
         self.n_nbr[i] = nb as u8;
         let mut ne = 0usize;
         if leaders_in_range && nb == k_max {
-            // In rank order. Ranks are 1..=n and distinct, so a bitmap over ranks sorts them.
+            // In rank order.
             let bits = &mut self.rank_bits;
-            let (mut lo, mut hi) = (usize::MAX, 0usize);
-            for c in &cands[nb..] {
-                let key = c.key();
-                if key < my_rank && key <= rank_cut {
-                    let w = key as usize >> 6;
-                    bits[w] |= 1u64 << (key & 63);
-                    lo = lo.min(w);
-                    hi = hi.max(w);
-                }
+            for c in cands[nb..].iter().filter(|c| c.key() < my_rank && c.key() <= rank_cut) {
+                bits.insert(c.key());
             }
             let ebase = i * MAX_LEADERS;
-            let words = if lo <= hi { &mut bits[lo..=hi] } else { &mut bits[..0] };
-            for (k, word) in words.iter_mut().enumerate() {
-                let w = lo + k;
-                let mut b = std::mem::take(word);
-                while b != 0 {
-                    let rank = (w << 6) | b.trailing_zeros() as usize;
-                    self.extra[ebase + ne] = self.id_of_rank[rank];
-                    ne += 1;
-                    b &= b - 1;
-                }
-            }
+            bits.drain(|rank| {
+                self.extra[ebase + ne] = self.id_of_rank[rank as usize];
+                ne += 1;
+            });
         }
         self.n_extra[i] = ne as u8;
         // Sensed obstacles, nearest first.
@@ -867,6 +827,55 @@ impl Cand {
     #[inline]
     fn d2(self) -> f64 {
         f64::from_bits((self.0 >> 64) as u64)
+    }
+}
+
+/// A set of ranks (1..=n) as a bitmap, empty between uses: iterating its bits visits the ranks in
+/// order, so inserting k ranks and draining them sorts them in O(k + n/64).
+#[derive(Debug)]
+struct RankSet {
+    bits: Vec<u64>,
+    /// The words that may hold a bit (lo > hi: none).
+    lo: usize,
+    hi: usize,
+}
+
+impl RankSet {
+    fn new(n: usize) -> RankSet {
+        RankSet { bits: vec![0; n / 64 + 1], lo: usize::MAX, hi: 0 }
+    }
+
+    fn insert(&mut self, rank: u32) {
+        let w = rank as usize >> 6;
+        self.bits[w] |= 1u64 << (rank & 63);
+        self.lo = self.lo.min(w);
+        self.hi = self.hi.max(w);
+    }
+
+    /// Calls `f` with every rank, smallest first, and empties the set.
+    fn drain(&mut self, mut f: impl FnMut(u32)) {
+        if self.lo <= self.hi {
+            for (k, word) in self.bits[self.lo..=self.hi].iter_mut().enumerate() {
+                let mut b = std::mem::take(word);
+                while b != 0 {
+                    f(((self.lo + k) << 6) as u32 | b.trailing_zeros());
+                    b &= b - 1;
+                }
+            }
+        }
+        (self.lo, self.hi) = (usize::MAX, 0);
+    }
+
+    /// The n-th smallest rank (n ≥ 1; u32::MAX with fewer), and empties the set.
+    fn take_nth(&mut self, n: usize) -> u32 {
+        let (mut seen, mut nth) = (0, u32::MAX);
+        self.drain(|rank| {
+            seen += 1;
+            if seen == n {
+                nth = rank;
+            }
+        });
+        nth
     }
 }
 

@@ -16,6 +16,8 @@ const SLACK: f64 = 1e-3;
 
 #[derive(Debug, Default)]
 pub struct Candidates {
+    /// The grid the lists are built from.
+    grid: Grid,
     /// Per UAV, the start of its list in `ids` (len n + 1).
     start: Vec<u32>,
     ids: Vec<u32>,
@@ -44,7 +46,7 @@ fn moved_beyond(now: &[[f64; 2]], then: &[[f64; 2]], d2: f64) -> bool {
 impl Candidates {
     /// Rebuilds the lists when they may miss a pair within `r_comm`: a viewer at `own[i]` and a
     /// UAV seen at `seen[j]` (the positions of this tick).
-    pub fn refresh(&mut self, own: &[[f64; 2]], seen: &[[f64; 2]], r_comm: f64, grid: &mut Grid) {
+    pub fn refresh(&mut self, own: &[[f64; 2]], seen: &[[f64; 2]], r_comm: f64) {
         let skin = SKIN_FRACTION * r_comm;
         let half = (0.5 * skin - SLACK).max(0.0);
         let stale = self.own_ref.len() != own.len()
@@ -56,7 +58,7 @@ impl Candidates {
             return;
         }
         let reach = r_comm + skin;
-        grid.rebuild(seen.iter().copied(), reach / CELLS_PER_RADIUS);
+        self.grid.rebuild(seen.iter().copied(), reach / CELLS_PER_RADIUS);
         // Each new list keeps the order of the old one (last tick's distances) for the UAVs still
         // on it and appends the newcomers, which come in from the outer edge: nearly sorted, so
         // no tick pays a full sort but the first.
@@ -69,7 +71,7 @@ impl Candidates {
         for (i, &p) in own.iter().enumerate() {
             self.new_start.push(self.new_ids.len() as u32);
             self.scratch.clear();
-            grid.for_each_within(p, reach, |j, _, _, _| {
+            self.grid.for_each_within(p, reach, |j, _, _, _| {
                 if j as usize != i {
                     self.scratch.push(j);
                 }
