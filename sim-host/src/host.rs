@@ -517,8 +517,8 @@ impl Host<'_> {
             events.push((*c, p));
         })?;
         // By reference: a command is 1.5 kB.
-        for (c, publisher) in events.iter() {
-            let (c, publisher) = (c, *publisher);
+        for (c, publisher) in &events {
+            let publisher = *publisher;
             let agent = &mut self.agents[a];
             if c.tick == READY_TICK {
                 if c.incarnation == agent.incarnation && c.uav as usize == i && agent.status == Status::Starting {

@@ -389,8 +389,7 @@ fn record(n: usize, ticks: u64, repeats: usize, json: bool) -> Result<u8, Failur
 
 fn sweep(a: &Args) -> Result<u8, Failure> {
     use columba_bench::sweep;
-    use std::sync::Arc;
-    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::atomic::Ordering;
     let (json, quick) = (a.json, a.quick);
     if a.ticks == 0 || a.repeats == 0 {
         return Err(Failure::bad_input(anyhow::anyhow!("--ticks and --repeats must be positive")));
@@ -399,10 +398,7 @@ fn sweep(a: &Args) -> Result<u8, Failure> {
         return Err(Failure::bad_input(anyhow::anyhow!("--row-budget-s must be positive")));
     }
     // SIGINT/SIGTERM: the running host stops its agents and removes its files, then we exit 130.
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, stop.clone()).map_err(Failure::runtime)?;
-    }
+    let stop = columba_bench::interrupt_flag();
     let interrupted = || {
         eprintln!("columba bench: interrupted; agents stopped, shared memory removed");
         Ok(130)

@@ -224,7 +224,7 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
         let in_formation = is_flock(b) && (k < neighbours.len() || with_extra);
         if in_formation {
             let weight = if k >= neighbours.len() || (use_h && b.has(FLAG_LEADER)) { p.w_h } else { 1.0 };
-            let rel = horizontal(b.pos) - xh;
+            let rel = rel3.xy();
             let m = Mate { rel, dist: rel.norm(), weight };
             sum_f += formation_term(&m, p.r_desire, p.rho_min, attraction);
             wsum += weight;
