@@ -145,12 +145,13 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
         sum_dv_all += bv - vh;
         sum_v_all += bv;
         sum_speed += b.speed;
-        if b.has(FLAG_LEADER) {
-            n_leaders += 1;
-            sum_v_lead += bv;
-            sum_x_lead += horizontal(b.pos);
-            leader_in_h |= b.has(FLAG_MODE_H);
-        }
+        // Whether a neighbour leads is as unpredictable as the ranks: a follower adds +0 to the
+        // leader sums instead of a branch (the same bits, as a sum from +0 is never −0).
+        let lead = b.has(FLAG_LEADER);
+        n_leaders += lead as usize;
+        sum_v_lead += keep_if(bv, lead);
+        sum_x_lead += keep_if(horizontal(b.pos), lead);
+        leader_in_h |= lead & b.has(FLAG_MODE_H);
     }
     for b in extra.iter().filter(|b| is_flock(b)) {
         n_leaders += 1;
@@ -216,38 +217,17 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
     let horizon = p.collision_lookahead / own.turn_rate;
     let r_safe2 = square_bound(p.r_safe);
     let range2 = square_bound(p.collision_lookahead_range);
-    let (mut sum_f, mut wsum) = (Vec2::zeros(), 0.0);
-    let mut f_c = Vec2::zeros();
-    let mut f_cl = Vec2::zeros();
-    for (k, b) in neighbours.iter().chain(extra.iter()).enumerate() {
-        let rel3 = v3(b.pos) - x;
-        let in_formation = is_flock(b) && (k < neighbours.len() || with_extra);
-        if in_formation {
-            let weight = if k >= neighbours.len() || (use_h && b.has(FLAG_LEADER)) { p.w_h } else { 1.0 };
-            let rel = rel3.xy();
-            let m = Mate { rel, dist: rel.norm(), weight };
-            sum_f += formation_term(&m, p.r_desire, p.rho_min, attraction);
-            wsum += weight;
-        }
-        if let Some(t) = collision_term(&rel3, p.k_c, p.r_safe, r_safe2, p.rho_min) {
-            f_c -= t;
-        }
-        if lookahead {
-            let a = Approach { rel: rel3, dv: horizontal(b.vel) - vh };
-            if let Some(t) = collision_lookahead_term(
-                &a,
-                horizon,
-                p.k_c,
-                p.r_safe,
-                p.rho_min,
-                p.collision_lookahead_range,
-                range2,
-                p.collision_lookahead_floor,
-            ) {
-                f_cl -= t;
-            }
-        }
+    let pair = PairTerms { p, x, vh, attraction, lookahead, horizon, r_safe2, range2 };
+    let mut acc = PairSums::default();
+    for b in neighbours {
+        // (w_H for a leader in H: a select, as whether a neighbour leads is unpredictable.)
+        let heavy = use_h & b.has(FLAG_LEADER);
+        pair.add(&mut acc, b, is_flock(b).then_some(select(heavy, p.w_h, 1.0)));
     }
+    for b in extra {
+        pair.add(&mut acc, b, (is_flock(b) && with_extra).then_some(p.w_h));
+    }
+    let PairSums { sum_f, wsum, mut f_c, f_cl } = acc;
     let f_f = formation_total(sum_f, wsum, p.k_f);
     if lookahead {
         f_c += f_cl;
@@ -312,6 +292,75 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
         activated,
         rejoin,
     }
+}
+
+/// What the pass over the view's bodies needs of UAV i (see [`force_terms`]).
+struct PairTerms<'a> {
+    p: &'a crate::wire::ControllerParams,
+    x: Vec3,
+    vh: Vec2,
+    attraction: f64,
+    lookahead: bool,
+    horizon: f64,
+    r_safe2: f64,
+    range2: f64,
+}
+
+/// The sums of that pass, each in view order: formation (Eq. 3) and its weights, collision
+/// avoidance and its look-ahead.
+#[derive(Default)]
+struct PairSums {
+    sum_f: Vec2,
+    wsum: f64,
+    f_c: Vec2,
+    f_cl: Vec2,
+}
+
+impl PairTerms<'_> {
+    /// Adds body `b`; `weight` is Some(w_j) for a body in the formation sum.
+    #[inline(always)]
+    fn add(&self, acc: &mut PairSums, b: &Body, weight: Option<f64>) {
+        let p = self.p;
+        let rel3 = v3(b.pos) - self.x;
+        if let Some(weight) = weight {
+            let rel = rel3.xy();
+            let m = Mate { rel, dist: rel.norm(), weight };
+            acc.sum_f += formation_term(&m, p.r_desire, p.rho_min, self.attraction);
+            acc.wsum += weight;
+        }
+        if let Some(t) = collision_term(&rel3, p.k_c, p.r_safe, self.r_safe2, p.rho_min) {
+            acc.f_c -= t;
+        }
+        if self.lookahead {
+            let a = Approach { rel: rel3, dv: horizontal(b.vel) - self.vh };
+            if let Some(t) = collision_lookahead_term(
+                &a,
+                self.horizon,
+                p.k_c,
+                p.r_safe,
+                p.rho_min,
+                p.collision_lookahead_range,
+                self.range2,
+                p.collision_lookahead_floor,
+            ) {
+                acc.f_cl -= t;
+            }
+        }
+    }
+}
+
+/// `v` if `keep`, else +0, without a branch.
+#[inline]
+fn keep_if(v: Vec2, keep: bool) -> Vec2 {
+    let m = (keep as u64).wrapping_neg();
+    Vec2::new(f64::from_bits(v.x.to_bits() & m), f64::from_bits(v.y.to_bits() & m))
+}
+
+/// `if c { a } else { b }` without a branch.
+#[inline]
+fn select(c: bool, a: f64, b: f64) -> f64 {
+    let m = (c as u64).wrapping_neg();
+    f64::from_bits((a.to_bits() & m) | (b.to_bits() & !m))
 }
 
 /// Steps 4–6 of MODEL.md §6: the command from the summed force, with the [SCALE] speed rules.

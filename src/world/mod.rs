@@ -411,24 +411,42 @@ impl World {
         };
         // Neighbours, flagged when they are leaders; the remaining leaders go to `extra`.
         let base = i * MAX_NEIGHBOURS;
+        // (Whether a UAV is a leader is as unpredictable as the ranks: no branches on it.)
         for (k, c) in cands[..nb].iter().enumerate() {
             let key = c.key();
-            let is_leader = key < my_rank && key <= rank_cut;
-            self.nbr[base + k] = c.j() | if is_leader { 1 << 31 } else { 0 };
+            let is_leader = (key < my_rank) & (key <= rank_cut);
+            self.nbr[base + k] = c.j() | (is_leader as u32) << 31;
         }
         self.n_nbr[i] = nb as u8;
         let mut ne = 0usize;
         if leaders_in_range && nb == k_max {
-            // In rank order.
-            let bits = &mut self.rank_bits;
-            for c in cands[nb..].iter().filter(|c| c.key() < my_rank && c.key() <= rank_cut) {
-                bits.insert(c.key());
+            // At most max_leaders ≤ MAX_LEADERS of them (see rank_cut), in rank order.
+            // Every candidate is written at slot ne, which only a leader keeps. (A leader's rank
+            // is below n ≤ u32::MAX / 2, so it fits an i32, whose compares SSE2 has.)
+            let mut keys = [i32::MAX; MAX_LEADERS + 1];
+            let mut ids = [0u32; MAX_LEADERS + 1];
+            for c in &cands[nb..] {
+                let key = c.key();
+                keys[ne] = key as i32;
+                ids[ne] = c.j();
+                ne += ((key < my_rank) & (key <= rank_cut)) as usize;
             }
+            keys[ne] = i32::MAX;
             let ebase = i * MAX_LEADERS;
-            bits.drain(|rank| {
-                self.extra[ebase + ne] = self.id_of_rank[rank as usize];
-                ne += 1;
-            });
+            let out = &mut self.extra[ebase..ebase + MAX_LEADERS];
+            if ne <= 24 {
+                place_by_rank(&keys, &ids, ne, out);
+            } else {
+                let bits = &mut self.rank_bits;
+                for &k in &keys[..ne] {
+                    bits.insert(k as u32);
+                }
+                let mut q = 0;
+                bits.drain(|rank| {
+                    out[q] = self.id_of_rank[rank as usize];
+                    q += 1;
+                });
+            }
         }
         self.n_extra[i] = ne as u8;
         // Sensed obstacles, nearest first.
@@ -879,6 +897,18 @@ impl RankSet {
     }
 }
 
+/// Writes `ids[a]` at `out[place]` for a < ne, place = how many of `keys[..ne]` are smaller than
+/// `keys[a]` (distinct keys): in key order. The slots from ne to 24 hold i32::MAX, so each count
+/// is a fixed-length, branch-free pass over 24 keys (ne ≤ 24). More extra leaders go through the
+/// rank bitmap (k + n/64 steps, with a branch per rank).
+#[inline]
+fn place_by_rank(keys: &[i32; MAX_LEADERS + 1], ids: &[u32], ne: usize, out: &mut [u32]) {
+    let window: &[i32; 24] = keys[..24].try_into().unwrap();
+    for (&ka, &id) in keys[..ne].iter().zip(ids) {
+        out[window.iter().map(|&k| (k < ka) as u32).sum::<u32>() as usize] = id;
+    }
+}
+
 /// Sorts `v`; a pass when it is nearly sorted already (the candidates in last tick's order).
 fn insertion_sort(v: &mut [Cand]) {
     for a in 1..v.len() {
@@ -1033,6 +1063,12 @@ mod loss_policy_tests {
             let mut v = View::boxed();
             let mut c = Box::new(Command::zeroed());
             for t in 0..300 {
+                if t == 50 && delay == 0 {
+                    // Lost UAVs among the candidates: in range, never leaders.
+                    for i in (3..w.n).step_by(7) {
+                        w.set_lost(i, true);
+                    }
+                }
                 w.prepare_tick();
                 for i in 0..w.n {
                     let got = w.nbr[i * MAX_NEIGHBOURS..][..w.n_nbr[i] as usize].to_vec();
