@@ -356,10 +356,11 @@ fn keep_if(v: Vec2, keep: bool) -> Vec2 {
     Vec2::new(f64::from_bits(v.x.to_bits() & m), f64::from_bits(v.y.to_bits() & m))
 }
 
-/// `if c { a } else { b }` without a branch.
+/// `if c { a } else { b }` without a branch. (x86 selects floats by branching, and LLVM turns
+/// bit-mask selects back into such unless the mask's origin is hidden from it.)
 #[inline]
 fn select(c: bool, a: f64, b: f64) -> f64 {
-    let m = (c as u64).wrapping_neg();
+    let m = std::hint::black_box((c as u64).wrapping_neg());
     f64::from_bits((a.to_bits() & m) | (b.to_bits() & !m))
 }
 

@@ -898,14 +898,21 @@ impl RankSet {
 }
 
 /// Writes `ids[a]` at `out[place]` for a < ne, place = how many of `keys[..ne]` are smaller than
-/// `keys[a]` (distinct keys): in key order. The slots from ne to 24 hold i32::MAX, so each count
-/// is a fixed-length, branch-free pass over 24 keys (ne ≤ 24). More extra leaders go through the
-/// rank bitmap (k + n/64 steps, with a branch per rank).
+/// `keys[a]` (distinct keys): in key order. The places of all 24 slots are counted at once, one
+/// branch-free pass over them per key (the slots from ne on hold i32::MAX and are not written).
+/// For up to 24 extra leaders; more go through the rank bitmap (k + n/64 steps, with a branch
+/// per rank).
 #[inline]
 fn place_by_rank(keys: &[i32; MAX_LEADERS + 1], ids: &[u32], ne: usize, out: &mut [u32]) {
     let window: &[i32; 24] = keys[..24].try_into().unwrap();
-    for (&ka, &id) in keys[..ne].iter().zip(ids) {
-        out[window.iter().map(|&k| (k < ka) as u32).sum::<u32>() as usize] = id;
+    let mut place = [0u32; 24];
+    for &kb in &keys[..ne] {
+        for (p, &ka) in place.iter_mut().zip(window) {
+            *p += (kb < ka) as u32;
+        }
+    }
+    for (&p, &id) in place[..ne].iter().zip(ids) {
+        out[p as usize] = id;
     }
 }
 
