@@ -35,6 +35,26 @@ pub fn run(
 /// (zero) for the others and is copied only around informed UAVs.
 pub fn tick(world: &mut World, view: &mut View, cmd: &mut Command) {
     world.prepare_tick();
+    control_all(world, view, cmd);
+    world.step();
+}
+
+/// [`tick`] with the wall time (s) of its three phases: prepare (neighbours, leaders and sensed
+/// obstacles of every UAV), controllers (every view, controller and command), dynamics (the
+/// substeps with their checks, the metrics and the hash).
+pub fn tick_phases(world: &mut World, view: &mut View, cmd: &mut Command) -> [f64; 3] {
+    let t0 = Instant::now();
+    world.prepare_tick();
+    let t1 = Instant::now();
+    control_all(world, view, cmd);
+    let t2 = Instant::now();
+    world.step();
+    let t3 = Instant::now();
+    [(t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64(), (t3 - t2).as_secs_f64()]
+}
+
+/// The middle of [`tick`]: every UAV's view, controller and command, after `prepare_tick`.
+fn control_all(world: &mut World, view: &mut View, cmd: &mut Command) {
     // Whether the view's and the command's states hold the untouched (initial) tail.
     let mut tails_initial = false;
     for i in 0..world.n_uavs() {
@@ -55,7 +75,6 @@ pub fn tick(world: &mut World, view: &mut View, cmd: &mut Command) {
         world.apply_command_head(i, cmd, informed);
         tails_initial = !informed;
     }
-    world.step();
 }
 
 /// [`tick`] the plain way: a full view, the controller and the command for every UAV.
@@ -130,6 +149,22 @@ mod tests {
         assert_eq!(a.trajectory_hash, b.trajectory_hash);
         assert_ne!(a.trajectory_hash, c.trajectory_hash);
         assert_eq!(a.ticks, 200);
+    }
+
+    #[test]
+    fn timed_phases_are_the_same_tick() {
+        let s = crate::scenario::load("swarm30").unwrap();
+        let mut a = World::new(&s, 5, Variant::Pigeon).unwrap();
+        let mut b = World::new(&s, 5, Variant::Pigeon).unwrap();
+        let (mut va, mut ca) = (View::boxed(), Box::new(Command::zeroed()));
+        let (mut vb, mut cb) = (View::boxed(), Box::new(Command::zeroed()));
+        for _ in 0..200 {
+            tick(&mut a, &mut va, &mut ca);
+            let ph = tick_phases(&mut b, &mut vb, &mut cb);
+            assert!(ph.iter().all(|t| *t >= 0.0 && t.is_finite()));
+        }
+        assert_eq!(a.trajectory_hash(), b.trajectory_hash());
+        assert_eq!(a.tick(), 200);
     }
 
     #[test]

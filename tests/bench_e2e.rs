@@ -86,3 +86,26 @@ fn signal_stops_and_leaves_nothing(args: &[&str], sig: i32, after_ms: u64) {
     assert_eq!(left, Vec::<u32>::new(), "processes of {args:?} left behind");
     assert_eq!(shm_matching(mine), Vec::<String>::new(), "shared memory of {args:?} left behind");
 }
+
+#[test]
+fn bench_sim_reports_speed_and_where_the_time_goes() {
+    let out =
+        columba().args(["bench", "sim", "--n", "50,100", "--ticks", "5", "--repeats", "1", "--json"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v = json(&out);
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.iter().map(|r| r["n"].as_u64().unwrap()).collect::<Vec<_>>(), [50, 100]);
+    for r in rows {
+        let n = r["n"].as_f64().unwrap();
+        let tick_us = r["tick_us"].as_f64().unwrap();
+        assert!((r["uav_steps_per_s"].as_f64().unwrap() - n / tick_us * 1e6).abs() < 1e-6 * n / tick_us * 1e6);
+        // The three phases are parts of the tick: positive, and together within its time.
+        let phases = ["prepare_ns", "controllers_ns", "dynamics_ns"].map(|k| r[k].as_f64().unwrap());
+        assert!(phases.iter().all(|&p| p > 0.0), "{r}");
+        let per_step_ns = tick_us * 1e3 / n;
+        assert!(phases.iter().sum::<f64>() <= per_step_ns * 1.000_001, "{r}");
+    }
+    assert!(v["growth_exponent"].as_f64().unwrap().is_finite());
+    let bad = columba().args(["bench", "sim", "--n", "0"]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2), "{}", String::from_utf8_lossy(&bad.stderr));
+}

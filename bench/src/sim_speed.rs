@@ -1,6 +1,6 @@
 //! In-process simulation speed: UAV control steps per second (one control tick of dt_ctrl with
 //! its dynamics substeps, per UAV) against N, on one core, and the growth exponent of the cost.
-use columba_core::sim::tick;
+use columba_core::sim::{tick, tick_phases};
 use columba_core::wire::{Command, View};
 use columba_core::world::{Variant, World};
 use serde::Serialize;
@@ -14,6 +14,12 @@ pub struct SpeedRow {
     pub tick_us: f64,
     /// N / tick time.
     pub uav_steps_per_s: f64,
+    /// Of the tick time, per UAV step (ns): prepare (neighbours, leaders, sensed obstacles),
+    /// controllers (views, controller, commands) and dynamics (substeps, checks, metrics, hash),
+    /// from the same repeat as `tick_us`.
+    pub prepare_ns: f64,
+    pub controllers_ns: f64,
+    pub dynamics_ns: f64,
 }
 
 /// Measures `ticks` control ticks after `warmup` ticks, median of `repeats`, for each N.
@@ -29,15 +35,27 @@ pub fn measure(ns: &[usize], warmup: u64, ticks: u64, repeats: usize) -> anyhow:
             for _ in 0..warmup {
                 tick(&mut w, &mut view, &mut cmd);
             }
+            let mut phases = [0.0; 3];
             let t0 = Instant::now();
             for _ in 0..ticks {
-                tick(&mut w, &mut view, &mut cmd);
+                for (sum, t) in phases.iter_mut().zip(tick_phases(&mut w, &mut view, &mut cmd)) {
+                    *sum += t;
+                }
             }
-            samples.push(t0.elapsed().as_secs_f64() / ticks as f64);
+            samples.push((t0.elapsed().as_secs_f64() / ticks as f64, phases));
         }
-        samples.sort_by(f64::total_cmp);
-        let med = samples[samples.len() / 2];
-        rows.push(SpeedRow { n, ticks, tick_us: med * 1e6, uav_steps_per_s: n as f64 / med });
+        samples.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let (med, phases) = samples[samples.len() / 2];
+        let per_step_ns = |t: f64| t / (ticks as f64 * n as f64) * 1e9;
+        rows.push(SpeedRow {
+            n,
+            ticks,
+            tick_us: med * 1e6,
+            uav_steps_per_s: n as f64 / med,
+            prepare_ns: per_step_ns(phases[0]),
+            controllers_ns: per_step_ns(phases[1]),
+            dynamics_ns: per_step_ns(phases[2]),
+        });
     }
     Ok(rows)
 }

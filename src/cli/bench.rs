@@ -196,9 +196,15 @@ pub fn run(a: Args) -> Result<u8, Failure> {
                 println!("{v}");
             } else {
                 println!("in-process simulation, one core, {ticks} ticks x {repeats} repeats (median)");
-                println!("{:>6} {:>12} {:>16}", "N", "tick µs", "UAV-steps/s");
+                println!(
+                    "{:>6} {:>12} {:>16}   per UAV step (ns): {:>8} {:>11} {:>8}",
+                    "N", "tick µs", "UAV-steps/s", "prepare", "controllers", "dynamics"
+                );
                 for r in &rows {
-                    println!("{:>6} {:>12.1} {:>16.0}", r.n, r.tick_us, r.uav_steps_per_s);
+                    println!(
+                        "{:>6} {:>12.1} {:>16.0}                      {:>8.0} {:>11.0} {:>8.0}",
+                        r.n, r.tick_us, r.uav_steps_per_s, r.prepare_ns, r.controllers_ns, r.dynamics_ns
+                    );
                 }
                 if let Some(k) = k {
                     println!("growth exponent of tick time in N: {k:.3} (1 = linear)");
