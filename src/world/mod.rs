@@ -39,6 +39,8 @@ pub enum Outcome {
 /// Candidates checked at every dynamics step: pairs and (UAV, obstacle) within reach of a
 /// collision or a penetration during the coming control period.
 const CHECK_REACH: f64 = 12.0;
+/// Extra leaders up to this many are put in rank order by counting (see `place_by_rank`).
+const SMALL_RANK_SORT: usize = 24;
 /// Cell side of the obstacle grid (m).
 const OBSTACLE_CELL: f64 = 100.0;
 
@@ -422,7 +424,8 @@ impl World {
         if leaders_in_range && nb == k_max {
             // At most max_leaders ≤ MAX_LEADERS of them (see rank_cut), in rank order.
             // Every candidate is written at slot ne, which only a leader keeps. (A leader's rank
-            // is below n ≤ u32::MAX / 2, so it fits an i32, whose compares SSE2 has.)
+            // is below its viewer's, at most n, so far below i32::MAX for any swarm that fits in
+            // memory: it fits an i32, whose compares SSE2 has.)
             let mut keys = [i32::MAX; MAX_LEADERS + 1];
             let mut ids = [0u32; MAX_LEADERS + 1];
             for c in &cands[nb..] {
@@ -434,7 +437,7 @@ impl World {
             keys[ne] = i32::MAX;
             let ebase = i * MAX_LEADERS;
             let out = &mut self.extra[ebase..ebase + MAX_LEADERS];
-            if ne <= 24 {
+            if ne <= SMALL_RANK_SORT {
                 place_by_rank(&keys, &ids, ne, out);
             } else {
                 let bits = &mut self.rank_bits;
@@ -898,14 +901,14 @@ impl RankSet {
 }
 
 /// Writes `ids[a]` at `out[place]` for a < ne, place = how many of `keys[..ne]` are smaller than
-/// `keys[a]` (distinct keys): in key order. The places of all 24 slots are counted at once, one
-/// branch-free pass over them per key (the slots from ne on hold i32::MAX and are not written).
-/// For up to 24 extra leaders; more go through the rank bitmap (k + n/64 steps, with a branch
-/// per rank).
+/// `keys[a]` (distinct keys): in key order. The places of all SMALL_RANK_SORT slots are counted at
+/// once, one branch-free pass over them per key (the slots from ne on hold i32::MAX and are not
+/// written). For ne ≤ SMALL_RANK_SORT; more extra leaders go through the rank bitmap (k + n/64
+/// steps, with a branch per rank).
 #[inline]
 fn place_by_rank(keys: &[i32; MAX_LEADERS + 1], ids: &[u32], ne: usize, out: &mut [u32]) {
-    let window: &[i32; 24] = keys[..24].try_into().unwrap();
-    let mut place = [0u32; 24];
+    let window: &[i32; SMALL_RANK_SORT] = keys[..SMALL_RANK_SORT].try_into().unwrap();
+    let mut place = [0u32; SMALL_RANK_SORT];
     for &kb in &keys[..ne] {
         for (p, &ka) in place.iter_mut().zip(window) {
             *p += (kb < ka) as u32;
