@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Paired A/B of two `columba` binaries on `bench sim` (BENCHMARKS.md, session 5): ROUNDS rounds,
+# each running A then B back to back on CPU 1, so the machine's minute-to-minute drift hits both
+# alike. Prints every pair's B/A ratio of UAV-steps/s and of the dynamics share
+# (dynamics / (prepare + controllers); n/a for a binary older than the phase split), then the
+# median ratio.
+# Usage: tools/ab_sim.sh BIN_A BIN_B [N=2000] [ROUNDS=10] [TICKS=100]
+set -euo pipefail
+a=$1 b=$2 n=${3:-2000} rounds=${4:-10} ticks=${5:-100}
+row() { taskset -c 1 "$1" bench sim --n "$n" --ticks "$ticks" --repeats 1 | awk -v n="$n" '$1 == n {print $3, (NF >= 6 ? sprintf("%.3f", $6 / ($4 + $5)) : "n/a")}'; }
+ratios=()
+for _ in $(seq "$rounds"); do
+  read -r sa da <<< "$(row "$a")"
+  read -r sb db <<< "$(row "$b")"
+  r=$(awk -v x="$sb" -v y="$sa" 'BEGIN {printf "%.3f", x / y}')
+  ratios+=("$r")
+  printf 'A %s  B %s  B/A %s   dynamics share A %s B %s\n' "$sa" "$sb" "$r" "$da" "$db"
+done
+printf '%s\n' "${ratios[@]}" | sort -n | awk '{v[NR] = $1} END {printf "median B/A %s of %d (range %s to %s)\n", v[int((NR + 1) / 2)], NR, v[1], v[NR]}'
