@@ -266,17 +266,20 @@ fn runtime(
     let stop = columba_bench::interrupt_flag();
     let check =
         || if stop.load(Ordering::Relaxed) { Err(Failure::runtime(columba_bench::Interrupted)) } else { Ok(()) };
-    let floor_block =
-        pingpong::iceoryx2_pingpong_until(&exe, false, 5000, None, &stop, None).map_err(Failure::runtime)?;
+    // A step that failed because it was interrupted (its own error says so in its words) is an
+    // interruption: exit 130, not a runtime error.
+    let failed = |e: anyhow::Error| {
+        if stop.load(Ordering::Relaxed) { Failure::runtime(columba_bench::Interrupted) } else { Failure::runtime(e) }
+    };
+    let floor_block = pingpong::iceoryx2_pingpong_until(&exe, false, 5000, None, &stop, None).map_err(failed)?;
     check()?;
-    let floor_spin =
-        pingpong::iceoryx2_pingpong_until(&exe, true, 5000, Some((0, 1)), &stop, None).map_err(Failure::runtime)?;
+    let floor_spin = pingpong::iceoryx2_pingpong_until(&exe, true, 5000, Some((0, 1)), &stop, None).map_err(failed)?;
     check()?;
     let mut fanouts = Vec::new();
     for &(n, k) in &parsed {
         let agents = n.div_ceil(k);
         if !fanouts.iter().any(|f: &columba_bench::fanout::FanOut| f.processes == agents) {
-            fanouts.push(columba_bench::fanout::pipe_fanout(agents, 2000).map_err(Failure::runtime)?);
+            fanouts.push(columba_bench::fanout::pipe_fanout(agents, 2000).map_err(failed)?);
             check()?;
         }
     }
@@ -290,8 +293,7 @@ fn runtime(
                     b.inc(1);
                 }
                 let t = columba_host::Transport::Iceoryx2;
-                let (row, _) =
-                    runtime::measure(&exe, t, wake, place, n, k, wait, 50, ticks).map_err(Failure::runtime)?;
+                let (row, _) = runtime::measure(&exe, t, wake, place, n, k, wait, 50, ticks).map_err(failed)?;
                 rows.push(row);
             }
         }
