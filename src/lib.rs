@@ -15,6 +15,7 @@ pub mod model;
 pub mod record;
 pub mod scenario;
 pub mod sim;
+pub mod trig;
 pub mod wire;
 pub mod world;
 

@@ -40,6 +40,40 @@ fn paper_json_has_every_key_and_is_deterministic() {
     assert_eq!(a["ticks"], b["ticks"]);
 }
 
+/// glibc picks the FMA builds of its sin, cos and atan2 at run time; with them switched off a
+/// libm-based trajectory changed bits (`src/trig.rs`). The hash must not depend on the CPU's
+/// features: every run below gives the same hash with glibc's FMA and AVX2 code paths off.
+#[test]
+fn the_trajectory_hash_does_not_depend_on_the_cpus_math_code_paths() {
+    let dir = tempfile::tempdir().unwrap();
+    let point_mass = dir.path().join("point-mass.toml");
+    let paper = columba_paper().replace("dynamics = \"fixed-wing\"", "dynamics = \"point-mass\"");
+    assert!(paper.contains("point-mass"), "the paper scenario names its dynamics");
+    std::fs::write(&point_mass, paper).unwrap();
+    let runs: [&[&str]; 4] = [
+        &["--scenario", "paper", "--seed", "3"],
+        &["--scenario", "trap", "--seed", "1"],
+        &["--scenario", "paper", "--controller", "olfati-saber"],
+        &["--scenario", point_mass.to_str().unwrap()],
+    ];
+    for args in runs {
+        let hash = |tunables: Option<&str>| {
+            let mut cmd = columba();
+            cmd.arg("sim").args(args).arg("--json");
+            if let Some(t) = tunables {
+                cmd.env("GLIBC_TUNABLES", t);
+            }
+            let out = cmd.output().unwrap();
+            assert!(out.status.code().is_some_and(|c| c <= 1), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+            v["trajectory_hash"].as_str().unwrap().to_string()
+        };
+        let plain = hash(None);
+        let no_fma = hash(Some("glibc.cpu.hwcaps=-AVX2,-FMA,-AVX2_Usable,-FMA_Usable"));
+        assert_eq!(plain, no_fma, "{args:?}");
+    }
+}
+
 #[test]
 fn default_seed_of_paper_arrives_clean_with_exit_zero() {
     let out = columba().args(["sim", "--json"]).output().unwrap();

@@ -1,5 +1,6 @@
 //! From forces to commands (MODEL.md §6, steps 4–6) and Eq. 2's damping cancellation.
 use crate::math::{Vec2, Vec3, v3};
+use crate::trig::{atan2, sin_cos};
 use crate::wire::{Command, DYNAMICS_POINT_MASS, View, WIRE_VERSION};
 
 /// Step 4: propagate Eq. 1 (with u of Eq. 2, whose k·v cancels the damping) over T_c:
@@ -21,7 +22,7 @@ pub struct Setpoints {
 pub fn fixed_wing_setpoints(v_d: Vec3, z: f64, v_min: f64, v_max: f64, climb_max: f64, t_h: f64) -> Setpoints {
     Setpoints {
         v_c: v_d.xy().norm().clamp(v_min, v_max),
-        psi_c: v_d.y.atan2(v_d.x),
+        psi_c: atan2(v_d.y, v_d.x),
         h_c: z + v_d.z.clamp(-climb_max, climb_max) * t_h,
     }
 }
@@ -31,7 +32,8 @@ pub fn fixed_wing_setpoints(v_d: Vec3, z: f64, v_min: f64, v_max: f64, climb_max
 /// across or behind the heading) then slows the UAV, so it turns on a tighter circle
 /// (V/ψ̇_max), instead of speeding it up to V_max.
 pub fn speed_along_heading(v_d: Vec3, heading: f64, v_min: f64, v_max: f64) -> f64 {
-    speed_along(v_d, Vec2::new(heading.cos(), heading.sin()), v_min, v_max)
+    let (s, c) = sin_cos(heading);
+    speed_along(v_d, Vec2::new(c, s), v_min, v_max)
 }
 
 /// [`speed_along_heading`] with the heading given as its unit vector ĥ = (cos ψ, sin ψ).

@@ -8,6 +8,7 @@ use super::forces::{
 use super::mode::{Triggers, mode_switch};
 use super::temp_target::{Sensed, TempTargetParams, update_temp_target};
 use crate::math::{Vec2, Vec3, horizontal, v3, wrap_angle};
+use crate::trig::{atan2, sin_cos};
 use crate::wire::{
     Body, Command, FLAG_LEADER, FLAG_LOST, FLAG_MODE_H, MAX_OBSTACLES, VARIANT_EGALITARIAN, VARIANT_HIERARCHICAL,
     VARIANT_NO_TEMP_TARGETS, VARIANT_OLFATI_SABER, View, rule,
@@ -78,7 +79,8 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
     let xh = horizontal(me.pos);
     let v = v3(me.vel);
     let vh = horizontal(me.vel);
-    let h = Vec2::new(me.heading.cos(), me.heading.sin());
+    let (sin_h, cos_h) = sin_cos(me.heading);
+    let h = Vec2::new(cos_h, sin_h);
     let informed = own.informed != 0;
 
     // Sensed obstacles (within R_sense of their surface, 3-D), each surface distance once.
@@ -184,12 +186,12 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
     };
 
     // Mode (§3).
-    let lead_turn = n_leaders > 0 && wrap_angle(sum_v_lead.y.atan2(sum_v_lead.x) - me.heading).abs() > p.theta_turn;
+    let lead_turn = n_leaders > 0 && wrap_angle(atan2(sum_v_lead.y, sum_v_lead.x) - me.heading).abs() > p.theta_turn;
     let steer_to = if informed { Some(target_h) } else { rejoin };
     let informed_turn = p.rule(rule::INFORMED_TURN_ANGLE)
         && steer_to.is_some_and(|g| {
             let b = g - xh;
-            wrap_angle(b.y.atan2(b.x) - me.heading).abs() > p.informed_turn_angle
+            wrap_angle(atan2(b.y, b.x) - me.heading).abs() > p.informed_turn_angle
         });
     let triggers = Triggers {
         obstacle_sensed: n_sensed > 0,

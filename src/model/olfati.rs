@@ -45,7 +45,7 @@ pub fn bump(z: f64, h: f64) -> f64 {
     if (0.0..h).contains(&z) {
         1.0
     } else if (h..=1.0).contains(&z) {
-        0.5 * (1.0 + (std::f64::consts::PI * (z - h) / (1.0 - h)).cos())
+        0.5 * (1.0 + crate::trig::sin_cos(std::f64::consts::PI * (z - h) / (1.0 - h)).1)
     } else {
         0.0
     }
@@ -120,7 +120,7 @@ pub fn beta_agent_wall(q: Vec3, p: Vec3, y: Vec3, a: Vec3) -> BetaAgent {
 /// kept, the vertical velocity kept); above the top, the nearest point of the top disc, as a wall.
 pub fn beta_agent_cylinder(q: Vec3, p: Vec3, center: [f64; 2], radius: f64, height: f64) -> BetaAgent {
     let (cx, cy) = (center[0], center[1]);
-    let dh = (q.x - cx).hypot(q.y - cy);
+    let dh = crate::trig::hypot(q.x - cx, q.y - cy);
     if q.z <= height || dh < radius {
         let (qh, ph) = (Vec3::new(q.x, q.y, 0.0), Vec3::new(p.x, p.y, 0.0));
         let b = beta_agent_sphere(qh, ph, Vec3::new(cx, cy, 0.0), radius);

@@ -56,14 +56,14 @@ fn round1(v: f64) -> f64 {
 fn rect_distance(x: f64, y: f64, rx: [f64; 2], ry: [f64; 2]) -> f64 {
     let dx = (rx[0] - x).max(x - rx[1]).max(0.0);
     let dy = (ry[0] - y).max(y - ry[1]).max(0.0);
-    dx.hypot(dy)
+    crate::trig::hypot(dx, dy)
 }
 
 /// Whether a cylinder footprint keeps `keepout` from the start box and the target.
 fn clear_of_start_and_target(s: &Scenario, c: &Cylinder, keepout: f64) -> bool {
     let t = s.mission.target;
     rect_distance(c.x, c.y, s.start.x, s.start.y) - c.radius >= keepout
-        && (c.x - t[0]).hypot(c.y - t[1]) - c.radius >= keepout
+        && crate::trig::hypot(c.x - t[0], c.y - t[1]) - c.radius >= keepout
 }
 
 /// The generated scenario for `kind` and `seed` (validated).
@@ -92,7 +92,7 @@ fn forest(seed: u64) -> Result<Scenario, ScenarioError> {
         let y = round1(r.random_range(FOREST_Y[0]..FOREST_Y[1]));
         let radius = round1(r.random_range(FOREST_R[0]..FOREST_R[1]));
         let c = Cylinder { x, y, radius, height: HEIGHT };
-        let gap_ok = cyl.iter().all(|o| (c.x - o.x).hypot(c.y - o.y) - c.radius - o.radius >= FOREST_GAP);
+        let gap_ok = cyl.iter().all(|o| crate::trig::hypot(c.x - o.x, c.y - o.y) - c.radius - o.radius >= FOREST_GAP);
         if gap_ok && clear_of_start_and_target(&s, &c, KEEPOUT) {
             cyl.push(c);
         }
@@ -105,7 +105,7 @@ fn forest(seed: u64) -> Result<Scenario, ScenarioError> {
 /// Centres of touching cylinders of radius `r` from `a` to `b` (both ends included), spaced at
 /// most 2r − 1 m so that neighbours overlap and the row has no gap.
 fn row(a: (f64, f64), b: (f64, f64), r: f64) -> Vec<(f64, f64)> {
-    let len = (b.0 - a.0).hypot(b.1 - a.1);
+    let len = crate::trig::hypot(b.0 - a.0, b.1 - a.1);
     let k = (len / (2.0 * r - 1.0)).ceil().max(1.0) as usize;
     (0..=k).map(|i| (a.0 + (b.0 - a.0) * i as f64 / k as f64, a.1 + (b.1 - a.1) * i as f64 / k as f64)).collect()
 }
@@ -122,7 +122,8 @@ fn trap(seed: u64) -> Result<Scenario, ScenarioError> {
         // The trap's axis points from the apex toward the swarm (−x), tilted by up to ±25°.
         let tilt: f64 = r.random_range(-25.0f64..25.0).to_radians();
         let u_shape = r.random_bool(0.5);
-        let (ax, ay) = (-tilt.cos(), -tilt.sin());
+        let (sin, cos) = crate::trig::sin_cos(tilt);
+        let (ax, ay) = (-cos, -sin);
         let (nx, ny) = (-ay, ax);
         let at = |along: f64, across: f64| (apex.0 + ax * along + nx * across, apex.1 + ay * along + ny * across);
         let mut centres = Vec::new();

@@ -2,6 +2,7 @@
 //! the fixed-wing UAV with velocity, heading and altitude hold (MODEL.md §5) and the point mass of
 //! Eq. 1.
 use crate::math::wrap_angle;
+use crate::trig::{atan2, hypot, sin_cos};
 
 /// The kinematic state of one UAV.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -23,7 +24,8 @@ impl UavState {
         if point_mass {
             self.vel_pm
         } else {
-            [self.speed * self.heading.cos(), self.speed * self.heading.sin(), self.zdot]
+            let (s, c) = sin_cos(self.heading);
+            [self.speed * c, self.speed * s, self.zdot]
         }
     }
 }
@@ -60,8 +62,9 @@ pub fn fixed_wing_step(s: &mut UavState, v_c: f64, psi_c: f64, h_c: f64, lim: &L
     s.heading = wrap_angle(s.heading + dpsi * dt);
     let zdd = -(1.0 / ap.tau_a + 1.0 / ap.tau_b) * s.zdot + (h_c - s.pos[2]) / (ap.tau_a * ap.tau_b);
     s.zdot = (s.zdot + zdd * dt).clamp(-lim.climb_max, lim.climb_max);
-    s.pos[0] += s.speed * s.heading.cos() * dt;
-    s.pos[1] += s.speed * s.heading.sin() * dt;
+    let (sin, cos) = sin_cos(s.heading);
+    s.pos[0] += s.speed * cos * dt;
+    s.pos[1] += s.speed * sin * dt;
     s.pos[2] += s.zdot * dt;
 }
 
@@ -71,8 +74,8 @@ pub fn point_mass_step(s: &mut UavState, u: [f64; 3], mass: f64, damping: f64, d
         s.vel_pm[k] += (uk - damping * s.vel_pm[k]) / mass * dt;
         s.pos[k] += s.vel_pm[k] * dt;
     }
-    s.speed = s.vel_pm[0].hypot(s.vel_pm[1]);
-    s.heading = s.vel_pm[1].atan2(s.vel_pm[0]);
+    s.speed = hypot(s.vel_pm[0], s.vel_pm[1]);
+    s.heading = atan2(s.vel_pm[1], s.vel_pm[0]);
     s.zdot = s.vel_pm[2];
 }
 

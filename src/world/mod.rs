@@ -142,7 +142,8 @@ impl World {
         let state: Vec<UavState> = starts
             .iter()
             .map(|st| {
-                let v = [st.speed * st.heading.cos(), st.speed * st.heading.sin(), 0.0];
+                let (s, c) = crate::trig::sin_cos(st.heading);
+                let v = [st.speed * c, st.speed * s, 0.0];
                 UavState { pos: st.pos, speed: st.speed, heading: st.heading, zdot: 0.0, vel_pm: v }
             })
             .collect();
