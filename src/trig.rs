@@ -5,11 +5,12 @@
 //! at run time, and `columba sim` on `paper` gave another `trajectory_hash` with them switched
 //! off (`GLIBC_TUNABLES=glibc.cpu.hwcaps=-FMA,-AVX2`); other libms (musl, macOS) differ more.
 //!
-//! Accuracy, measured by the tests against glibc's libm: sin, cos and atan2 within 2 ulps of it
-//! (on |x| ≤ π, 72% of sin and cos values have the same bits, 28% differ by 1 ulp, about 0.1% by
-//! 2; atan2: 91%, 9%, under 0.01%), for sin and cos up to |x| = 2^20·π/2. Beyond that the
-//! argument is first reduced by an exact `% 2π` (2π rounded to f64), which stays deterministic
-//! but loses accuracy as |x| grows.
+//! Accuracy, measured by the tests against glibc's libm: sin, cos and atan2 within 2 ulps of it,
+//! sin and cos up to |x| = 2^20·π/2. On the tests' samples of the model's range (|x| ≤ 4π), 82%
+//! of sin and 81% of cos values have libm's bits, the rest but 0.03% are 1 ulp off; atan2: 92%
+//! the same, 8% 1 ulp (`cargo test --release -p columba-core trig -- --nocapture` prints the
+//! counts). Beyond 2^20·π/2 the argument is first reduced by an exact `% 2π` (2π rounded to f64),
+//! which stays deterministic but loses accuracy as |x| grows.
 use std::f64::consts::{FRAC_2_PI, FRAC_PI_2, FRAC_PI_4, PI, TAU};
 
 /// π/2 in three parts: the first two have 33 significant bits, so k·part is exact for
@@ -303,16 +304,24 @@ mod tests {
         key(a).abs_diff(key(b))
     }
 
-    fn worst(f: impl Fn(f64) -> (f64, f64), xs: impl Iterator<Item = f64>) -> (u64, f64) {
-        let mut w = (0, 0.0);
+    /// The largest distance in ulps and where, and how many results are 0, 1, 2 and more ulps
+    /// from libm.
+    fn worst(f: impl Fn(f64) -> (f64, f64), xs: impl Iterator<Item = f64>) -> (u64, f64, [usize; 4]) {
+        let mut w = (0, 0.0, [0; 4]);
         for x in xs {
             let (a, b) = f(x);
             let d = ulps(a, b);
+            w.2[d.min(3) as usize] += 1;
             if d > w.0 {
-                w = (d, x);
+                (w.0, w.1) = (d, x);
             }
         }
         w
+    }
+
+    /// The share of results with libm's bits.
+    fn same_share(h: [usize; 4]) -> f64 {
+        h[0] as f64 / h.iter().sum::<usize>() as f64
     }
 
     /// Arguments of the model's range (|x| ≤ 4π, and small), with the multiples of π/2 there
@@ -334,9 +343,12 @@ mod tests {
         let xs = model_range();
         let s = worst(|x| (sin_cos(x).0, x.sin()), xs.iter().copied());
         let c = worst(|x| (sin_cos(x).1, x.cos()), xs.iter().copied());
+        // (`cargo test --release -p columba-core trig -- --nocapture` prints the distribution.)
+        println!("sin: results 0, 1, 2, >2 ulps from libm: {:?}; cos: {:?}", s.2, c.2);
         // (The table's values carry up to 1 ulp, the sum half an ulp more.)
         assert!(s.0 <= 2, "sin: {} ulps at {}", s.0, s.1);
         assert!(c.0 <= 2, "cos: {} ulps at {}", c.0, c.1);
+        assert!(same_share(s.2) > 0.6 && same_share(c.2) > 0.6, "{:?} {:?}", s.2, c.2);
     }
 
     #[test]
@@ -384,15 +396,19 @@ mod tests {
             pairs.extend([(v, v), (-v, v), (v, -v), (-v, -v)]);
         }
         let mut w = (0, (0.0, 0.0));
+        let mut h = [0; 4];
         for &(y, x) in &pairs {
             let d = ulps(atan2(y, x), y.atan2(x));
+            h[d.min(3) as usize] += 1;
             if d > w.0 {
                 w = (d, (y, x));
             }
         }
-        // (The rounding of min/max alone is up to 0.7 ulp of the result: about 1 in 10⁴ lands 2
+        println!("atan2: results 0, 1, 2, >2 ulps from libm: {h:?}");
+        // (The rounding of min/max alone is up to 0.7 ulp of the result: a few in 10⁵ land 2
         // ulps from libm, whose atan2 carries the quotient in more precision.)
         assert!(w.0 <= 2, "atan2: {} ulps at {:?}", w.0, w.1);
+        assert!(same_share(h) > 0.8, "{h:?}");
     }
 
     #[test]
