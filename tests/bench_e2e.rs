@@ -87,6 +87,20 @@ fn signal_stops_and_leaves_nothing(args: &[&str], sig: i32, after_ms: u64) {
     assert_eq!(shm_matching(mine), Vec::<String>::new(), "shared memory of {args:?} left behind");
 }
 
+/// A runtime benchmark flies the ticks asked for and reports the ticks it timed: its swarm must
+/// not arrive first (at about 1100 ticks the scaled swarm of 10 used to end the run).
+#[test]
+fn bench_runtime_flies_and_reports_the_ticks_asked_for() {
+    let _g = serial();
+    let out = columba().args(["bench", "runtime", "--configs", "10:1", "--ticks", "2500", "--json"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v = json(&out);
+    let row = &v["results"][0];
+    assert_eq!(row["n"], 10);
+    assert_eq!(row["ticks"], 2500, "{row}");
+    assert!(row["ticks_per_s"].as_f64().unwrap() > 0.0, "{row}");
+}
+
 #[test]
 fn bench_sim_reports_speed_and_where_the_time_goes() {
     let out =

@@ -43,7 +43,7 @@ pub fn measure(
     repeats: usize,
     mut step: impl FnMut(),
 ) -> anyhow::Result<RecordBench> {
-    let mut scn = crate::scaled::scaled_swarm(n)?;
+    let mut scn = crate::scaled::scaled_swarm(n, warmup + ticks)?;
     scn.mission.t_max = (warmup + ticks) as f64 * scn.params.dt_ctrl;
     let dir = std::env::temp_dir().join(format!("columba-bench-record-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;

@@ -39,7 +39,7 @@ pub fn measure(
     warmup: u64,
     ticks: u64,
 ) -> anyhow::Result<(RuntimeRow, HostReport)> {
-    let mut scn = crate::scaled::scaled_swarm(n)?;
+    let mut scn = crate::scaled::scaled_swarm(n, warmup + ticks)?;
     scn.mission.t_max = (warmup + ticks) as f64 * scn.params.dt_ctrl;
     let mut cfg = crate::lockstep_config(scn, exe, transport, wake, wait, uavs_per_agent, warmup);
     cfg.placement = placement;
@@ -52,7 +52,8 @@ pub fn measure(
         wait: wait.name().into(),
         wake: r.wake.clone(),
         placement: r.placement.clone(),
-        ticks,
+        // (The ticks timed: fewer than asked if the run ended early.)
+        ticks: r.summary.ticks.saturating_sub(warmup),
         ticks_per_s: r.ticks_per_s,
         uav_updates_per_s: r.ticks_per_s * n as f64,
         tick_p50_us: r.latency.tick.p50_us,

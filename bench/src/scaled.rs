@@ -1,10 +1,13 @@
 //! Swarms of any size at a fixed density, for scaling benchmarks: the `paper` parameters and
 //! types, 1 informed UAV in 20, a start box of 4000 m² per UAV (the density of `swarm30`), and a
-//! field of cylinders ahead of it that the swarm reaches within the benchmark's ticks.
+//! field of cylinders ahead of it that the swarm reaches within the benchmark's ticks. The target
+//! lies beyond what the swarm can fly in the ticks a benchmark asks for, so a run flies all of them
+//! instead of ending when the swarm arrives.
 use columba_core::Scenario;
 use columba_core::scenario::{Cylinder, Group, ScenarioError, load};
 
-pub fn scaled_swarm(n: usize) -> Result<Scenario, ScenarioError> {
+/// The swarm of `n` UAVs for a run of `ticks` control ticks (warm-up included).
+pub fn scaled_swarm(n: usize, ticks: u64) -> Result<Scenario, ScenarioError> {
     let mut s = load("paper")?;
     s.name = format!("scaled-{n}");
     let informed = (n / 20).max(1);
@@ -27,7 +30,10 @@ pub fn scaled_swarm(n: usize) -> Result<Scenario, ScenarioError> {
         y += 180.0;
         row += 1;
     }
-    s.mission.target = [side + 2000.0, 0.0, 100.0];
+    // 2 km past the start box, or farther than the fastest type flies in `ticks` (with a margin).
+    let v_max = s.types.values().map(|t| t.v_max).fold(0.0, f64::max);
+    let reach = 1.2 * v_max * ticks as f64 * s.params.dt_ctrl;
+    s.mission.target = [side + reach.max(2000.0), 0.0, 100.0];
     let text = toml_roundtrip(&s);
     columba_core::scenario::parse_str(&text, &s.name)
 }

@@ -26,7 +26,7 @@ pub struct SpeedRow {
 pub fn measure(ns: &[usize], warmup: u64, ticks: u64, repeats: usize) -> anyhow::Result<Vec<SpeedRow>> {
     let mut rows = Vec::new();
     for &n in ns {
-        let scn = crate::scaled::scaled_swarm(n)?;
+        let scn = crate::scaled::scaled_swarm(n, warmup + ticks)?;
         let mut samples = Vec::new();
         for r in 0..repeats {
             let mut w = World::new(&scn, 1 + r as u64, Variant::Pigeon)?;

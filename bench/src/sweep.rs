@@ -211,8 +211,8 @@ pub struct Budget {
 /// Runs one repeat of a configuration; `stop` (SIGINT/SIGTERM) ends it early, and so does the
 /// wall budget. Errors when interrupted by `stop`.
 pub fn measure_once(exe: &std::path::Path, c: Config, b: Budget, stop: &Arc<AtomicBool>) -> anyhow::Result<Row> {
-    let mut scn = crate::scaled::scaled_swarm(c.n)?;
     let end = b.warmup + b.ticks;
+    let mut scn = crate::scaled::scaled_swarm(c.n, end + 1)?;
     // Half a tick of slack, so that the tick that ends the measurement always runs.
     scn.mission.t_max = (end as f64 + 0.5) * scn.params.dt_ctrl;
     let cfg = crate::lockstep_config(scn, exe, c.transport, columba_host::Wake::Gate, c.wait, c.k, b.warmup);
