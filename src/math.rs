@@ -24,6 +24,13 @@ pub fn horizontal(a: [f64; 3]) -> Vec2 {
     Vec2::new(a[0], a[1])
 }
 
+/// The horizontal unit vector of heading ψ, (cos ψ, sin ψ) (from [`crate::trig::sin_cos`]).
+#[inline]
+pub fn heading_unit(psi: f64) -> Vec2 {
+    let (s, c) = crate::trig::sin_cos(psi);
+    Vec2::new(c, s)
+}
+
 /// The left normal of a horizontal vector (turned +90°).
 #[inline]
 pub fn left_normal(a: Vec2) -> Vec2 {

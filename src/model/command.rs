@@ -1,6 +1,6 @@
 //! From forces to commands (MODEL.md §6, steps 4–6) and Eq. 2's damping cancellation.
-use crate::math::{Vec2, Vec3, v3};
-use crate::trig::{atan2, sin_cos};
+use crate::math::{Vec2, Vec3, heading_unit, v3};
+use crate::trig::atan2;
 use crate::wire::{Command, DYNAMICS_POINT_MASS, View, WIRE_VERSION};
 
 /// Step 4: propagate Eq. 1 (with u of Eq. 2, whose k·v cancels the damping) over T_c:
@@ -32,8 +32,7 @@ pub fn fixed_wing_setpoints(v_d: Vec3, z: f64, v_min: f64, v_max: f64, climb_max
 /// across or behind the heading) then slows the UAV, so it turns on a tighter circle
 /// (V/ψ̇_max), instead of speeding it up to V_max.
 pub fn speed_along_heading(v_d: Vec3, heading: f64, v_min: f64, v_max: f64) -> f64 {
-    let (s, c) = sin_cos(heading);
-    speed_along(v_d, Vec2::new(c, s), v_min, v_max)
+    speed_along(v_d, heading_unit(heading), v_min, v_max)
 }
 
 /// [`speed_along_heading`] with the heading given as its unit vector ĥ = (cos ψ, sin ψ).

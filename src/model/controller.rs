@@ -7,8 +7,8 @@ use super::forces::{
 };
 use super::mode::{Triggers, mode_switch};
 use super::temp_target::{Sensed, TempTargetParams, update_temp_target};
-use crate::math::{Vec2, Vec3, horizontal, v3, wrap_angle};
-use crate::trig::{atan2, sin_cos};
+use crate::math::{Vec2, Vec3, heading_unit, horizontal, v3, wrap_angle};
+use crate::trig::atan2;
 use crate::wire::{
     Body, Command, FLAG_LEADER, FLAG_LOST, FLAG_MODE_H, MAX_OBSTACLES, VARIANT_EGALITARIAN, VARIANT_HIERARCHICAL,
     VARIANT_NO_TEMP_TARGETS, VARIANT_OLFATI_SABER, View, rule,
@@ -79,8 +79,7 @@ pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms 
     let xh = horizontal(me.pos);
     let v = v3(me.vel);
     let vh = horizontal(me.vel);
-    let (sin_h, cos_h) = sin_cos(me.heading);
-    let h = Vec2::new(cos_h, sin_h);
+    let h = heading_unit(me.heading);
     let informed = own.informed != 0;
 
     // Sensed obstacles (within R_sense of their surface, 3-D), each surface distance once.

@@ -1,7 +1,6 @@
 //! The force terms of MODEL.md §2, one function per equation (horizontal unless stated).
 use crate::geometry::Obstacle;
-use crate::math::{Vec2, Vec3, left_normal};
-use crate::trig::sin_cos;
+use crate::math::{Vec2, Vec3, heading_unit, left_normal};
 
 /// A flockmate as seen from UAV i: the inputs of the formation and alignment sums.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -318,8 +317,7 @@ pub fn velocity_alignment(mean_all: Vec2, mean_leaders: Option<Vec2>, k_vn_e: f6
 
 /// Expected-velocity alignment f_a_ve = K_ve (v_ref − v), v_ref = V_ref (cos ψ, sin ψ, 0); 3-D.
 pub fn expected_velocity_force(v: Vec3, heading: f64, k_ve: f64, v_ref: f64) -> Vec3 {
-    let (s, c) = sin_cos(heading);
-    expected_velocity_force_along(v, Vec2::new(c, s), k_ve, v_ref)
+    expected_velocity_force_along(v, heading_unit(heading), k_ve, v_ref)
 }
 
 /// [`expected_velocity_force`] with the heading given as its unit vector h = (cos ψ, sin ψ).

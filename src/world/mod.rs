@@ -142,9 +142,10 @@ impl World {
         let state: Vec<UavState> = starts
             .iter()
             .map(|st| {
-                let (s, c) = crate::trig::sin_cos(st.heading);
-                let v = [st.speed * c, st.speed * s, 0.0];
-                UavState { pos: st.pos, speed: st.speed, heading: st.heading, zdot: 0.0, vel_pm: v }
+                let mut s = UavState { pos: st.pos, speed: st.speed, heading: st.heading, zdot: 0.0, vel_pm: [0.0; 3] };
+                // (Both models start from the fixed-wing velocity of the start heading.)
+                s.vel_pm = s.velocity(false);
+                s
             })
             .collect();
         let held =
