@@ -98,7 +98,15 @@ fn bench_runtime_flies_and_reports_the_ticks_asked_for() {
     let row = &v["results"][0];
     assert_eq!(row["n"], 10);
     assert_eq!(row["ticks"], 2500, "{row}");
-    assert!(row["ticks_per_s"].as_f64().unwrap() > 0.0, "{row}");
+    let ticks_per_s = row["ticks_per_s"].as_f64().unwrap();
+    assert!(ticks_per_s > 0.0, "{row}");
+    // The host's phases are over the timed ticks too, and add up to their mean tick.
+    let h = &row["host_phases"];
+    assert_eq!(h["ticks"], 2500, "{row}");
+    let sum_us: f64 =
+        ["prepare_us", "publish_us", "wait_us", "apply_us", "step_us"].iter().map(|&k| h[k].as_f64().unwrap()).sum();
+    let covered = sum_us * ticks_per_s / 1e6;
+    assert!((0.98..=1.0 + 1e-6).contains(&covered), "phases cover {covered} of the tick: {row}");
 }
 
 #[test]

@@ -27,6 +27,22 @@ fn lockstep_run_of_paper_matches_sim_bit_for_bit_and_leaves_nothing() {
             assert!(p[k].as_f64().unwrap() > 0.0, "{leg}.{k}");
         }
     }
+    // The host's phases cover its tick loop: their sum over the ticks is the loop's time
+    // (ticks / ticks_per_s, no warm-up in `columba run`), give or take the loop's own test.
+    let h = &v["host_phases"];
+    assert_eq!(h["ticks"], v["ticks"]);
+    let phase = |k: &str| h[k].as_f64().unwrap_or_else(|| panic!("host_phases.{k}: {h}"));
+    for k in ["prepare_us", "apply_us"] {
+        assert!(phase(k) >= 0.0, "{k}: {h}");
+    }
+    for k in ["publish_us", "wait_us", "step_us"] {
+        assert!(phase(k) > 0.0, "{k}: {h}");
+    }
+    let sum_us: f64 = ["prepare_us", "publish_us", "wait_us", "apply_us", "step_us"].iter().map(|&k| phase(k)).sum();
+    let ticks = v["ticks"].as_f64().unwrap();
+    let loop_us = ticks / v["ticks_per_s"].as_f64().unwrap() * 1e6;
+    let covered = sum_us * ticks / loop_us;
+    assert!((0.98..=1.0 + 1e-6).contains(&covered), "phases cover {covered} of the loop: {h}");
     let pids: Vec<u64> = v["agents"].as_array().unwrap().iter().map(|a| a["pid"].as_u64().unwrap()).collect();
     assert_eq!(pids.iter().collect::<std::collections::BTreeSet<_>>().len(), 10, "distinct processes");
     assert_clean_exit(&v, &id);

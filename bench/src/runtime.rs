@@ -23,6 +23,8 @@ pub struct RuntimeRow {
     pub tick_p99_us: f64,
     pub round_trip_p50_us: f64,
     pub round_trip_p99_us: f64,
+    /// The host's tick by phase (means, µs).
+    pub host_phases: columba_host::HostPhases,
 }
 
 /// Runs `ticks` lockstep ticks (after `warmup`) of the scaled swarm of `n` UAVs, iceoryx2
@@ -60,6 +62,7 @@ pub fn measure(
         tick_p99_us: r.latency.tick.p99_us,
         round_trip_p50_us: r.latency.round_trip.p50_us,
         round_trip_p99_us: r.latency.round_trip.p99_us,
+        host_phases: r.host_phases,
     };
     Ok((row, r))
 }

@@ -8,7 +8,8 @@ use crate::link::HostLink;
 use crate::placement::PlacementPolicy;
 use crate::supervisor::Supervisor;
 use crate::{
-    AgentInfo, Agents, Faults, HostConfig, HostReport, Loss, Mode, Outcome, Realtime, RestartEvent, Transport, Wake,
+    AgentInfo, Agents, Faults, HostConfig, HostPhases, HostReport, Loss, Mode, Outcome, Realtime, RestartEvent,
+    Transport, Wake,
 };
 use anyhow::{Context, Result, anyhow};
 use columba_core::gate::Gate;
@@ -115,7 +116,13 @@ struct Host<'a> {
     inbox: Vec<(Command, u128)>,
     /// The CPU plan in force (empty: nothing pinned).
     plan: crate::placement::Plan,
+    /// Nanoseconds spent in each phase of a tick (`HostPhases`), and the ticks counted.
+    phase_ns: [u64; PHASES],
+    phase_ticks: u64,
 }
+
+/// prepare, publish, wait, apply, step (`HostPhases`).
+const PHASES: usize = 5;
 
 pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&World)) -> Result<HostReport> {
     let t_start = Instant::now();
@@ -238,6 +245,8 @@ fn fly_over(
         own,
         inbox: Vec::with_capacity(INBOX),
         plan: crate::placement::Plan::default(),
+        phase_ns: [0; PHASES],
+        phase_ticks: 0,
     };
     let result = h.fly(&stop, t_start, on_tick);
     // Whatever happened: stop every agent, then the files go with `_files`.
@@ -364,12 +373,17 @@ impl Host<'_> {
             if tick == self.cfg.warmup_ticks && tick > 0 {
                 loop_start = Instant::now();
                 self.lat = Latencies::default();
+                self.phase_ns = [0; PHASES];
+                self.phase_ticks = 0;
             }
+            let mut phase = [0u64; PHASES + 1];
+            phase[0] = mono_ns();
             self.inject_faults();
             // The snapshot now; each UAV's neighbourhood just before its view goes out, so the
             // first agents compute while the host still prepares the others.
             self.world.prepare_snapshot();
             let first_pub = mono_ns();
+            phase[1] = first_pub;
             self.last_cmd_ns = first_pub;
             self.pending = 0;
             if self.cfg.wait.notifies() {
@@ -403,6 +417,7 @@ impl Host<'_> {
                 }
             }
             self.link.flush_wakes();
+            phase[2] = mono_ns();
             let deadline = match period {
                 None => Instant::now() + self.cfg.tick_timeout,
                 Some(p) => {
@@ -440,6 +455,7 @@ impl Host<'_> {
                 }
                 self.supervise()?;
             }
+            phase[3] = mono_ns();
             // Lockstep: silent past the deadline = lost. Realtime: silent for two periods = lost.
             for a in 0..self.agents.len() {
                 if self.agents[a].status != Status::Live {
@@ -481,8 +497,14 @@ impl Host<'_> {
                     self.world.apply_command(i, &self.cmds[i]);
                 }
             }
+            phase[4] = mono_ns();
             self.world.step();
             on_tick(&self.world);
+            phase[5] = mono_ns();
+            for (k, ns) in self.phase_ns.iter_mut().enumerate() {
+                *ns += phase[k + 1].saturating_sub(phase[k]);
+            }
+            self.phase_ticks += 1;
             if let Some(p) = period
                 && Instant::now() > next_tick_at + p / 2
             {
@@ -796,7 +818,17 @@ impl Host<'_> {
         if self.age_count > 0 {
             self.rt.command_age_mean_ticks = self.age_sum as f64 / self.age_count as f64;
         }
+        let per_tick = |k: usize| self.phase_ns[k] as f64 / self.phase_ticks.max(1) as f64 / 1e3;
+        let host_phases = HostPhases {
+            ticks: self.phase_ticks,
+            prepare_us: per_tick(0),
+            publish_us: per_tick(1),
+            wait_us: per_tick(2),
+            apply_us: per_tick(3),
+            step_us: per_tick(4),
+        };
         HostReport {
+            host_phases,
             ticks_per_s: summary.ticks.saturating_sub(self.cfg.warmup_ticks) as f64 / loop_s.max(1e-9),
             summary,
             run_id: self.cfg.space.run_id.clone(),

@@ -214,12 +214,33 @@ pub struct HostReport {
     pub host_cpu: Option<usize>,
     pub agents: Vec<AgentInfo>,
     pub latency: LatencyReport,
+    /// Where the host's ticks went (means over the timed ticks).
+    pub host_phases: HostPhases,
     pub ticks_per_s: f64,
     pub faults: Faults,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub realtime: Option<Realtime>,
     /// Set when the run was interrupted (SIGINT/SIGTERM).
     pub interrupted: bool,
+}
+
+/// Mean wall time per tick of each phase of the host's tick loop (µs), over the ticks after the
+/// warm-up. They add up to the tick: what the host's core does besides the host (agents placed
+/// there, other processes) counts in the phase it interrupts.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct HostPhases {
+    /// Ticks averaged over.
+    pub ticks: u64,
+    /// Fault injection and the world's snapshot (bodies, delay, neighbour grid).
+    pub prepare_us: f64,
+    /// Each UAV's neighbourhood, view and publish, and the agents' wake-ups.
+    pub publish_us: f64,
+    /// Until the last live agent answered (draining commands as they come), or the deadline.
+    pub wait_us: f64,
+    /// Loss checks, the tick latency, the commands handed to the world.
+    pub apply_us: f64,
+    /// The dynamics, metrics and trajectory hash of the tick, and the `on_tick` hook.
+    pub step_us: f64,
 }
 
 /// Runs the host to the end of the scenario; `on_tick` sees the world after every tick.

@@ -320,6 +320,11 @@ fn print_human(r: &HostReport) {
             p.p50_us, p.p99_us, p.p999_us, p.max_us
         );
     }
+    let h = &r.host_phases;
+    println!(
+        "  host tick  prepare {:.1} µs, publish {:.1} µs, wait {:.1} µs, apply {:.1} µs, step {:.1} µs (means)",
+        h.prepare_us, h.publish_us, h.wait_us, h.apply_us, h.step_us
+    );
     if let Some(rt) = &r.realtime {
         println!(
             "  realtime: {} deadline misses, command age mean {:.2} max {} ticks, {} overruns",
