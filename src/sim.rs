@@ -4,7 +4,7 @@ use crate::model::control;
 use crate::model::controller::control_on_state;
 use crate::scenario::{Scenario, ScenarioError};
 use crate::wire::{Command, View};
-use crate::world::{Summary, Variant, World, copy_state_head};
+use crate::world::{Summary, Variant, World};
 use std::io::Write;
 use std::time::Instant;
 
@@ -68,7 +68,7 @@ fn control_all(world: &mut World, view: &mut View, cmd: &mut Command) {
             if tail {
                 cmd.state = view.state;
             } else {
-                copy_state_head(&mut cmd.state, &view.state);
+                cmd.state.copy_head_from(&view.state);
             }
         }
         control_on_state(view, cmd);

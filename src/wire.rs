@@ -344,6 +344,82 @@ impl ControllerState {
         s.lead_mem_t = -1e9;
         s
     }
+
+    /// Copies every field of `src` but the tail (`stall_hist`, `sensed_prev`: 1,280 of the
+    /// state's 1,368 bytes), which only an informed UAV's controller touches (MODEL.md §4): an
+    /// uninformed UAV's tail stays at its initial value, zero, the whole run.
+    #[inline]
+    pub fn copy_head_from(&mut self, src: &ControllerState) {
+        // Exhaustive, so a new field cannot be forgotten here.
+        let ControllerState {
+            mode_h,
+            temp_active,
+            temp_blocked,
+            n_sensed_prev,
+            t_last_trigger,
+            stall_window_start,
+            temp_target,
+            lead_mem_t,
+            lead_mem_pos,
+            lead_mem_vel,
+            stall_hist: _,
+            sensed_prev: _,
+        } = *src;
+        self.mode_h = mode_h;
+        self.temp_active = temp_active;
+        self.temp_blocked = temp_blocked;
+        self.n_sensed_prev = n_sensed_prev;
+        self.t_last_trigger = t_last_trigger;
+        self.stall_window_start = stall_window_start;
+        self.temp_target = temp_target;
+        self.lead_mem_t = lead_mem_t;
+        self.lead_mem_pos = lead_mem_pos;
+        self.lead_mem_vel = lead_mem_vel;
+    }
+}
+
+impl Command {
+    /// Copies `src`; of its controller state, the tail only if `tail` (see
+    /// [`ControllerState::copy_head_from`]).
+    #[inline]
+    pub fn copy_from(&mut self, src: &Command, tail: bool) {
+        let Command {
+            version,
+            uav,
+            tick,
+            incarnation,
+            kind,
+            v_c,
+            psi_c,
+            h_c,
+            u,
+            recv_stamp_ns,
+            send_stamp_ns,
+            activated,
+            _pad,
+            ref state,
+            force,
+        } = *src;
+        self.version = version;
+        self.uav = uav;
+        self.tick = tick;
+        self.incarnation = incarnation;
+        self.kind = kind;
+        self.v_c = v_c;
+        self.psi_c = psi_c;
+        self.h_c = h_c;
+        self.u = u;
+        self.recv_stamp_ns = recv_stamp_ns;
+        self.send_stamp_ns = send_stamp_ns;
+        self.activated = activated;
+        self._pad = _pad;
+        self.force = force;
+        if tail {
+            self.state = *state;
+        } else {
+            self.state.copy_head_from(state);
+        }
+    }
 }
 
 impl View {
@@ -392,6 +468,53 @@ impl ObstacleWire {
 mod tests {
     use super::*;
     use std::mem::{align_of, offset_of, size_of};
+
+    fn numbered_state(base: f64) -> ControllerState {
+        let mut s = ControllerState::zeroed();
+        s.mode_h = 1;
+        s.temp_active = 1;
+        s.temp_blocked = 3;
+        s.n_sensed_prev = 5;
+        s.t_last_trigger = base + 1.0;
+        s.stall_window_start = base + 2.0;
+        s.temp_target = [base + 3.0, base + 4.0];
+        s.lead_mem_t = base + 5.0;
+        s.lead_mem_pos = [base + 6.0, base + 7.0];
+        s.lead_mem_vel = [base + 8.0, base + 9.0];
+        for (k, d) in s.stall_hist.iter_mut().enumerate() {
+            *d = base + 100.0 + k as f64;
+        }
+        for (k, id) in s.sensed_prev.iter_mut().enumerate() {
+            *id = base as u32 + 1000 + k as u32;
+        }
+        s
+    }
+
+    #[test]
+    fn a_head_copy_copies_every_field_but_the_tail() {
+        let src = numbered_state(0.0);
+        let mut dst = numbered_state(50.0);
+        dst.copy_head_from(&src);
+        // Every head field from src, the tail as it was.
+        let mut expect = src;
+        expect.stall_hist = numbered_state(50.0).stall_hist;
+        expect.sensed_prev = numbered_state(50.0).sensed_prev;
+        assert_eq!(dst, expect);
+
+        let mut a = Command::zeroed();
+        (a.version, a.uav, a.tick, a.incarnation, a.kind) = (4, 7, 99, 2, 1);
+        (a.v_c, a.psi_c, a.h_c, a.u) = (20.0, 0.5, 100.0, [1.0, 2.0, 3.0]);
+        (a.recv_stamp_ns, a.send_stamp_ns, a.activated, a._pad) = (10, 20, 1, 9);
+        (a.state, a.force) = (src, [4.0, 5.0, 6.0]);
+        let mut b = Command::zeroed();
+        b.state = numbered_state(50.0);
+        b.copy_from(&a, true);
+        assert_eq!(b, a);
+        let mut h = Command::zeroed();
+        h.state = numbered_state(50.0);
+        h.copy_from(&a, false);
+        assert_eq!(Command { state: expect, ..a }, h);
+    }
 
     /// The layout is a contract with agents in other languages (docs/wire.md): pin it.
     #[test]

@@ -96,6 +96,7 @@ impl IoxAgent {
         // Hello: one per UAV, so the host knows every subscriber exists before tick 0.
         for p in &ports {
             send_cmd(&p.cmd, |c| {
+                *c = Command::zeroed();
                 c.version = WIRE_VERSION;
                 c.uav = p.uav as u32;
                 c.tick = READY_TICK;
@@ -188,6 +189,12 @@ impl AgentLink for IoxAgent {
 
     /// With the gate: `seen` was read before the pass looked for views, and the host bumps the
     /// word after writing them, so a view of the pass's time makes the wait return at once.
+    /// A command is written in place into a chunk of its UAV's own command service, fresh
+    /// shared memory (zeros) that only `send_cmd` writes.
+    fn own_command_buffers(&self) -> bool {
+        true
+    }
+
     fn block_covers_last_pass(&self) -> bool {
         self.gate.is_some()
     }
@@ -243,10 +250,12 @@ fn grab_command_service(node: &Node<Svc>, space: &RunSpace, j: usize) -> Option<
 fn send_cmd(p: &Publisher<Svc, Command, ()>, fill: impl FnOnce(&mut Command)) -> Result<()> {
     let mut sample = p.loan_uninit()?;
     let ptr: *mut Command = sample.payload_mut().as_mut_ptr();
-    // SAFETY: the command is plain numbers; zeroing makes every byte initialised before we
-    // take a reference, and `fill` then writes the fields.
+    // SAFETY: every byte of the chunk is initialised: the data segment is this publisher's own,
+    // fresh shared memory zero-filled by the kernel, and only ever holds Commands (plain
+    // numbers, no invalid bit patterns) written by this function. `fill` writes every field
+    // (`control_own` leaves an uninformed UAV's state tail as it is: zero). Not zeroing the
+    // chunk first spares touching the 1,280 bytes of that tail.
     let sample = unsafe {
-        ptr.write_bytes(0, 1);
         fill(&mut *ptr);
         sample.assume_init()
     };

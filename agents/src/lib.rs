@@ -9,7 +9,7 @@ pub mod uds;
 
 use anyhow::Result;
 use columba_core::ipc::{RunSpace, Wait, mono_ns};
-use columba_core::model::control;
+use columba_core::model::{control, control_own};
 use columba_core::wire::{Command, View};
 pub use misbehave::Misbehave;
 use std::time::{Duration, Instant};
@@ -71,6 +71,12 @@ pub trait AgentLink {
     fn block_covers_last_pass(&self) -> bool {
         false
     }
+    /// Whether each command buffer handed to `serve_ready`'s callback holds only its UAV's
+    /// commands, all written by that callback, starting from zeros (then the controller skips
+    /// the state tail that uninformed UAVs never use: `model::control_own`).
+    fn own_command_buffers(&self) -> bool {
+        false
+    }
 }
 
 /// The agent loop: serve views as they come, wait as configured, watch the host.
@@ -78,6 +84,7 @@ pub fn serve(link: &mut dyn AgentLink, cfg: &AgentConfig) -> Result<AgentExit> {
     let bad = cfg.misbehave;
     let mut served_ticks = 0u64;
     let mut last_activity = Instant::now();
+    let own_buffers = link.own_command_buffers();
     let mut answer = |view: &View, c: &mut Command| {
         if bad == Some(Misbehave::HangAfterFirstTick) && served_ticks >= 1 {
             hang();
@@ -85,7 +92,11 @@ pub fn serve(link: &mut dyn AgentLink, cfg: &AgentConfig) -> Result<AgentExit> {
         if bad == Some(Misbehave::Late) {
             std::thread::sleep(Duration::from_millis(2500));
         }
-        control(view, c);
+        if own_buffers {
+            control_own(view, c);
+        } else {
+            control(view, c);
+        }
         c.incarnation = cfg.incarnation;
         match bad {
             Some(Misbehave::Nan) => c.v_c = f64::NAN,

@@ -103,6 +103,11 @@ impl UdsAgent {
 }
 
 impl AgentLink for UdsAgent {
+    /// The one command buffer is zeroed before every view.
+    fn own_command_buffers(&self) -> bool {
+        true
+    }
+
     fn serve_ready(&mut self, f: &mut dyn FnMut(&View, &mut Command)) -> Result<Served> {
         self.pump()?;
         let mut n = 0;

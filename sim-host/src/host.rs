@@ -112,7 +112,7 @@ struct Host<'a> {
     last_cmd_ns: u64,
     /// Each UAV's own parameters (type limits) for command validation.
     own: Vec<columba_core::wire::OwnParams>,
-    /// Commands drained from one UAV's subscriber (reused, no allocation per poll).
+    /// Commands drained from one UAV's subscriber (INBOX slots, reused: no allocation per poll).
     inbox: Vec<(Command, u128)>,
     /// The CPU plan in force (empty: nothing pinned).
     plan: crate::placement::Plan,
@@ -243,7 +243,7 @@ fn fly_over(
         woken: Vec::new(),
         last_cmd_ns: 0,
         own,
-        inbox: Vec::with_capacity(INBOX),
+        inbox: vec![(Command::zeroed(), 0); INBOX],
         plan: crate::placement::Plan::default(),
         phase_ns: [0; PHASES],
         phase_ticks: 0,
@@ -406,8 +406,13 @@ impl Host<'_> {
                     self.uavs[i].sent_ns = stamp;
                     let inc = self.agents[a].incarnation;
                     let world = &self.world;
+                    let own_buffers = self.link.own_view_buffers();
                     self.link.publish(i, &mut |v| {
-                        world.fill_view(i, v);
+                        if own_buffers {
+                            world.fill_own_view(i, v);
+                        } else {
+                            world.fill_view(i, v);
+                        }
                         v.send_stamp_ns = stamp;
                         v.incarnation = inc;
                     })?;
@@ -529,17 +534,23 @@ impl Host<'_> {
         let recv_ns = mono_ns();
         let a = self.uavs[i].agent;
         let realtime = matches!(self.cfg.mode, Mode::Realtime { .. });
-        let mut events = std::mem::take(&mut self.inbox);
-        events.clear();
+        let mut inbox = std::mem::take(&mut self.inbox);
+        // An uninformed UAV's state tail is zero the whole run and not kept (World::apply_command):
+        // its 1,280 bytes are not copied out of shared memory either.
+        let tail = self.own[i].informed != 0;
+        let mut n = 0;
         self.link.drain(i, &mut |c, p| {
             // The subscriber buffers at most 2; keep the newest few.
-            if events.len() == INBOX {
-                events.remove(0);
+            if n == INBOX {
+                inbox.rotate_left(1);
+                n -= 1;
             }
-            events.push((*c, p));
+            inbox[n].0.copy_from(c, tail);
+            inbox[n].1 = p;
+            n += 1;
         })?;
         // By reference: a command is 1.5 kB.
-        for (c, publisher) in &events {
+        for (c, publisher) in &inbox[..n] {
             let publisher = *publisher;
             let agent = &mut self.agents[a];
             if c.tick == READY_TICK {
@@ -585,13 +596,13 @@ impl Host<'_> {
                         self.last_cmd_ns = recv_ns;
                     }
                     self.uavs[i].last_tick = Some(c.tick);
-                    self.cmds[i] = *c;
+                    self.cmds[i].copy_from(c, tail);
                 }
                 Some(_) if late && realtime && newer && c.incarnation == agent.incarnation => {
                     // Realtime: a late command applies at the next tick.
                     agent.last_seen = Instant::now();
                     self.uavs[i].last_tick = Some(c.tick);
-                    self.cmds[i] = *c;
+                    self.cmds[i].copy_from(c, tail);
                 }
                 Some(r) => {
                     let r = if late { "late" } else { r };
@@ -610,7 +621,7 @@ impl Host<'_> {
                 }
             }
         }
-        self.inbox = events;
+        self.inbox = inbox;
         Ok(())
     }
 

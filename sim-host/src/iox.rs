@@ -116,7 +116,8 @@ impl IoxHost {
         // SAFETY: every byte of the chunk is initialised: the data segment is fresh shared
         // memory, zero-filled by the kernel, and only ever holds Views (plain numbers, no
         // invalid bit patterns) written by this function. `fill` writes every header field and
-        // the used entries of the arrays; the agent reads no entry past the counts.
+        // the used entries of the arrays (`World::fill_own_view` leaves an uninformed UAV's
+        // state tail as it is: zero); the agent reads no entry past the counts.
         let sample = unsafe {
             fill(&mut *ptr);
             sample.assume_init()
@@ -215,6 +216,10 @@ impl crate::link::HostLink for IoxLink<'_> {
     }
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
         self.host.publish(i, fill)
+    }
+    /// A view is written in place into a chunk of its UAV's own view service (see `publish`).
+    fn own_view_buffers(&self) -> bool {
+        true
     }
     fn wake_name(&self) -> &'static str {
         if self.gate.is_some() { "gate" } else { "events" }

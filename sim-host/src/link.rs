@@ -11,6 +11,12 @@ pub trait HostLink {
     fn processes(&self) -> bool;
     /// Writes UAV `i`'s view (`fill` writes every field) and sends it.
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()>;
+    /// Whether the buffer `publish` hands to `fill` for UAV `i` holds only UAV `i`'s views, all
+    /// written by `fill`, starting from zeros (then the host writes no state tail of uninformed
+    /// UAVs: `World::fill_own_view`).
+    fn own_view_buffers(&self) -> bool {
+        false
+    }
     /// Before a tick's views: `live` agents will be woken and must answer `tick`.
     fn begin_tick(&mut self, _tick: u64, _live: u32) {}
     /// How agents are woken (`gate`, `events`, `socket`, `channel`).

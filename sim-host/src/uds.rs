@@ -177,6 +177,10 @@ impl HostLink for UdsHost {
     fn processes(&self) -> bool {
         true
     }
+    /// The one scratch view is zeroed before every UAV's.
+    fn own_view_buffers(&self) -> bool {
+        true
+    }
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
         let a = self.uav_agent[i];
         let Some(c) = self.conns[a].as_mut() else { return Ok(()) };

@@ -22,6 +22,20 @@ pub fn control(view: &View, cmd: &mut Command) {
     control_on_state(view, cmd);
 }
 
+/// [`control`] into a buffer that holds only this UAV's commands, all written by this function,
+/// starting from zeros (a command service's shared-memory chunk): an uninformed UAV's state tail
+/// (`stall_hist`, `sensed_prev`), zero in the view and in the buffer the whole run, is not copied
+/// (see `ControllerState::copy_head_from`). The same command as [`control`], with 1,280 bytes
+/// fewer to read and write.
+pub fn control_own(view: &View, cmd: &mut Command) {
+    if view.own_params.informed != 0 {
+        cmd.state = view.state;
+    } else {
+        cmd.state.copy_head_from(&view.state);
+    }
+    control_on_state(view, cmd);
+}
+
 /// [`control`] for a `cmd` whose `state` already equals `view.state` (the in-process simulator
 /// reuses its buffers and copies only the part of the state that differs). Of the state, only an
 /// informed UAV's controller touches `stall_hist` and `sensed_prev` (MODEL.md §4).

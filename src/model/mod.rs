@@ -12,4 +12,4 @@ pub mod mode;
 pub mod olfati;
 pub mod temp_target;
 
-pub use controller::control;
+pub use controller::{control, control_own};

@@ -482,6 +482,19 @@ impl World {
 
     /// Writes UAV `i`'s view of this tick into `v` (every field the controller reads).
     pub fn fill_view(&self, i: usize, v: &mut View) {
+        self.fill_view_with(i, v, true);
+    }
+
+    /// [`World::fill_view`] into a buffer that holds only UAV `i`'s views, all written by this
+    /// method, starting from zeros (a view service's shared-memory chunk): of an uninformed UAV's
+    /// controller state only the head is written, since its tail (`stall_hist`, `sensed_prev`)
+    /// is zero the whole run (see [`ControllerState::copy_head_from`]) and the buffer's already
+    /// is. 1,280 of a view's bytes fewer to write per uninformed UAV, and for its agent to read.
+    pub fn fill_own_view(&self, i: usize, v: &mut View) {
+        self.fill_view_with(i, v, self.informed[i]);
+    }
+
+    fn fill_view_with(&self, i: usize, v: &mut View, tail: bool) {
         let delay = self.scenario.comm.delay_ticks as usize;
         let seen: &[Body] = if delay > 0 { &self.history[0] } else { &self.current };
         v.version = WIRE_VERSION;
@@ -491,7 +504,11 @@ impl World {
         v.own = self.current[i];
         v.own_params = self.own[i];
         v.params = self.params;
-        v.state = self.ctrl[i];
+        if tail {
+            v.state = self.ctrl[i];
+        } else {
+            v.state.copy_head_from(&self.ctrl[i]);
+        }
         let nb = self.n_nbr[i] as usize;
         for k in 0..nb {
             let e = self.nbr[i * MAX_NEIGHBOURS + k];
@@ -529,7 +546,7 @@ impl World {
         if tail {
             v.state = self.ctrl[i];
         } else {
-            copy_state_head(&mut v.state, &self.ctrl[i]);
+            v.state.copy_head_from(&self.ctrl[i]);
         }
         let nb = self.n_nbr[i] as usize;
         for (slot, &e) in v.neighbours[..nb].iter_mut().zip(&self.nbr[i * MAX_NEIGHBOURS..]) {
@@ -568,16 +585,18 @@ impl World {
         if tail {
             self.ctrl[i] = c.state;
         } else {
-            copy_state_head(&mut self.ctrl[i], &c.state);
+            self.ctrl[i].copy_head_from(&c.state);
         }
         self.mode_h[i] = c.state.mode_h != 0;
         self.metrics.activations += c.activated as u64;
         self.metrics.add_effort(c.force);
     }
 
-    /// Holds UAV `i`'s command until the next tick and keeps its controller state for the echo.
+    /// Holds UAV `i`'s command until the next tick and keeps its controller state for the echo;
+    /// of an uninformed UAV's state only the head (its tail stays zero, see
+    /// [`ControllerState::copy_head_from`], whatever a command carries there).
     pub fn apply_command(&mut self, i: usize, c: &Command) {
-        self.apply_command_head(i, c, true);
+        self.apply_command_head(i, c, self.informed[i]);
     }
 
     /// Records the tick, integrates dt_ctrl in dt_sim steps, checks penetrations and collisions
@@ -802,21 +821,6 @@ impl World {
     }
 }
 
-/// Copies every field of a controller state but the long `stall_hist` and `sensed_prev`.
-#[inline]
-pub(crate) fn copy_state_head(dst: &mut ControllerState, src: &ControllerState) {
-    dst.mode_h = src.mode_h;
-    dst.temp_active = src.temp_active;
-    dst.temp_blocked = src.temp_blocked;
-    dst.n_sensed_prev = src.n_sensed_prev;
-    dst.t_last_trigger = src.t_last_trigger;
-    dst.stall_window_start = src.stall_window_start;
-    dst.temp_target = src.temp_target;
-    dst.lead_mem_t = src.lead_mem_t;
-    dst.lead_mem_pos = src.lead_mem_pos;
-    dst.lead_mem_vel = src.lead_mem_vel;
-}
-
 /// Point mass loitering: cancel the damping and turn the velocity at a constant rate.
 fn loiter_force(s: &UavState, damping: f64) -> [f64; 3] {
     let v = s.vel_pm;
@@ -1001,6 +1005,54 @@ impl ObstacleCells {
             return &self.empty;
         }
         &self.cells[(cy * self.nx + cx) as usize]
+    }
+}
+
+#[cfg(test)]
+mod own_buffer_tests {
+    use super::*;
+    use crate::model::{control, control_own};
+
+    /// Views and commands in per-UAV buffers that skip the state tail of uninformed UAVs
+    /// (`fill_own_view`, `control_own`, as over iceoryx2) fly the same trajectory, command for
+    /// command, as full copies through one shared buffer; uninformed tails are zero throughout.
+    #[test]
+    fn own_buffers_skip_only_tails_that_stay_zero() {
+        for scn in ["trap", "swarm30"] {
+            let s = crate::scenario::load(scn).unwrap();
+            let mut full = World::new(&s, 2, Variant::Pigeon).unwrap();
+            let mut own = World::new(&s, 2, Variant::Pigeon).unwrap();
+            let n = full.n_uavs();
+            let (mut v, mut c) = (View::boxed(), Box::new(Command::zeroed()));
+            let mut views: Vec<Box<View>> = (0..n).map(|_| View::boxed()).collect();
+            let mut cmds: Vec<Box<Command>> = (0..n).map(|_| Box::new(Command::zeroed())).collect();
+            let mut informed_tail_used = false;
+            for t in 0..400 {
+                if full.outcome().is_some() {
+                    break;
+                }
+                full.prepare_tick();
+                own.prepare_tick();
+                for i in 0..n {
+                    full.fill_view(i, &mut v);
+                    control(&v, &mut c);
+                    full.apply_command(i, &c);
+                    own.fill_own_view(i, &mut views[i]);
+                    control_own(&views[i], &mut cmds[i]);
+                    own.apply_command(i, &cmds[i]);
+                    assert_eq!(*cmds[i], *c, "{scn}: tick {t}, UAV {i}");
+                    if own.is_informed(i) {
+                        informed_tail_used |= cmds[i].state.stall_hist.iter().any(|&d| d != 0.0);
+                    } else {
+                        assert_eq!(views[i].state, v.state, "{scn}: tick {t}, UAV {i}: the view's state");
+                    }
+                }
+                full.step();
+                own.step();
+            }
+            assert!(informed_tail_used, "{scn}: no informed UAV wrote its stall window");
+            assert_eq!(own.trajectory_hash(), full.trajectory_hash(), "{scn}");
+        }
     }
 }
 
