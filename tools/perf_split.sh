@@ -6,16 +6,8 @@
 # the host's top symbols. With the run's ticks/s, a share s is s × cores / (ticks/s) seconds per tick.
 # Usage: tools/perf_split.sh [extra bench runtime args]  (needs perf, root)
 set -euo pipefail
-B=${COLUMBA:-$(dirname "$0")/../target/release/columba}
-T=$(mktemp -d)
-trap 'rm -rf "$T"' EXIT
-"$B" bench runtime --configs 100:1 --ticks 8000 "$@" > "$T/bench.txt" 2>&1 &
-BENCH=$!
-for _ in $(seq 300); do
-  [ "$(pgrep -P "$BENCH" | wc -l)" -ge 100 ] && break
-  sleep 0.1
-done
-sleep "${SETTLE:-4}"
+. "$(dirname "$0")/bench_running.sh"
+bench_running 100:1 8000 100 4 "$@"
 perf record -a -F 4999 -e cpu-clock -o "$T/perf.data" -- sleep 1 > /dev/null 2>&1
 wait "$BENCH"
 grep -E '^ +100 ' "$T/bench.txt"

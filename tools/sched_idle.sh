@@ -5,16 +5,8 @@
 # all cores and how much of that idle fell while the host was running.
 # Usage: tools/sched_idle.sh [extra bench runtime args, e.g. --placement spread]  (needs perf, root)
 set -euo pipefail
-B=${COLUMBA:-$(dirname "$0")/../target/release/columba}
-T=$(mktemp -d)
-trap 'rm -rf "$T"' EXIT
-"$B" bench runtime --configs 100:1 --ticks 4000 "$@" > "$T/bench.txt" 2>&1 &
-BENCH=$!
-for _ in $(seq 300); do
-  [ "$(pgrep -P "$BENCH" | wc -l)" -ge 100 ] && break
-  sleep 0.1
-done
-sleep 1
+. "$(dirname "$0")/bench_running.sh"
+bench_running 100:1 4000 100 1 "$@"
 perf sched record -o "$T/sched.data" -- sleep 0.5 > /dev/null 2>&1
 wait "$BENCH"
 grep -E '^ +100 ' "$T/bench.txt"

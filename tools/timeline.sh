@@ -6,21 +6,12 @@
 # Usage: tools/timeline.sh [CONFIG (100:1)] [TICKS (6000)] [RES_US (10)] [extra bench args]
 # (needs perf, root; SETTLE seconds to wait after the agents are up, default 4)
 set -euo pipefail
-B=${COLUMBA:-$(dirname "$0")/../target/release/columba}
 CONFIG=${1:-100:1}
 TICKS=${2:-6000}
 RES=${3:-10}
 shift $(($# < 3 ? $# : 3))
-AGENTS=$(( ${CONFIG%%:*} / ${CONFIG##*:} ))
-T=$(mktemp -d)
-trap 'rm -rf "$T"' EXIT
-"$B" bench runtime --configs "$CONFIG" --ticks "$TICKS" "$@" > "$T/bench.txt" 2>&1 &
-BENCH=$!
-for _ in $(seq 600); do
-  [ "$(pgrep -P "$BENCH" | wc -l)" -ge "$AGENTS" ] && break
-  sleep 0.1
-done
-sleep "${SETTLE:-4}"
+. "$(dirname "$0")/bench_running.sh"
+bench_running "$CONFIG" "$TICKS" $(( ${CONFIG%%:*} / ${CONFIG##*:} )) 4 "$@"
 perf sched record -o "$T/sched.data" -- sleep 0.3 > /dev/null 2>&1
 wait "$BENCH"
 grep -E "^ +${CONFIG%%:*} " "$T/bench.txt"
