@@ -187,14 +187,14 @@ impl AgentLink for IoxAgent {
         self.ports.iter().any(|p| p.view.has_samples().unwrap_or(false))
     }
 
-    /// With the gate: `seen` was read before the pass looked for views, and the host bumps the
-    /// word after writing them, so a view of the pass's time makes the wait return at once.
     /// A command is written in place into a chunk of its UAV's own command service, fresh
     /// shared memory (zeros) that only `send_cmd` writes.
     fn own_command_buffers(&self) -> bool {
         true
     }
 
+    /// With the gate: `seen` was read before the pass looked for views, and the host bumps the
+    /// word after writing them, so a view of the pass's time makes the wait return at once.
     fn block_covers_last_pass(&self) -> bool {
         self.gate.is_some()
     }

@@ -364,6 +364,7 @@ impl Host<'_> {
         let mut loop_start = Instant::now();
         let mut next_tick_at = loop_start;
         let mut interrupted = false;
+        let own_buffers = self.link.own_view_buffers();
         while self.world.outcome().is_none() {
             if stop.load(Ordering::Relaxed) {
                 interrupted = true;
@@ -406,7 +407,6 @@ impl Host<'_> {
                     self.uavs[i].sent_ns = stamp;
                     let inc = self.agents[a].incarnation;
                     let world = &self.world;
-                    let own_buffers = self.link.own_view_buffers();
                     self.link.publish(i, &mut |v| {
                         if own_buffers {
                             world.fill_own_view(i, v);
@@ -537,7 +537,7 @@ impl Host<'_> {
         let mut inbox = std::mem::take(&mut self.inbox);
         // An uninformed UAV's state tail is zero the whole run and not kept (World::apply_command):
         // its 1,280 bytes are not copied out of shared memory either.
-        let tail = self.own[i].informed != 0;
+        let tail = self.world.is_informed(i);
         let mut n = 0;
         self.link.drain(i, &mut |c, p| {
             // The subscriber buffers at most 2; keep the newest few.
