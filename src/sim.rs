@@ -65,11 +65,7 @@ fn control_all(world: &mut World, view: &mut View, cmd: &mut Command) {
         } else {
             let tail = informed || !tails_initial;
             world.refill_view(i, view, tail);
-            if tail {
-                cmd.state = view.state;
-            } else {
-                cmd.state.copy_head_from(&view.state);
-            }
+            cmd.state.copy_from(&view.state, tail);
         }
         control_on_state(view, cmd);
         world.apply_command_head(i, cmd, informed);

@@ -376,6 +376,16 @@ impl ControllerState {
         self.lead_mem_pos = lead_mem_pos;
         self.lead_mem_vel = lead_mem_vel;
     }
+
+    /// Copies `src`, its tail only if `tail` ([`ControllerState::copy_head_from`] otherwise).
+    #[inline]
+    pub fn copy_from(&mut self, src: &ControllerState, tail: bool) {
+        if tail {
+            *self = *src;
+        } else {
+            self.copy_head_from(src);
+        }
+    }
 }
 
 impl Command {
@@ -414,11 +424,7 @@ impl Command {
         self.activated = activated;
         self._pad = _pad;
         self.force = force;
-        if tail {
-            self.state = *state;
-        } else {
-            self.state.copy_head_from(state);
-        }
+        self.state.copy_from(state, tail);
     }
 }
 

@@ -28,11 +28,7 @@ pub fn control(view: &View, cmd: &mut Command) {
 /// (see `ControllerState::copy_head_from`). The same command as [`control`], with 1,280 bytes
 /// fewer to read and write.
 pub fn control_own(view: &View, cmd: &mut Command) {
-    if view.own_params.informed != 0 {
-        cmd.state = view.state;
-    } else {
-        cmd.state.copy_head_from(&view.state);
-    }
+    cmd.state.copy_from(&view.state, view.own_params.informed != 0);
     control_on_state(view, cmd);
 }
 

@@ -504,11 +504,7 @@ impl World {
         v.own = self.current[i];
         v.own_params = self.own[i];
         v.params = self.params;
-        if tail {
-            v.state = self.ctrl[i];
-        } else {
-            v.state.copy_head_from(&self.ctrl[i]);
-        }
+        v.state.copy_from(&self.ctrl[i], tail);
         let nb = self.n_nbr[i] as usize;
         for k in 0..nb {
             let e = self.nbr[i * MAX_NEIGHBOURS + k];
@@ -543,11 +539,7 @@ impl World {
         v.uav = i as u32;
         v.own = self.current[i];
         v.own_params = self.own[i];
-        if tail {
-            v.state = self.ctrl[i];
-        } else {
-            v.state.copy_head_from(&self.ctrl[i]);
-        }
+        v.state.copy_from(&self.ctrl[i], tail);
         let nb = self.n_nbr[i] as usize;
         for (slot, &e) in v.neighbours[..nb].iter_mut().zip(&self.nbr[i * MAX_NEIGHBOURS..]) {
             let mut b = seen[(e & !(1 << 31)) as usize];
@@ -582,11 +574,7 @@ impl World {
             h.psi_c = c.psi_c;
             h.h_c = c.h_c;
         }
-        if tail {
-            self.ctrl[i] = c.state;
-        } else {
-            self.ctrl[i].copy_head_from(&c.state);
-        }
+        self.ctrl[i].copy_from(&c.state, tail);
         self.mode_h[i] = c.state.mode_h != 0;
         self.metrics.activations += c.activated as u64;
         self.metrics.add_effort(c.force);
