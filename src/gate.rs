@@ -7,9 +7,11 @@
 //! agent and a single wake-up of the host per tick:
 //! - every agent `a` has a 32-bit word the host bumps (and `FUTEX_WAKE`s) after writing the
 //!   agent's views; the agent sleeps in `FUTEX_WAIT` while the word is unchanged;
-//! - the host arms a countdown `(tick, live agents)` before the tick; each agent counts down once
-//!   it has answered for all of its UAVs, and the agent that reaches zero stores the tick in the
-//!   host's word and wakes the host.
+//! - the host arms a countdown `(tick, live agents)` before the tick; each agent, once it has
+//!   answered for all of its UAVs, sets its bit in the tick's answered bitmap and counts down;
+//!   the agent that brings the count to a multiple of the gate's step (or to zero) bumps the
+//!   host's word and wakes the host, which collects the answers of the agents whose bits are new
+//!   while the others still compute, instead of all of them after the last.
 //!
 //! The host creates the gate only for agents it spawns; agents started by hand (`--agents
 //! external`, other languages) find none and use the iceoryx2 event services of `docs/wire.md`.
@@ -20,18 +22,18 @@ use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 const MAGIC: u32 = 0xC01A_6A7E;
-const VERSION: u32 = 1;
+const VERSION: u32 = 2;
 /// One cache line per word, so agents' words never share a line.
 const LINE: usize = 64;
 const OFF_MAGIC: usize = 0;
 const OFF_VERSION: usize = 4;
 const OFF_AGENTS: usize = 8;
 const OFF_GROUP: usize = 12;
+const OFF_STEP: usize = 16;
 const OFF_COUNTDOWN: usize = LINE;
 const OFF_HOST: usize = 2 * LINE;
-const OFF_AGENT0: usize = 3 * LINE;
-/// The host's word before any tick completed.
-const NO_TICK: u32 = u32::MAX;
+/// The answered bitmap: bit `a % 64` of word `a / 64` (u64s) is agent `a`'s.
+const OFF_ANSWERED: usize = 3 * LINE;
 
 #[derive(Debug, thiserror::Error)]
 pub enum GateError {
@@ -48,6 +50,10 @@ pub struct Gate {
     agents: usize,
     /// Agents per wake word (consecutive agents share a word and one `FUTEX_WAKE`).
     group: usize,
+    /// The host is woken when the countdown reaches a multiple of this (and at zero).
+    step: u32,
+    /// The agent this mapping belongs to (none for the host's).
+    me: Option<usize>,
     path: PathBuf,
     owner: bool,
 }
@@ -84,18 +90,27 @@ impl Gate {
         if ptr == libc::MAP_FAILED {
             return Err(GateError::Io { path: path.display().to_string(), source: std::io::Error::last_os_error() });
         }
-        Ok(Gate { ptr: ptr.cast(), len, agents, group: 1, path, owner })
+        Ok(Gate { ptr: ptr.cast(), len, agents, group: 1, step: 1, me: None, path, owner })
+    }
+
+    fn bitmap_words(agents: usize) -> usize {
+        agents.div_ceil(64)
+    }
+
+    fn off_agent0(agents: usize) -> usize {
+        OFF_ANSWERED + (Self::bitmap_words(agents) * 8).div_ceil(LINE) * LINE
     }
 
     fn len_for(agents: usize) -> usize {
-        OFF_AGENT0 + agents * LINE
+        Self::off_agent0(agents) + agents * LINE
     }
 
     /// Creates the gate of a run for `agents` agents (the host, after it created the run's
-    /// iceoryx2 services, so no live run owns the namespace): a file left by a host that was
-    /// killed is replaced.
-    pub fn create(space: &crate::ipc::RunSpace, agents: usize, group: usize) -> Result<Gate, GateError> {
+    /// iceoryx2 services, so no live run owns the namespace), `group` agents per wake word, the
+    /// host woken every `step` answers: a file left by a host that was killed is replaced.
+    pub fn create(space: &crate::ipc::RunSpace, agents: usize, group: usize, step: u32) -> Result<Gate, GateError> {
         let group = group.clamp(1, agents.max(1));
+        let step = step.max(1);
         let path = path_of(space);
         let io = |source| GateError::Io { path: path.display().to_string(), source };
         let new = || std::fs::OpenOptions::new().read(true).write(true).create_new(true).open(&path);
@@ -111,10 +126,13 @@ impl Gate {
         file.set_len(len as u64).map_err(io)?;
         let mut g = Self::map(path.clone(), &file, len, agents, true)?;
         g.group = group;
+        g.step = step;
         g.u32_at(OFF_AGENTS).store(agents as u32, Ordering::Relaxed);
         g.u32_at(OFF_GROUP).store(group as u32, Ordering::Relaxed);
+        g.u32_at(OFF_STEP).store(step, Ordering::Relaxed);
         g.u32_at(OFF_VERSION).store(VERSION, Ordering::Relaxed);
-        g.u32_at(OFF_HOST).store(NO_TICK, Ordering::Relaxed);
+        // Nothing armed: tick 2^32 - 1 with nobody to answer.
+        g.countdown().store(u64::from(u32::MAX) << 32, Ordering::Relaxed);
         g.u32_at(OFF_MAGIC).store(MAGIC, Ordering::Release);
         Ok(g)
     }
@@ -129,7 +147,7 @@ impl Gate {
         };
         let invalid = |what: String| GateError::Invalid { path: path.display().to_string(), what };
         let len = file.metadata().map_err(|source| GateError::Io { path: path.display().to_string(), source })?.len();
-        if (len as usize) < OFF_AGENT0 {
+        if (len as usize) < OFF_ANSWERED {
             return Err(invalid(format!("{len} bytes, too short")));
         }
         let mut g = Self::map(path.clone(), &file, len as usize, 0, false)?;
@@ -140,6 +158,8 @@ impl Gate {
         }
         g.agents = g.u32_at(OFF_AGENTS).load(Ordering::Relaxed) as usize;
         g.group = (g.u32_at(OFF_GROUP).load(Ordering::Relaxed) as usize).max(1);
+        g.step = g.u32_at(OFF_STEP).load(Ordering::Relaxed).max(1);
+        g.me = Some(agent);
         if Self::len_for(g.agents) > g.len || agent >= g.agents {
             return Err(invalid(format!("agent {agent} is not among its {} agents", g.agents)));
         }
@@ -157,13 +177,23 @@ impl Gate {
         unsafe { &*(self.ptr.add(OFF_COUNTDOWN) as *const AtomicU64) }
     }
 
-    fn agent_word(&self, a: usize) -> &AtomicU32 {
-        assert!(a < self.agents, "agent {a} of {}", self.agents);
-        self.u32_at(OFF_AGENT0 + (a / self.group) * LINE)
+    fn answered_word(&self, w: usize) -> &AtomicU64 {
+        assert!(w < Self::bitmap_words(self.agents));
+        // SAFETY: in bounds (len_for), 8-byte aligned, only ever accessed atomically.
+        unsafe { &*(self.ptr.add(OFF_ANSWERED + 8 * w) as *const AtomicU64) }
     }
 
-    /// Host: arms the countdown for `tick` with `live` agents to answer.
+    fn agent_word(&self, a: usize) -> &AtomicU32 {
+        assert!(a < self.agents, "agent {a} of {}", self.agents);
+        self.u32_at(Self::off_agent0(self.agents) + (a / self.group) * LINE)
+    }
+
+    /// Host: arms the countdown for `tick` with `live` agents to answer and clears the answered
+    /// bitmap (before any agent is woken for the tick).
     pub fn arm(&self, tick: u64, live: u32) {
+        for w in 0..Self::bitmap_words(self.agents) {
+            self.answered_word(w).store(0, Ordering::Relaxed);
+        }
         self.countdown().store(((tick as u32 as u64) << 32) | live as u64, Ordering::Release);
     }
 
@@ -181,25 +211,52 @@ impl Gate {
 
     /// Host: whether every armed agent answered `tick`.
     pub fn tick_done(&self, tick: u64) -> bool {
-        self.u32_at(OFF_HOST).load(Ordering::Acquire) == tick as u32
+        self.countdown().load(Ordering::Acquire) == (tick as u32 as u64) << 32
     }
 
-    /// Host: blocks until every armed agent answered `tick` or `timeout` passed; true if they did.
-    pub fn wait_tick(&self, tick: u64, timeout: Duration) -> bool {
-        let want = tick as u32;
+    /// Host: the host word, bumped at every wake-up of the host. Read it before collecting
+    /// answers ([`Gate::take_answered`]) and wait on that value ([`Gate::wait_host`]), so an
+    /// answer collected too late to be seen makes the wait return at once.
+    pub fn host_word(&self) -> u32 {
+        self.u32_at(OFF_HOST).load(Ordering::Acquire)
+    }
+
+    /// Host: sleeps while the host word still equals `seen` (at most `timeout`); true if it
+    /// changed.
+    pub fn wait_host(&self, seen: u32, timeout: Duration) -> bool {
         let host = self.u32_at(OFF_HOST);
         let deadline = Instant::now() + timeout;
         loop {
-            let v = host.load(Ordering::Acquire);
-            if v == want {
+            if host.load(Ordering::Acquire) != seen {
                 return true;
             }
             let now = Instant::now();
             if now >= deadline {
                 return false;
             }
-            futex(host, libc::FUTEX_WAIT, v, Some(deadline - now));
+            futex(host, libc::FUTEX_WAIT, seen, Some(deadline - now));
         }
+    }
+
+    /// Host: pushes onto `out` every agent whose answered bit is set and not in `taken` (one bit
+    /// per agent, as in the gate; cleared by the caller when it arms a tick), and adds them to
+    /// `taken`. A bit means the agent counted down, so its commands of the tick are published.
+    /// (A bit can be stale: an agent late for the last tick racing the arm. Callers treat a
+    /// bit as a hint to look, never as an answer.)
+    pub fn take_answered(&self, taken: &mut [u64], out: &mut Vec<usize>) {
+        for (w, t) in taken.iter_mut().enumerate().take(Self::bitmap_words(self.agents)) {
+            let mut new = self.answered_word(w).load(Ordering::Acquire) & !*t;
+            *t |= new;
+            while new != 0 {
+                out.push(w * 64 + new.trailing_zeros() as usize);
+                new &= new - 1;
+            }
+        }
+    }
+
+    /// The number of u64 words of the answered bitmap (the size of `take_answered`'s `taken`).
+    pub fn answered_words(&self) -> usize {
+        Self::bitmap_words(self.agents)
     }
 
     /// Agent: the value of its word, read before looking for views.
@@ -220,11 +277,18 @@ impl Gate {
         }
     }
 
-    /// Agent: counts down once it answered `tick` for all its UAVs; the last one wakes the host.
-    /// A stale tick (the host armed another) or an exhausted countdown changes nothing.
+    /// Agent: once it answered `tick` for all its UAVs, sets its answered bit and counts down;
+    /// the one that brings the count to a multiple of the step, or to zero, wakes the host. A
+    /// stale tick (the host armed another) or an exhausted countdown changes nothing.
     pub fn done(&self, tick: u64) {
         let c = self.countdown();
         let mut v = c.load(Ordering::Acquire);
+        if (v >> 32) as u32 != tick as u32 || v as u32 == 0 {
+            return;
+        }
+        if let Some(a) = self.me {
+            self.answered_word(a / 64).fetch_or(1 << (a % 64), Ordering::Release);
+        }
         loop {
             if (v >> 32) as u32 != tick as u32 || v as u32 == 0 {
                 return;
@@ -234,9 +298,9 @@ impl Gate {
                 Err(now) => v = now,
             }
         }
-        if (v - 1) as u32 == 0 {
+        if ((v - 1) as u32).is_multiple_of(self.step) {
             let host = self.u32_at(OFF_HOST);
-            host.store(tick as u32, Ordering::Release);
+            host.fetch_add(1, Ordering::Release);
             futex(host, libc::FUTEX_WAKE, 1, None);
         }
     }
@@ -257,21 +321,54 @@ mod tests {
     use super::*;
     use crate::ipc::RunSpace;
 
+    /// Host: waits until `tick` is answered (the host word changes with every wake-up).
+    fn wait_tick(g: &Gate, tick: u64, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let seen = g.host_word();
+            if g.tick_done(tick) {
+                return true;
+            }
+            let now = Instant::now();
+            if now >= deadline || !g.wait_host(seen, deadline - now) && !g.tick_done(tick) {
+                return false;
+            }
+        }
+    }
+
     #[test]
     fn the_last_agent_of_a_tick_wakes_the_host_and_stale_ticks_change_nothing() {
         let space = RunSpace::generate();
-        let host = Gate::create(&space, 3, 1).unwrap();
+        let host = Gate::create(&space, 3, 1, 8).unwrap();
         assert!(Gate::open(&space, 3).is_err(), "agent 3 of 3");
         let agents: Vec<Gate> = (0..3).map(|a| Gate::open(&space, a).unwrap().unwrap()).collect();
+        let mut taken = vec![0; host.answered_words()];
+        let mut out = Vec::new();
         host.arm(7, 3);
+        let seen = host.host_word();
         agents[0].done(7);
-        agents[1].done(6); // stale: not counted
-        assert!(!host.wait_tick(7, Duration::from_millis(20)));
+        agents[1].done(6); // stale: not counted, no bit
+        // Step 8: one answer of three wakes nobody, but its bit is there to collect.
+        assert!(!host.wait_host(seen, Duration::from_millis(20)));
+        assert!(!host.tick_done(7));
+        host.take_answered(&mut taken, &mut out);
+        assert_eq!(out, [0]);
         agents[1].done(7);
         agents[2].done(7);
-        assert!(host.wait_tick(7, Duration::from_secs(5)));
+        assert!(host.wait_host(seen, Duration::from_secs(5)));
+        assert!(host.tick_done(7));
+        out.clear();
+        host.take_answered(&mut taken, &mut out);
+        assert_eq!(out, [1, 2], "each bit is collected once");
         agents[2].done(7); // exhausted countdown stays at zero
-        assert_eq!(host.countdown().load(Ordering::Relaxed) as u32, 0);
+        assert_eq!(host.countdown().load(Ordering::Relaxed), 7 << 32);
+        // Arming the next tick clears the bitmap.
+        host.arm(8, 3);
+        taken.fill(0);
+        out.clear();
+        host.take_answered(&mut taken, &mut out);
+        assert!(out.is_empty(), "{out:?}");
+        assert!(!host.tick_done(7) && !host.tick_done(8));
         drop(agents);
         drop(host);
         assert!(space.leftovers().is_empty(), "{:?}", space.leftovers());
@@ -279,9 +376,40 @@ mod tests {
     }
 
     #[test]
+    fn the_host_is_woken_every_step_answers_and_every_agent_has_its_own_bit() {
+        let space = RunSpace::generate();
+        // 130 agents: a bitmap of three words, the wake words after it.
+        let host = Gate::create(&space, 130, 4, 4).unwrap();
+        let agents: Vec<Gate> = (0..130).map(|a| Gate::open(&space, a).unwrap().unwrap()).collect();
+        let mut taken = vec![0; host.answered_words()];
+        assert_eq!(taken.len(), 3);
+        let mut out = Vec::new();
+        host.arm(1, 130);
+        let w0 = host.host_word();
+        let mut collected = Vec::new();
+        for a in (0..130).rev() {
+            agents[a].done(1);
+            // Wake-ups at 128, 124, ..., 4, 0 still to answer.
+            let left = a as u32;
+            let bumps = host.host_word().wrapping_sub(w0);
+            assert_eq!(bumps, 33 - left.div_ceil(4), "{left} left");
+            host.take_answered(&mut taken, &mut out);
+            collected.append(&mut out);
+        }
+        assert_eq!(host.host_word().wrapping_sub(w0), 33);
+        assert!(host.tick_done(1));
+        assert_eq!(collected, (0..130).rev().collect::<Vec<_>>());
+        // Agent words do not overlap the bitmap: waking agent 129 leaves the bits alone.
+        host.wake(129);
+        host.take_answered(&mut taken, &mut out);
+        assert!(out.is_empty());
+        assert_ne!(agents[129].seen(129), agents[0].seen(0));
+    }
+
+    #[test]
     fn an_agent_sleeps_until_woken_across_threads_and_wakes_are_never_lost() {
         let space = RunSpace::generate();
-        let host = Gate::create(&space, 1, 1).unwrap();
+        let host = Gate::create(&space, 1, 1, 1).unwrap();
         let agent = Gate::open(&space, 0).unwrap().unwrap();
         // Read before the host's first wake, as an agent reads it before looking for views.
         let mut seen = agent.seen(0);
@@ -299,7 +427,7 @@ mod tests {
         for k in 1..=200u64 {
             host.arm(k, 1);
             host.wake(0);
-            assert!(host.wait_tick(k, Duration::from_secs(5)), "tick {k} not answered");
+            assert!(wait_tick(&host, k, Duration::from_secs(5)), "tick {k} not answered");
         }
         t.join().unwrap();
     }
@@ -307,9 +435,9 @@ mod tests {
     #[test]
     fn a_gate_left_by_a_killed_host_is_replaced() {
         let space = RunSpace::generate();
-        let stale = Gate::create(&space, 2, 1).unwrap();
+        let stale = Gate::create(&space, 2, 1, 1).unwrap();
         std::mem::forget(stale); // as if the host died: the file stays
-        let g = Gate::create(&space, 5, 2).unwrap();
+        let g = Gate::create(&space, 5, 2, 1).unwrap();
         assert!(Gate::open(&space, 4).unwrap().is_some());
         drop(g);
         assert!(space.leftovers().is_empty());

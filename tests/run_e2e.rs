@@ -79,6 +79,36 @@ fn every_wait_strategy_gives_the_same_trajectory_in_lockstep() {
 }
 
 #[test]
+fn answers_collected_while_agents_compute_keep_the_trajectory() {
+    // 40 agents of one UAV: the tick gate wakes the host at 32, 16 and 0 answers still to come
+    // (every 16), and it looks at the answered bits every 8 views while publishing, so most
+    // commands are collected before the tick's last answer: the trajectory must not notice.
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm30.toml")).unwrap();
+    let scn = dir.path().join("swarm40.toml");
+    let text = text.replacen("t_max = 300.0", "t_max = 8.0", 1).replacen("count = 27,", "count = 37,", 1);
+    std::fs::write(&scn, text).unwrap();
+    let sim = json(&columba().args(["sim", "--json", "--scenario"]).arg(&scn).output().unwrap());
+    for placement in ["none", "spread"] {
+        let id = run_id(&format!("early-{placement}"));
+        let out = columba()
+            .args(["run", "--json", "--placement", placement, "--run-id", &id, "--scenario"])
+            .arg(&scn)
+            .output()
+            .unwrap();
+        let v = json(&out);
+        assert_eq!(v["agents"].as_array().unwrap().len(), 40);
+        assert_eq!(v["wake"], "gate");
+        assert_eq!(v["trajectory_hash"], sim["trajectory_hash"], "placement {placement}");
+        assert_eq!(v["ticks"], sim["ticks"]);
+        let last = v["host_phases"]["last_batch"].as_f64().unwrap();
+        assert!((0.0..=40.0).contains(&last), "{last}");
+        assert_clean_exit(&v, &id);
+    }
+}
+
+#[test]
 fn spread_placement_pins_host_and_agents_and_keeps_the_trajectory() {
     let _g = serial();
     let dir = tempfile::tempdir().unwrap();

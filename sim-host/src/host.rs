@@ -29,6 +29,8 @@ const REALTIME_MISSED_PERIODS: u64 = 2;
 const NODE_CHECK: Duration = Duration::from_millis(100);
 /// Views published per tick-gate wake-up (agents packing fewer UAVs share one `FUTEX_WAKE`).
 const GATE_WAKE_UAVS: usize = 8;
+/// Answers per wake-up of the host by the tick gate (agents packing more UAVs wake it after fewer).
+const GATE_ANSWER_UAVS: usize = 16;
 /// Commands kept per drain of one UAV (the subscriber buffers 2).
 const INBOX: usize = 4;
 /// The dead-node check lists every node of the run (iceoryx2 reads and parses a file per node:
@@ -119,6 +121,8 @@ struct Host<'a> {
     /// Nanoseconds spent in each phase of a tick (`HostPhases`), and the ticks counted.
     phase_ns: [u64; PHASES],
     phase_ticks: u64,
+    /// Commands collected by the poll that completed each tick (`HostPhases::last_batch`).
+    last_batch_sum: u64,
 }
 
 /// prepare, publish, wait, apply, step (`HostPhases`).
@@ -151,20 +155,14 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
                 (Agents::Spawn { .. }, Wake::Gate) => {
                     // About GATE_WAKE_UAVS views per FUTEX_WAKE: fewer system calls, and the first
                     // agents still start while the host publishes to the rest.
-                    Some(Gate::create(&cfg.space, n_agents, (GATE_WAKE_UAVS / k).max(1))?)
+                    // The host is woken about every GATE_ANSWER_UAVS answers, to collect them
+                    // while the rest still compute.
+                    let step = (GATE_ANSWER_UAVS / k).max(1) as u32;
+                    Some(Gate::create(&cfg.space, n_agents, (GATE_WAKE_UAVS / k).max(1), step)?)
                 }
                 _ => None,
             };
-            let mut link = IoxLink {
-                host: &iox,
-                waiter,
-                config: cfg.space.config(),
-                gate,
-                tick: None,
-                done_polled: false,
-                wake_pending: None,
-                n_agents,
-            };
+            let mut link = IoxLink::new(&iox, waiter, cfg.space.config(), gate);
             fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick)
         }
         Transport::Uds => {
@@ -246,6 +244,7 @@ fn fly_over(
         inbox: vec![(Command::zeroed(), 0); INBOX],
         plan: crate::placement::Plan::default(),
         phase_ns: [0; PHASES],
+        last_batch_sum: 0,
         phase_ticks: 0,
     };
     let result = h.fly(&stop, t_start, on_tick);
@@ -376,6 +375,7 @@ impl Host<'_> {
                 self.lat = Latencies::default();
                 self.phase_ns = [0; PHASES];
                 self.phase_ticks = 0;
+                self.last_batch_sum = 0;
             }
             let mut phase = [0u64; PHASES + 1];
             phase[0] = mono_ns();
@@ -393,6 +393,7 @@ impl Host<'_> {
             }
             // Agent by agent: its UAVs' neighbourhoods and views, then its wake-up, so the first agents
             // compute while the host still works for the others.
+            let mut since_look = 0;
             for a in 0..self.agents.len() {
                 for i in self.agents[a].uavs.clone() {
                     // Every UAV, published or not: the dynamics checks read every UAV's lists.
@@ -419,6 +420,13 @@ impl Host<'_> {
                 }
                 if self.cfg.wait.notifies() && self.agents[a].status == Status::Live {
                     self.link.wake(a)?;
+                }
+                // Every GATE_WAKE_UAVS views, the answers already in (agents woken first are done
+                // before the last views are out): fewer left to collect after the last answer.
+                since_look += self.agents[a].uavs.len();
+                if since_look >= GATE_WAKE_UAVS {
+                    since_look = 0;
+                    self.collect_early(tick)?;
                 }
             }
             self.link.flush_wakes();
@@ -450,13 +458,11 @@ impl Host<'_> {
                     let left = deadline - now;
                     let timeout = if self.pending == 0 { left } else { left.min(Duration::from_millis(20)) };
                     self.link.wait(timeout, &mut self.woken)?;
-                    let woken = std::mem::take(&mut self.woken);
-                    for &a in &woken {
-                        for i in self.agents[a].uavs.clone() {
-                            self.poll_uav(i, tick)?;
-                        }
+                    let before = self.pending;
+                    self.poll_woken(tick)?;
+                    if self.pending == 0 {
+                        self.last_batch_sum += before as u64;
                     }
-                    self.woken = woken;
                 }
                 self.supervise()?;
             }
@@ -519,6 +525,27 @@ impl Host<'_> {
         let loop_s = loop_start.elapsed().as_secs_f64();
         self.stop_agents();
         Ok(self.report(t_start, loop_s, period.is_some(), interrupted))
+    }
+
+    /// Polls the UAVs of the agents in `self.woken` (those not yet answered, if the link says so).
+    fn poll_woken(&mut self, tick: u64) -> Result<()> {
+        let woken = std::mem::take(&mut self.woken);
+        let all = !self.link.poll_unanswered_only();
+        for &a in &woken {
+            for i in self.agents[a].uavs.clone() {
+                if all || !self.uavs[i].answered {
+                    self.poll_uav(i, tick)?;
+                }
+            }
+        }
+        self.woken = woken;
+        Ok(())
+    }
+
+    /// Polls the agents the link says answered already, without waiting.
+    fn collect_early(&mut self, tick: u64) -> Result<()> {
+        self.link.answered_early(&mut self.woken);
+        self.poll_woken(tick)
     }
 
     /// Drains every UAV (hello phase).
@@ -837,6 +864,7 @@ impl Host<'_> {
             wait_us: per_tick(2),
             apply_us: per_tick(3),
             step_us: per_tick(4),
+            last_batch: self.last_batch_sum as f64 / self.phase_ticks.max(1) as f64,
         };
         HostReport {
             host_phases,

@@ -205,6 +205,34 @@ pub struct IoxLink<'a> {
     /// An agent whose group's wake-up is not yet sent.
     pub wake_pending: Option<usize>,
     pub n_agents: usize,
+    /// The gate's answered bits of the armed tick already reported.
+    pub taken: Vec<u64>,
+    /// The gate's host word read before the last look at the answered bits.
+    pub host_seen: u32,
+}
+
+impl<'a> IoxLink<'a> {
+    pub fn new(
+        host: &'a IoxHost,
+        waiter: DoneWaiter<'a>,
+        config: iceoryx2::config::Config,
+        gate: Option<Gate>,
+    ) -> Self {
+        let taken = vec![0; gate.as_ref().map_or(0, Gate::answered_words)];
+        let n_agents = host.agents.len();
+        IoxLink {
+            host,
+            waiter,
+            config,
+            gate,
+            tick: None,
+            done_polled: false,
+            wake_pending: None,
+            n_agents,
+            taken,
+            host_seen: 0,
+        }
+    }
 }
 
 impl crate::link::HostLink for IoxLink<'_> {
@@ -227,6 +255,8 @@ impl crate::link::HostLink for IoxLink<'_> {
     fn begin_tick(&mut self, tick: u64, live: u32) {
         if let Some(g) = &self.gate {
             g.arm(tick, live);
+            self.taken.fill(0);
+            self.host_seen = g.host_word();
             self.tick = Some(tick);
             self.done_polled = false;
         }
@@ -262,17 +292,38 @@ impl crate::link::HostLink for IoxLink<'_> {
             // Hellos (and every wake-up without a gate) come as events.
             return self.waiter.wait(timeout, woken);
         };
+        let mut woke = true;
         if !g.tick_done(tick) {
-            g.wait_tick(tick, timeout);
+            // The host word moves every `step` answers: this returns at once if it moved since
+            // the answered bits were last looked at.
+            woke = g.wait_host(self.host_seen, timeout);
         } else if self.done_polled {
             // Everyone answered and was polled (realtime waits out its period): nothing to wait for.
             std::thread::sleep(timeout);
         }
-        self.done_polled = g.tick_done(tick);
-        // The gate does not say who answered (nor a restarted agent's hello): poll them all.
+        self.host_seen = g.host_word();
         woken.clear();
-        woken.extend(0..self.n_agents);
+        if g.tick_done(tick) || !woke {
+            self.done_polled = g.tick_done(tick);
+            // Complete, or a slice without answers: poll them all. The bits do not tell a
+            // restarted agent's hello, nor an agent lost halfway.
+            woken.extend(0..self.n_agents);
+        } else {
+            g.take_answered(&mut self.taken, woken);
+        }
         Ok(())
+    }
+    /// With the gate: the answers collected early are not polled again at the tick's end (an
+    /// agent's extra command waits in its subscriber for the next tick, where it is rejected).
+    fn poll_unanswered_only(&self) -> bool {
+        self.gate.is_some()
+    }
+    fn answered_early(&mut self, out: &mut Vec<usize>) {
+        out.clear();
+        if let Some(g) = &self.gate {
+            self.host_seen = g.host_word();
+            g.take_answered(&mut self.taken, out);
+        }
     }
     fn dead_agents(&mut self, dead: &mut Vec<usize>) {
         use iceoryx2::node::NodeView;

@@ -241,6 +241,10 @@ pub struct HostPhases {
     pub apply_us: f64,
     /// The dynamics, metrics and trajectory hash of the tick, and the `on_tick` hook.
     pub step_us: f64,
+    /// Commands still to collect, per tick, when the host woke to its tick's last answer (with
+    /// blocking waits; the others it collected while agents still computed: the tick gate wakes
+    /// it every few answers, and it looks while it publishes).
+    pub last_batch: f64,
 }
 
 /// Runs the host to the end of the scenario; `on_tick` sees the world after every tick.

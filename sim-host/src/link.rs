@@ -32,6 +32,18 @@ pub trait HostLink {
     fn has_command(&mut self, i: usize) -> bool;
     /// Blocks until some agent signalled (or `timeout`); `woken` gets those agents.
     fn wait(&mut self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()>;
+    /// Without blocking: sets `out` to agents that said they answered the tick since the last
+    /// call or wait (a hint to collect their commands while the host still publishes; every
+    /// command is still checked). Transports that cannot tell leave it empty.
+    fn answered_early(&mut self, out: &mut Vec<usize>) {
+        out.clear();
+    }
+    /// Whether the host polls only the UAVs not yet answered of the agents `wait` and
+    /// `answered_early` report (else all their UAVs: a transport whose wait reports agents with
+    /// commands already read needs them drained, answered or not).
+    fn poll_unanswered_only(&self) -> bool {
+        false
+    }
     /// Agents the transport knows to be dead (iceoryx2: dead nodes; uds: closed sockets).
     fn dead_agents(&mut self, dead: &mut Vec<usize>);
     /// The loss path reported for [`HostLink::dead_agents`].

@@ -361,14 +361,23 @@ fn runtime(
     println!(" tick/fan-out: over the median fan-out round of as many processes as the row has agents)");
     println!("the host's tick by phase, mean µs (wall time, whoever ran on the host's core meanwhile):");
     println!(
-        "{:>6} {:>4} {:>7} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9}",
-        "N", "K", "wake", "place", "prepare", "publish", "wait", "apply", "step"
+        "{:>6} {:>4} {:>7} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
+        "N", "K", "wake", "place", "prepare", "publish", "wait", "apply", "step", "last-batch"
     );
     for r in &rows {
         let p = &r.host_phases;
         println!(
-            "{:>6} {:>4} {:>7} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
-            r.n, r.uavs_per_agent, r.wake, r.placement, p.prepare_us, p.publish_us, p.wait_us, p.apply_us, p.step_us
+            "{:>6} {:>4} {:>7} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10.1}",
+            r.n,
+            r.uavs_per_agent,
+            r.wake,
+            r.placement,
+            p.prepare_us,
+            p.publish_us,
+            p.wait_us,
+            p.apply_us,
+            p.step_us,
+            p.last_batch
         );
     }
     Ok(EXIT_OK)

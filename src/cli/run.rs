@@ -322,8 +322,9 @@ fn print_human(r: &HostReport) {
     }
     let h = &r.host_phases;
     println!(
-        "  host tick  prepare {:.1} µs, publish {:.1} µs, wait {:.1} µs, apply {:.1} µs, step {:.1} µs (means)",
-        h.prepare_us, h.publish_us, h.wait_us, h.apply_us, h.step_us
+        "  host tick  prepare {:.1} µs, publish {:.1} µs, wait {:.1} µs, apply {:.1} µs, step {:.1} µs (means); \
+         {:.1} commands left after the last answer",
+        h.prepare_us, h.publish_us, h.wait_us, h.apply_us, h.step_us, h.last_batch
     );
     if let Some(rt) = &r.realtime {
         println!(
