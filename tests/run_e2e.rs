@@ -83,6 +83,7 @@ fn answers_collected_while_agents_compute_keep_the_trajectory() {
     // 40 agents of one UAV: the tick gate wakes the host at 32, 16 and 0 answers still to come
     // (every 16), and it looks at the answered bits every 8 views while publishing, so most
     // commands are collected before the tick's last answer: the trajectory must not notice.
+    // Without --placement (auto), 40 agents of one UAV are spread as with --placement spread.
     let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm30.toml")).unwrap();
@@ -90,14 +91,22 @@ fn answers_collected_while_agents_compute_keep_the_trajectory() {
     let text = text.replacen("t_max = 300.0", "t_max = 8.0", 1).replacen("count = 27,", "count = 37,", 1);
     std::fs::write(&scn, text).unwrap();
     let sim = json(&columba().args(["sim", "--json", "--scenario"]).arg(&scn).output().unwrap());
-    for placement in ["none", "spread"] {
+    let mut spread_as = String::new();
+    for placement in ["none", "spread", "auto"] {
         let id = run_id(&format!("early-{placement}"));
-        let out = columba()
-            .args(["run", "--json", "--placement", placement, "--run-id", &id, "--scenario"])
-            .arg(&scn)
-            .output()
-            .unwrap();
+        let mut cmd = columba();
+        cmd.args(["run", "--json", "--run-id", &id, "--scenario"]).arg(&scn);
+        if placement != "auto" {
+            cmd.args(["--placement", placement]);
+        }
+        let out = cmd.output().unwrap();
         let v = json(&out);
+        match placement {
+            "none" => assert_eq!(v["placement"], "none"),
+            // `spread` on one core pins nothing and says none.
+            "spread" => spread_as = v["placement"].as_str().unwrap().to_string(),
+            _ => assert_eq!(v["placement"].as_str().unwrap(), spread_as, "auto spreads 40 agents"),
+        }
         assert_eq!(v["agents"].as_array().unwrap().len(), 40);
         assert_eq!(v["wake"], "gate");
         assert_eq!(v["trajectory_hash"], sim["trajectory_hash"], "placement {placement}");
@@ -153,7 +162,7 @@ fn spread_placement_pins_host_and_agents_and_keeps_the_trajectory() {
         assert_eq!(agent_cpus.iter().filter(|c| c[0] == cpus[0]).count(), 3, "{agent_cpus:?}");
         assert!(agent_cpus[7..].iter().all(|c| c[0] == cpus[0]), "{agent_cpus:?}");
     }
-    // Without --placement nothing is pinned: agents may use every allowed core.
+    // Without --placement (auto) 10 agents are not pinned: agents may use every allowed core.
     let id = run_id("noplace");
     let out = columba().args(["run", "--json", "--run-id", &id]).arg("--scenario").arg(&scn).output().unwrap();
     let v = json(&out);

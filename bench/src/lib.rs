@@ -44,7 +44,8 @@ pub fn lockstep_config(
         chaos: None,
         restart: Default::default(),
         misbehave: vec![],
-        placement: columba_host::placement::PlacementPolicy::None,
+        // As `columba run` by default.
+        placement: columba_host::placement::PlacementPolicy::Auto,
     }
 }
 

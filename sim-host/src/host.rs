@@ -5,7 +5,6 @@ use crate::faults::{ChaosProcess, RestartPolicy, reject_reason};
 use crate::iox::{DoneWaiter, IoxHost, IoxLink};
 use crate::latency::Latencies;
 use crate::link::HostLink;
-use crate::placement::PlacementPolicy;
 use crate::supervisor::Supervisor;
 use crate::{
     AgentInfo, Agents, Faults, HostConfig, HostPhases, HostReport, Loss, Mode, Outcome, Realtime, RestartEvent,
@@ -312,7 +311,8 @@ impl Host<'_> {
 
     fn fly(&mut self, stop: &AtomicBool, t_start: Instant, on_tick: &mut impl FnMut(&World)) -> Result<HostReport> {
         // Lockstep with spawned agent processes: pin as planned (the guard unpins at the end).
-        let _pin = if self.cfg.placement == PlacementPolicy::Spread
+        let k = self.agents.iter().map(|a| a.uavs.len()).max().unwrap_or(1);
+        let _pin = if self.cfg.placement.spreads(self.agents.len(), k)
             && self.cfg.mode == Mode::Lockstep
             && matches!(self.cfg.agents, Agents::Spawn { .. })
             && self.link.processes()

@@ -10,9 +10,12 @@
 //! Agents are also made `SCHED_BATCH` (no privilege needed), so an agent woken on the host's core
 //! waits for the host to block instead of preempting it.
 //!
-//! Measured on the 2-core VM of BENCHMARKS.md it did not pay: within noise at N = 100, slower at
-//! N = 10 and with 50 UAVs per agent (a static plan cannot follow the load), so it is off by
-//! default; `columba bench runtime --placement both` measures it on other machines.
+//! Measured on the 2-core VM of BENCHMARKS.md (session 8, with the tick gate's early collection
+//! of answers), it pays with many small agents: 8–18% at N = 20–50 and up to 38% at N = 100, one
+//! UAV per agent; it costs 5–15% at N = 10, and with 50 UAVs per agent it is within noise (a
+//! static plan cannot follow the load of a few big agents). So the default, `auto`, spreads only
+//! runs of at least [`AUTO_MIN_AGENTS`] agents of at most [`AUTO_MAX_UAVS_PER_AGENT`] UAVs each;
+//! `columba bench runtime --placement both` measures both on other machines.
 use serde::Serialize;
 
 /// How a run places its processes on the cores.
@@ -22,6 +25,8 @@ pub enum PlacementPolicy {
     None,
     /// The plan of this module (lockstep runs with spawned agents; otherwise none).
     Spread,
+    /// Spread where it pays on the measured machine ([`PlacementPolicy::spreads`]), else none.
+    Auto,
 }
 
 impl PlacementPolicy {
@@ -29,9 +34,25 @@ impl PlacementPolicy {
         match self {
             PlacementPolicy::None => "none",
             PlacementPolicy::Spread => "spread",
+            PlacementPolicy::Auto => "auto",
+        }
+    }
+
+    /// Whether a lockstep run of `agents` spawned agents of `uavs_per_agent` UAVs each is spread.
+    pub fn spreads(self, agents: usize, uavs_per_agent: usize) -> bool {
+        match self {
+            PlacementPolicy::None => false,
+            PlacementPolicy::Spread => true,
+            PlacementPolicy::Auto => agents >= AUTO_MIN_AGENTS && uavs_per_agent <= AUTO_MAX_UAVS_PER_AGENT,
         }
     }
 }
+
+/// `auto` spreads runs of at least this many agents (at N = 10 the kernel's placement was faster,
+/// from N = 20 the spread plan).
+pub const AUTO_MIN_AGENTS: usize = 20;
+/// ... of at most this many UAVs each (with 50 per agent the static blocks did not pay).
+pub const AUTO_MAX_UAVS_PER_AGENT: usize = 4;
 
 /// The host's core and each agent's core, or nothing to pin.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Default)]
@@ -177,6 +198,15 @@ mod tests {
             }
         }
         assert_eq!(seen, [3, 5, 7, 2]);
+    }
+
+    #[test]
+    fn auto_spreads_many_small_agents_only() {
+        use PlacementPolicy::*;
+        assert!(Auto.spreads(100, 1) && Auto.spreads(20, 1) && Auto.spreads(50, 4));
+        assert!(!Auto.spreads(10, 1) && !Auto.spreads(19, 1), "the paper swarm stays unpinned");
+        assert!(!Auto.spreads(20, 50) && !Auto.spreads(100, 5), "big agents stay unpinned");
+        assert!(Spread.spreads(1, 100) && !None.spreads(1000, 1));
     }
 
     #[test]

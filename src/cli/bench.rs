@@ -68,9 +68,10 @@ pub enum What {
         /// services), or both (every configuration twice, side by side).
         #[arg(long, default_value = "gate")]
         wake: String,
-        /// CPU placement: none (the kernel decides, as `columba run` by default), spread (host
-        /// and agents pinned, `columba run --placement spread`), or both (side by side).
-        #[arg(long, default_value = "none")]
+        /// CPU placement: auto (as `columba run` by default: spread for at least 20 agents of
+        /// at most 4 UAVs, else none), none (the kernel decides), spread (host and agents
+        /// pinned, `columba run --placement spread`), or both (none and spread side by side).
+        #[arg(long, default_value = "auto")]
         placement: String,
         /// Print JSON instead of a table.
         #[arg(long)]
@@ -241,8 +242,13 @@ fn runtime(
     let placements = match placement {
         "spread" => vec![PlacementPolicy::Spread],
         "none" => vec![PlacementPolicy::None],
+        "auto" => vec![PlacementPolicy::Auto],
         "both" => vec![PlacementPolicy::None, PlacementPolicy::Spread],
-        _ => return Err(Failure::bad_input(anyhow::anyhow!("--placement {placement}: expected spread, none or both"))),
+        _ => {
+            return Err(Failure::bad_input(anyhow::anyhow!(
+                "--placement {placement}: expected auto, spread, none or both"
+            )));
+        }
     };
     let wakes = match wake {
         "gate" => vec![Wake::Gate],

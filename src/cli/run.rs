@@ -41,6 +41,7 @@ pub enum TransportArg {
 pub enum PlacementArg {
     Spread,
     None,
+    Auto,
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq)]
@@ -83,8 +84,10 @@ pub struct RunArgs {
     pub wake: WakeArg,
     /// Lockstep with spawned agents: spread pins the host to a core and the agents, in blocks,
     /// to the others and last to the host's (SCHED_BATCH, so they do not preempt the host);
-    /// none leaves placement to the kernel. The cores are those the host may use (see taskset).
-    #[arg(long, value_enum, default_value = "none")]
+    /// none leaves placement to the kernel; auto spreads runs of at least 20 agents of at most
+    /// 4 UAVs each (where spreading paid, BENCHMARKS.md). The cores are those the host may use
+    /// (see taskset).
+    #[arg(long, value_enum, default_value = "auto")]
     pub placement: PlacementArg,
     /// Hybrid only: how long to spin before blocking (µs).
     #[arg(long, default_value_t = 50)]
@@ -251,6 +254,7 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         placement: match a.placement {
             PlacementArg::Spread => columba_host::placement::PlacementPolicy::Spread,
             PlacementArg::None => columba_host::placement::PlacementPolicy::None,
+            PlacementArg::Auto => columba_host::placement::PlacementPolicy::Auto,
         },
     };
     if let Some(dir) = &a.out {
