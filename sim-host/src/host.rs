@@ -24,7 +24,8 @@ use std::time::{Duration, Instant};
 const FAULTY_STREAK: u32 = 3;
 /// Realtime: an agent without a fresh command for this many control periods is lost.
 const REALTIME_MISSED_PERIODS: u64 = 2;
-/// How often the host asks iceoryx2 for dead agent nodes.
+/// How often the host asks its link for dead agents (iceoryx2: what the link's dead-node watch
+/// thread found; uds: closed sockets; inproc: finished threads).
 const NODE_CHECK: Duration = Duration::from_millis(100);
 /// Views published per tick-gate wake-up (agents packing fewer UAVs share one `FUTEX_WAKE`).
 const GATE_WAKE_UAVS: usize = 8;
@@ -32,9 +33,8 @@ const GATE_WAKE_UAVS: usize = 8;
 const GATE_ANSWER_UAVS: usize = 16;
 /// Commands kept per drain of one UAV (the subscriber buffers 2).
 const INBOX: usize = 4;
-/// The dead-node check lists every node of the run (iceoryx2 reads and parses a file per node:
-/// about 0.2 ms each here), so it waits at least this many times its own last duration: the
-/// check costs at most 1/NODE_CHECK_DUTY of the host's time whatever the swarm size.
+/// The host's ask for dead agents waits at least this many times its own last duration, so it
+/// costs at most 1/NODE_CHECK_DUTY of the host's time whatever the transport does for it.
 const NODE_CHECK_DUTY: u32 = 20;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -61,6 +61,8 @@ struct AgentSlot {
     pid: u32,
     /// Hellos still missing from the current incarnation.
     hello_missing: usize,
+    /// When the current incarnation was started (or, for agents started by hand, the host).
+    started: Instant,
 }
 
 #[derive(Clone, Copy)]
@@ -161,7 +163,7 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
                 }
                 _ => None,
             };
-            let mut link = IoxLink::new(&iox, waiter, cfg.space.config(), gate);
+            let mut link = IoxLink::new(&iox, waiter, cfg.space.config(), gate)?;
             fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick)
         }
         Transport::Uds => {
@@ -209,6 +211,7 @@ fn fly_over(
                     last_seen: now,
                     invalid_streak: 0,
                     pid: 0,
+                    started: now,
                 }
             })
             .collect(),
@@ -256,11 +259,13 @@ fn fly_over(
 impl Host<'_> {
     fn spawn(&mut self, a: usize) -> Result<()> {
         let Agents::Spawn { exe } = &self.cfg.agents else { return Ok(()) };
+        let started = Instant::now();
         if !self.link.processes() {
             // In-process agents are threads the transport starts.
             self.link.start_agent(a, self.agents[a].incarnation)?;
             let slot = &mut self.agents[a];
             slot.pid = std::process::id();
+            slot.started = started;
             slot.status = Status::Starting;
             slot.hello_missing = slot.uavs.len();
             slot.killed_at = None;
@@ -301,6 +306,7 @@ impl Host<'_> {
             .with_context(|| format!("spawning agent {a} ({})", exe.display()))?;
         let slot = &mut self.agents[a];
         slot.pid = pid;
+        slot.started = started;
         slot.status = Status::Starting;
         slot.hello_missing = slot.uavs.len();
         slot.killed_at = None;
@@ -734,12 +740,16 @@ impl Host<'_> {
         }
         if self.last_node_check.elapsed() >= self.node_check_every {
             let t0 = Instant::now();
-            let mut dead: Vec<usize> = Vec::new();
+            let mut dead = Vec::new();
             self.link.dead_agents(&mut dead);
             let any = !dead.is_empty();
             let path = self.link.dead_path();
-            for a in dead {
-                if a < self.agents.len() && matches!(self.agents[a].status, Status::Live | Status::Starting) {
+            for (a, seen_at) in dead {
+                // Seen before the current incarnation started: that was the one before.
+                if a < self.agents.len()
+                    && seen_at >= self.agents[a].started
+                    && matches!(self.agents[a].status, Status::Live | Status::Starting)
+                {
                     self.lose(a, path);
                 }
             }

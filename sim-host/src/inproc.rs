@@ -238,13 +238,14 @@ impl HostLink for InprocHost {
     fn dead_path(&self) -> &'static str {
         "thread-exit"
     }
-    fn dead_agents(&mut self, dead: &mut Vec<usize>) {
+    fn dead_agents(&mut self, dead: &mut Vec<(usize, std::time::Instant)>) {
+        let at = std::time::Instant::now();
         for (a, t) in self.agents.iter_mut().enumerate() {
             if t.handle.is_some() && t.finished() {
                 t.join_if_finished();
-                dead.push(a);
+                dead.push((a, at));
             } else if t.handle.is_none() && t.exit.is_some() {
-                dead.push(a);
+                dead.push((a, at));
             }
         }
     }

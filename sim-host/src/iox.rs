@@ -13,7 +13,8 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::collections::HashMap;
-use std::time::Duration;
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::{Duration, Instant};
 
 /// Nodes per service: the host, the agent, and a dead predecessor not yet cleaned up.
 const NODES_PER_SERVICE: usize = 3;
@@ -209,18 +210,21 @@ pub struct IoxLink<'a> {
     pub taken: Vec<u64>,
     /// The gate's host word read before the last look at the answered bits.
     pub host_seen: u32,
+    pub watch: NodeWatch,
 }
 
 impl<'a> IoxLink<'a> {
+    /// Also starts the dead-node watch (before the host pins itself: the watch may use any core).
     pub fn new(
         host: &'a IoxHost,
         waiter: DoneWaiter<'a>,
         config: iceoryx2::config::Config,
         gate: Option<Gate>,
-    ) -> Self {
+    ) -> Result<Self> {
         let taken = vec![0; gate.as_ref().map_or(0, Gate::answered_words)];
         let n_agents = host.agents.len();
-        IoxLink {
+        let watch = NodeWatch::start(config.clone())?;
+        Ok(IoxLink {
             host,
             waiter,
             config,
@@ -231,6 +235,87 @@ impl<'a> IoxLink<'a> {
             n_agents,
             taken,
             host_seen: 0,
+            watch,
+        })
+    }
+}
+
+/// Agent nodes of the run that iceoryx2 reports dead, each with the instant the listing began.
+pub fn dead_agent_nodes(config: &iceoryx2::config::Config, dead: &mut Vec<(usize, Instant)>) {
+    use iceoryx2::node::NodeView;
+    let at = Instant::now();
+    let _ = Node::<Svc>::list(config, |st| {
+        if let NodeState::Dead(v) = &st
+            && let Some(d) = v.details()
+            && let Some(a) = d.name().as_str().strip_prefix("columba-agent-").and_then(|s| s.parse().ok())
+        {
+            dead.push((a, at));
+        }
+        CallbackProgression::Continue
+    });
+}
+
+/// The dead-node check on a thread of its own. Listing the run's nodes reads and parses a file per
+/// node: 10–18 ms at 100 agents on the VM of BENCHMARKS.md, which in the host's loop stalled the
+/// tick in flight (about 5% of the ticks' time at N = 100). The thread lists them, pauses
+/// NODE_CHECK_DUTY times as long as the listing took (at least NODE_CHECK) and runs SCHED_IDLE,
+/// so it uses time the cores would idle (when they are never idle, the loss of a spawned agent
+/// is still seen by its exit, and any agent's by the tick deadline); the host only takes what it
+/// found.
+pub struct NodeWatch {
+    found: Arc<Mutex<Vec<(usize, Instant)>>>,
+    /// Dropping it ends the thread's pause, and the thread.
+    stop: Option<mpsc::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+/// The watch's least pause between two listings.
+const NODE_CHECK: Duration = Duration::from_millis(100);
+/// The watch pauses at least this many times its last listing's duration.
+const NODE_CHECK_DUTY: u32 = 20;
+
+impl NodeWatch {
+    pub fn start(config: iceoryx2::config::Config) -> Result<NodeWatch> {
+        let found = Arc::new(Mutex::new(Vec::new()));
+        let (stop, stopped) = mpsc::channel::<()>();
+        let f = found.clone();
+        let thread = std::thread::Builder::new()
+            .name("node-watch".into())
+            .spawn(move || {
+                // SAFETY: sched_setscheduler on this thread (0: the caller) with a valid
+                // parameter; SCHED_IDLE needs no privilege, and a failure only leaves it normal.
+                unsafe {
+                    let param = libc::sched_param { sched_priority: 0 };
+                    libc::sched_setscheduler(0, libc::SCHED_IDLE, &param);
+                }
+                let mut dead = Vec::new();
+                loop {
+                    let t0 = Instant::now();
+                    dead_agent_nodes(&config, &mut dead);
+                    if !dead.is_empty() {
+                        f.lock().unwrap_or_else(|e| e.into_inner()).append(&mut dead);
+                    }
+                    let pause = NODE_CHECK.max(t0.elapsed() * NODE_CHECK_DUTY);
+                    if !matches!(stopped.recv_timeout(pause), Err(mpsc::RecvTimeoutError::Timeout)) {
+                        return;
+                    }
+                }
+            })
+            .context("starting the dead-node watch")?;
+        Ok(NodeWatch { found, stop: Some(stop), thread: Some(thread) })
+    }
+
+    /// Moves what the watch found since the last call onto `dead`.
+    pub fn take(&self, dead: &mut Vec<(usize, Instant)>) {
+        dead.append(&mut self.found.lock().unwrap_or_else(|e| e.into_inner()));
+    }
+}
+
+impl Drop for NodeWatch {
+    fn drop(&mut self) {
+        drop(self.stop.take());
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
         }
     }
 }
@@ -325,17 +410,8 @@ impl crate::link::HostLink for IoxLink<'_> {
             g.take_answered(&mut self.taken, out);
         }
     }
-    fn dead_agents(&mut self, dead: &mut Vec<usize>) {
-        use iceoryx2::node::NodeView;
-        let _ = Node::<Svc>::list(&self.config, |st| {
-            if let NodeState::Dead(v) = &st
-                && let Some(d) = v.details()
-                && let Some(a) = d.name().as_str().strip_prefix("columba-agent-").and_then(|s| s.parse().ok())
-            {
-                dead.push(a);
-            }
-            CallbackProgression::Continue
-        });
+    fn dead_agents(&mut self, dead: &mut Vec<(usize, Instant)>) {
+        self.watch.take(dead);
     }
     fn cleanup_dead(&mut self) {
         columba_core::ipc::cleanup_dead_nodes(&self.config);

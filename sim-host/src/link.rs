@@ -44,8 +44,9 @@ pub trait HostLink {
     fn poll_unanswered_only(&self) -> bool {
         false
     }
-    /// Agents the transport knows to be dead (iceoryx2: dead nodes; uds: closed sockets).
-    fn dead_agents(&mut self, dead: &mut Vec<usize>);
+    /// Agents the transport knows to be dead (iceoryx2: dead nodes; uds: closed sockets), each
+    /// with the instant the observation began (an agent restarted since is not the dead one).
+    fn dead_agents(&mut self, dead: &mut Vec<(usize, std::time::Instant)>);
     /// The loss path reported for [`HostLink::dead_agents`].
     fn dead_path(&self) -> &'static str {
         "node-dead"

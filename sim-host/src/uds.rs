@@ -249,9 +249,10 @@ impl HostLink for UdsHost {
     fn dead_path(&self) -> &'static str {
         "disconnected"
     }
-    fn dead_agents(&mut self, dead: &mut Vec<usize>) {
+    fn dead_agents(&mut self, dead: &mut Vec<(usize, std::time::Instant)>) {
+        let at = std::time::Instant::now();
         self.pump();
-        dead.append(&mut self.dead);
+        dead.extend(self.dead.drain(..).map(|a| (a, at)));
     }
     fn stop_all(&mut self, _n_uavs: usize, _n_agents: usize) {
         for c in self.conns.iter_mut().flatten() {
