@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Paired A/B of two `columba` binaries on `bench runtime` (BENCHMARKS.md, session 8): ROUNDS
+# rounds, each running A then B back to back with the same arguments, so the machine's
+# minute-to-minute drift hits both alike. Prints every pair's ticks/s per configuration and their
+# B/A ratio, then each configuration's median ratio. Each binary runs with its own defaults
+# (placement, wake) unless ARGS say otherwise.
+# Usage: tools/ab_runtime.sh BIN_A BIN_B [CONFIGS=10:1,100:1,1000:50] [ROUNDS=5] [TICKS=1000] [ARGS...]
+set -euo pipefail
+a=$1 b=$2 configs=${3:-10:1,100:1,1000:50} rounds=${4:-5} ticks=${5:-1000}
+shift $(($# < 5 ? $# : 5))
+rows() {
+  # "N:K ticks/s" per configuration row of the throughput table (the phase table has no agents column).
+  "$1" bench runtime --configs "$configs" --ticks "$ticks" "${@:2}" 2> /dev/null \
+    | awk '$1 ~ /^[0-9]+$/ && $3 ~ /^[0-9]+$/ && $6 ~ /^[0-9]+$/ {print $1 ":" $2, $6}'
+}
+out=$(mktemp)
+trap 'rm -f "$out"' EXIT
+for k in $(seq "$rounds"); do
+  ra=$(rows "$a" "$@")
+  rb=$(rows "$b" "$@")
+  join <(sort <<< "$ra") <(sort <<< "$rb") | while read -r cfg ta tb; do
+    r=$(awk -v x="$tb" -v y="$ta" 'BEGIN {printf "%.3f", x / y}')
+    printf 'round %d  %-8s A %6s  B %6s  B/A %s\n' "$k" "$cfg" "$ta" "$tb" "$r"
+    echo "$cfg $r" >> "$out"
+  done
+done
+for cfg in $(cut -d' ' -f1 "$out" | sort -u -t: -k1,1n); do
+  awk -v c="$cfg" '$1 == c {print $2}' "$out" | sort -n \
+    | awk -v c="$cfg" '{v[NR] = $1} END {printf "%-8s median B/A %s of %d (range %s to %s)\n", c, v[int((NR + 1) / 2)], NR, v[1], v[NR]}'
+done
