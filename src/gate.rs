@@ -264,9 +264,22 @@ impl Gate {
         self.agent_word(a).load(Ordering::Acquire)
     }
 
-    /// Agent: sleeps while its word still equals `seen` (at most `timeout`).
+    /// Agent: sleeps while its word still equals `seen` (at most `timeout`; after a signal
+    /// interrupts the sleep, at most `timeout` more).
     pub fn wait_wake(&self, a: usize, seen: u32, timeout: Duration) {
         let w = self.agent_word(a);
+        if w.load(Ordering::Acquire) != seen {
+            return;
+        }
+        // The common case, one wake-up per tick: one FUTEX_WAIT with the whole timeout (the
+        // kernel takes it relative) and no clock read.
+        if futex(w, libc::FUTEX_WAIT, seen, Some(timeout)) == 0
+            || w.load(Ordering::Acquire) != seen
+            || std::io::Error::last_os_error().raw_os_error() == Some(libc::ETIMEDOUT)
+        {
+            return;
+        }
+        // Interrupted by a signal: the rest against a deadline.
         let deadline = Instant::now() + timeout;
         while w.load(Ordering::Acquire) == seen {
             let now = Instant::now();
@@ -430,6 +443,22 @@ mod tests {
             assert!(wait_tick(&host, k, Duration::from_secs(5)), "tick {k} not answered");
         }
         t.join().unwrap();
+    }
+
+    #[test]
+    fn an_agent_waits_out_its_timeout_without_a_wake_up_and_not_at_all_after_one() {
+        let space = RunSpace::generate();
+        let host = Gate::create(&space, 1, 1, 1).unwrap();
+        let agent = Gate::open(&space, 0).unwrap().unwrap();
+        let seen = agent.seen(0);
+        let t0 = Instant::now();
+        agent.wait_wake(0, seen, Duration::from_millis(30));
+        assert!(t0.elapsed() >= Duration::from_millis(30), "returned after {:?}", t0.elapsed());
+        assert_eq!(agent.seen(0), seen);
+        host.wake(0);
+        let t0 = Instant::now();
+        agent.wait_wake(0, seen, Duration::from_secs(60));
+        assert!(t0.elapsed() < Duration::from_secs(30), "a wake-up before the wait is not lost");
     }
 
     #[test]

@@ -118,10 +118,14 @@ pub fn serve(link: &mut dyn AgentLink, cfg: &AgentConfig) -> Result<AgentExit> {
                 if cfg.wait.notifies() {
                     link.notify_done()?;
                 }
-                last_activity = Instant::now();
                 // Blocking on the tick gate: the next tick's wake-up is all there is to wait for.
+                // No clock read on this path, once per tick: a block that ends without views
+                // (the watchdog passed) reaches the idle branch below with `last_activity` old,
+                // which asks whether the host is gone.
                 if cfg.wait == Wait::Block && link.block_covers_last_pass() {
                     link.block(cfg.watchdog)?;
+                } else {
+                    last_activity = Instant::now();
                 }
                 continue;
             }
