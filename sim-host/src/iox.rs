@@ -205,7 +205,6 @@ pub struct IoxLink<'a> {
     pub done_polled: bool,
     /// An agent whose group's wake-up is not yet sent.
     pub wake_pending: Option<usize>,
-    pub n_agents: usize,
     /// The gate's answered bits of the armed tick already reported.
     pub taken: Vec<u64>,
     /// The gate's host word read before the last look at the answered bits.
@@ -222,7 +221,6 @@ impl<'a> IoxLink<'a> {
         gate: Option<Gate>,
     ) -> Result<Self> {
         let taken = vec![0; gate.as_ref().map_or(0, Gate::answered_words)];
-        let n_agents = host.agents.len();
         let watch = NodeWatch::start(config.clone())?;
         Ok(IoxLink {
             host,
@@ -232,7 +230,6 @@ impl<'a> IoxLink<'a> {
             tick: None,
             done_polled: false,
             wake_pending: None,
-            n_agents,
             taken,
             host_seen: 0,
             watch,
@@ -388,11 +385,12 @@ impl crate::link::HostLink for IoxLink<'_> {
         }
         self.host_seen = g.host_word();
         woken.clear();
-        if g.tick_done(tick) || !woke {
-            self.done_polled = g.tick_done(tick);
+        let done = g.tick_done(tick);
+        if done || !woke {
+            self.done_polled = done;
             // Complete, or a slice without answers: poll them all. The bits do not tell a
             // restarted agent's hello, nor an agent lost halfway.
-            woken.extend(0..self.n_agents);
+            woken.extend(0..self.host.agents.len());
         } else {
             g.take_answered(&mut self.taken, woken);
         }
