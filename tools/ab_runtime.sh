@@ -26,5 +26,6 @@ for k in $(seq "$rounds"); do
 done
 for cfg in $(cut -d' ' -f1 "$out" | sort -u -t: -k1,1n); do
   awk -v c="$cfg" '$1 == c {print $2}' "$out" | sort -n \
-    | awk -v c="$cfg" '{v[NR] = $1} END {printf "%-8s median B/A %s of %d (range %s to %s)\n", c, v[int((NR + 1) / 2)], NR, v[1], v[NR]}'
+    | awk -v c="$cfg" '{v[NR] = $1} END {m = NR % 2 ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2
+        printf "%-8s median B/A %.3f of %d (range %s to %s)\n", c, m, NR, v[1], v[NR]}'
 done
