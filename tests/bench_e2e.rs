@@ -109,6 +109,40 @@ fn bench_runtime_flies_and_reports_the_ticks_asked_for() {
     assert!((0.98..=1.0 + 1e-6).contains(&covered), "phases cover {covered} of the tick: {row}");
 }
 
+/// A runtime benchmark keeps to the cores it was given (`taskset -c C columba bench runtime`):
+/// its floors pin threads to single cores and must hand back the mask they found, not every
+/// core of the machine, so a one-core run is not spread over two. (They used to unpin to every
+/// core, and the host then spread its agents over cores it was never given.)
+#[test]
+fn bench_runtime_keeps_to_the_cores_it_was_given() {
+    use std::os::unix::process::CommandExt;
+    let _g = serial();
+    let mut cmd = columba();
+    cmd.args(["bench", "runtime", "--configs", "20:1", "--ticks", "50", "--placement", "spread", "--json"]);
+    // SAFETY: sched_setaffinity (async-signal-safe) on the child before exec, with a valid set.
+    unsafe {
+        cmd.pre_exec(|| {
+            let mut all: libc::cpu_set_t = std::mem::zeroed();
+            libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut all);
+            let first = (0..libc::CPU_SETSIZE as usize).find(|&c| libc::CPU_ISSET(c, &all)).unwrap_or(0);
+            let mut one: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(first, &mut one);
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &one) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = cmd.output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v = json(&out);
+    let row = &v["results"][0];
+    assert_eq!(row["n"], 20, "{row}");
+    assert_eq!(row["ticks"], 50, "{row}");
+    // One core given: nothing to spread over, so the plan pins nothing.
+    assert_eq!(row["placement"], "none", "a one-core run was spread: {row}");
+}
+
 #[test]
 fn bench_sim_reports_speed_and_where_the_time_goes() {
     let out =

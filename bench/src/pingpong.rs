@@ -177,9 +177,7 @@ pub fn iceoryx2_pingpong_until(
             });
         }
         let mut child = cmd.spawn().context("spawning the ping-pong peer")?;
-        if let Some((h, _)) = cpus {
-            pin_current(h);
-        }
+        let _pin = cpus.map(|(h, _)| Pinned::to(h));
         let hello = recv(&sub, &listener, false)?;
         anyhow::ensure!(hello.seq == u64::MAX - 1, "unexpected hello");
         let mut rtt = Vec::with_capacity(round_trips);
@@ -207,7 +205,6 @@ pub fn iceoryx2_pingpong_until(
         send(&publ, Ping { seq: u64::MAX, stamp: 0, pad: [0; 6] })?;
         notifier.notify().map_err(|e| anyhow!("{e:?}"))?;
         let _ = child.wait();
-        unpin_current();
         anyhow::ensure!(!interrupted, "interrupted");
         Ok(one_way(rtt))
     })();
@@ -225,16 +222,39 @@ pub fn pin_current(cpu: usize) {
     }
 }
 
-/// Lets the calling thread run on every CPU again.
-pub fn unpin_current() {
-    // SAFETY: as in pin_current.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        for c in 0..libc::CPU_SETSIZE as usize {
-            libc::CPU_SET(c, &mut set);
-        }
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+/// The calling thread pinned to one CPU until dropped, then back on the CPUs it had before
+/// (those `taskset` or a cpuset gave it, not every CPU of the machine).
+pub struct Pinned {
+    previous: Option<libc::cpu_set_t>,
+}
+
+impl Pinned {
+    pub fn to(cpu: usize) -> Pinned {
+        // SAFETY: sched_getaffinity fills a zeroed cpu_set_t of the size given.
+        let previous = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            (libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) == 0).then_some(set)
+        };
+        pin_current(cpu);
+        Pinned { previous }
     }
+}
+
+impl Drop for Pinned {
+    fn drop(&mut self) {
+        if let Some(set) = &self.previous {
+            // SAFETY: a cpu_set_t the kernel filled for this thread.
+            unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set) };
+        }
+    }
+}
+
+/// The two cores the cross-core floors use: the first two this process may run on (the first
+/// twice when it may use only one).
+pub fn floor_cores() -> (usize, usize) {
+    let cpus = columba_host::placement::allowed_cpus();
+    let first = cpus.first().copied().unwrap_or(0);
+    (first, cpus.get(1).copied().unwrap_or(first))
 }
 
 /// Pipe ping-pong of one byte between two threads pinned to `cpus`.
@@ -272,7 +292,7 @@ pub fn pipe_pingpong_until(
             }
         }
     });
-    pin_current(cpus.0);
+    let pin = Pinned::to(cpus.0);
     let mut rtt = Vec::with_capacity(round_trips);
     let mut byte = [7u8; 1];
     let (mut interrupted, mut closed) = (false, false);
@@ -296,7 +316,7 @@ pub fn pipe_pingpong_until(
             rtt.push(mono_ns() - t0);
         }
     }
-    unpin_current();
+    drop(pin);
     let _ = echo.join();
     // SAFETY: closing the fds we opened.
     unsafe {

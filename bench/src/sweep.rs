@@ -110,11 +110,12 @@ pub const FLOOR_BUDGET: Duration = Duration::from_secs(15);
 /// The floor; stops early (with an error) when `stop` is set (SIGINT/SIGTERM).
 pub fn floor(exe: &std::path::Path, round_trips: usize, stop: &AtomicBool) -> anyhow::Result<Floor> {
     let b = Some(FLOOR_BUDGET);
+    let (c0, c1) = crate::pingpong::floor_cores();
     Ok(Floor {
-        iceoryx2_spin_one_way: iceoryx2_pingpong_until(exe, true, round_trips, Some((0, 1)), stop, b)?,
+        iceoryx2_spin_one_way: iceoryx2_pingpong_until(exe, true, round_trips, Some((c0, c1)), stop, b)?,
         iceoryx2_block_one_way: iceoryx2_pingpong_until(exe, false, round_trips, None, stop, b)?,
-        pipe_same_core_one_way: pipe_pingpong_until(round_trips, (0, 0), stop, b)?,
-        pipe_cross_core_one_way: pipe_pingpong_until(round_trips, (0, 1), stop, b)?,
+        pipe_same_core_one_way: pipe_pingpong_until(round_trips, (c0, c0), stop, b)?,
+        pipe_cross_core_one_way: pipe_pingpong_until(round_trips, (c0, c1), stop, b)?,
     })
 }
 

@@ -279,7 +279,9 @@ fn runtime(
     };
     let floor_block = pingpong::iceoryx2_pingpong_until(&exe, false, 5000, None, &stop, None).map_err(failed)?;
     check()?;
-    let floor_spin = pingpong::iceoryx2_pingpong_until(&exe, true, 5000, Some((0, 1)), &stop, None).map_err(failed)?;
+    let spin_cores = pingpong::floor_cores();
+    let floor_spin =
+        pingpong::iceoryx2_pingpong_until(&exe, true, 5000, Some(spin_cores), &stop, None).map_err(failed)?;
     check()?;
     let mut fanouts = Vec::new();
     for &(n, k) in &parsed {
@@ -320,8 +322,8 @@ fn runtime(
         return Ok(EXIT_OK);
     }
     println!(
-        "raw iceoryx2 ping-pong, one way: blocking p50 {:.1} µs p99 {:.1} µs; spinning (cores 0/1) p50 {:.1} µs p99 {:.1} µs",
-        floor_block.p50_us, floor_block.p99_us, floor_spin.p50_us, floor_spin.p99_us
+        "raw iceoryx2 ping-pong, one way: blocking p50 {:.1} µs p99 {:.1} µs; spinning (cores {}/{}) p50 {:.1} µs p99 {:.1} µs",
+        floor_block.p50_us, floor_block.p99_us, spin_cores.0, spin_cores.1, floor_spin.p50_us, floor_spin.p99_us
     );
     for f in &fanouts {
         println!(
