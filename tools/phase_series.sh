@@ -18,5 +18,5 @@ for k in $(seq "$runs"); do
   f100=$(awk '/fan-out floor, 100 processes/ {print $(NF-8)}' <<< "$out")
   row() { awk -v n="$1" -v k="$2" '$1 == n && $2 == k && $6 ~ /^[0-9]+$/ {print $6; exit}' <<< "$out"; }
   printf '%-8s %12s %10s %10s %8s %8s %8s\n' "$t" "$sim" "$f10" "$f100" "$(row 10 1)" "$(row 100 1)" "$(row 1000 50)"
-  [ "$k" -lt "$runs" ] && sleep "$pause"
+  if [ "$k" -lt "$runs" ]; then sleep "$pause"; fi
 done
