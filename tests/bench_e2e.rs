@@ -95,6 +95,9 @@ fn bench_runtime_flies_and_reports_the_ticks_asked_for() {
     let out = columba().args(["bench", "runtime", "--configs", "10:1", "--ticks", "2500", "--json"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v = json(&out);
+    // The machine's speed of the same run, beside the floors.
+    let speed = v["floor"]["sim_uav_steps_per_s"].as_f64().unwrap_or(0.0);
+    assert!(speed > 0.0, "no machine-speed reading: {}", v["floor"]);
     let row = &v["results"][0];
     assert_eq!(row["n"], 10);
     assert_eq!(row["ticks"], 2500, "{row}");

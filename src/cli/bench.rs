@@ -2,6 +2,9 @@
 use super::{EXIT_OK, Failure};
 use columba_bench::sim_speed;
 
+/// The swarm size of `bench runtime`'s machine-speed reading.
+const MACHINE_SPEED_N: usize = 1000;
+
 /// Without a subcommand: the transport sweep (transport × wait × N × packing) against the
 /// machine floor, with the target ratios.
 #[derive(clap::Args)]
@@ -283,6 +286,11 @@ fn runtime(
     let floor_spin =
         pingpong::iceoryx2_pingpong_until(&exe, true, 5000, Some(spin_cores), &stop, None).map_err(failed)?;
     check()?;
+    // The machine's speed when these figures were taken (on a shared VM it drifts about 2x
+    // within minutes): the in-process simulation of N = 1000 on one core, as `columba bench sim
+    // --n 1000 --ticks 100 --repeats 1` measures it.
+    let machine_speed = sim_speed::measure(&[MACHINE_SPEED_N], 20, 100, 1).map_err(failed)?[0].uav_steps_per_s;
+    check()?;
     let mut fanouts = Vec::new();
     for &(n, k) in &parsed {
         let agents = n.div_ceil(k);
@@ -315,6 +323,7 @@ fn runtime(
                 "iceoryx2_block_one_way": floor_block,
                 "iceoryx2_spin_one_way": floor_spin,
                 "pipe_fanout": fanouts,
+                "sim_uav_steps_per_s": machine_speed,
             },
             "results": rows,
         });
@@ -324,6 +333,9 @@ fn runtime(
     println!(
         "raw iceoryx2 ping-pong, one way: blocking p50 {:.1} µs p99 {:.1} µs; spinning (cores {}/{}) p50 {:.1} µs p99 {:.1} µs",
         floor_block.p50_us, floor_block.p99_us, spin_cores.0, spin_cores.1, floor_spin.p50_us, floor_spin.p99_us
+    );
+    println!(
+        "machine speed: in-process simulation of N = {MACHINE_SPEED_N} on one core, {machine_speed:.0} UAV-steps/s (as `columba bench sim --n {MACHINE_SPEED_N}`)"
     );
     for f in &fanouts {
         println!(
