@@ -22,6 +22,10 @@ pub struct SpeedRow {
     pub dynamics_ns: f64,
 }
 
+/// The warm-up ticks of `columba bench sim` (and of `bench runtime`'s machine-speed reading,
+/// which must read the same as `bench sim`).
+pub const WARMUP_TICKS: u64 = 20;
+
 /// Measures `ticks` control ticks after `warmup` ticks, median of `repeats`, for each N.
 pub fn measure(ns: &[usize], warmup: u64, ticks: u64, repeats: usize) -> anyhow::Result<Vec<SpeedRow>> {
     let mut rows = Vec::new();

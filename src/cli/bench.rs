@@ -186,7 +186,9 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             let bar = super::progress(n.len() as u64, json, "bench sim");
             let mut rows = Vec::new();
             for &k in &n {
-                rows.extend(sim_speed::measure(&[k], 20, ticks, repeats).map_err(Failure::runtime)?);
+                rows.extend(
+                    sim_speed::measure(&[k], sim_speed::WARMUP_TICKS, ticks, repeats).map_err(Failure::runtime)?,
+                );
                 if let Some(b) = &bar {
                     b.inc(1);
                 }
@@ -289,7 +291,8 @@ fn runtime(
     // The machine's speed when these figures were taken (on a shared VM it drifts about 2x
     // within minutes): the in-process simulation of N = 1000 on one core, as `columba bench sim
     // --n 1000 --ticks 100 --repeats 1` measures it.
-    let machine_speed = sim_speed::measure(&[MACHINE_SPEED_N], 20, 100, 1).map_err(failed)?[0].uav_steps_per_s;
+    let machine_speed =
+        sim_speed::measure(&[MACHINE_SPEED_N], sim_speed::WARMUP_TICKS, 100, 1).map_err(failed)?[0].uav_steps_per_s;
     check()?;
     let mut fanouts = Vec::new();
     for &(n, k) in &parsed {
