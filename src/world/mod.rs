@@ -6,6 +6,7 @@ pub mod dynamics;
 pub mod grid;
 pub mod metrics;
 pub mod setup;
+mod shard;
 mod verlet;
 
 use crate::geometry::Obstacle;
@@ -18,6 +19,7 @@ use crate::wire::{
 use dynamics::{Autopilot, Limits, UavState, fixed_wing_step, point_mass_step};
 pub use metrics::{Metrics, Summary};
 pub use setup::{Variant, controller_params, ranks};
+pub use shard::{Frozen, Lists, Scratch};
 use std::collections::VecDeque;
 
 /// The command a UAV's dynamics hold between control ticks.
@@ -86,15 +88,13 @@ pub struct World {
     sub_pos: Vec<[f64; 3]>,
     /// Per UAV: its rank, or u32::MAX when lost (as seen this tick).
     key_of: Vec<u32>,
-    /// The candidates of the UAV at hand, then those within R_comm, nearest first.
-    scratch_cands: Vec<Cand>,
+    /// Scratch of the neighbourhood search, one per range of a split tick (`shard.rs`).
+    scratch: Vec<Scratch>,
     /// Horizontal positions as seen this tick (after the delay) and as they are.
     seen_xy: Vec<[f64; 2]>,
     own_xy: Vec<[f64; 2]>,
     /// Per UAV, every UAV that can be within R_comm until the lists are rebuilt.
     candidates: verlet::Candidates,
-    /// Ranks (1..=n, each UAV's distinct) in a bitmap: sorts and cuts the leaders by rank.
-    rank_bits: RankSet,
     /// The UAV of each rank.
     id_of_rank: Vec<u32>,
     hasher: xxhash_rust::xxh3::Xxh3,
@@ -211,11 +211,10 @@ impl World {
             check_slot: Vec::new(),
             sub_pos: Vec::new(),
             key_of: Vec::new(),
-            scratch_cands: Vec::new(),
+            scratch: vec![Scratch::new(n)],
             seen_xy: Vec::new(),
             own_xy: Vec::new(),
             candidates: verlet::Candidates::default(),
-            rank_bits: RankSet::new(n),
             id_of_rank,
             hasher: xxhash_rust::xxh3::Xxh3::new(),
             outcome: None,
@@ -350,136 +349,6 @@ impl World {
         self.candidates.refresh(&self.own_xy, &self.seen_xy, r_comm);
     }
 
-    /// UAV `i`'s neighbours, leaders and sensed obstacles for this tick (after
-    /// [`World::prepare_snapshot`]).
-    #[inline]
-    pub fn prepare_uav(&mut self, i: usize) {
-        let r_comm = self.scenario.params.r_comm;
-        let k_max = (self.scenario.params.k_max as usize).min(MAX_NEIGHBOURS);
-        let max_leaders = (self.scenario.rules.max_leaders as usize).min(MAX_LEADERS);
-        let leaders_in_range = self.scenario.rules.leaders_in_range;
-        let loss = self.scenario.comm.loss;
-        let r2 = r_comm * r_comm;
-        let (seed, tick) = (self.seed, self.tick);
-        let me = &self.current[i];
-        let (xi, yi) = (me.pos[0], me.pos[1]);
-        let my_rank = me.rank;
-        // Everyone within R_comm (horizontal, strictly) that this UAV hears, nearest first (d²,
-        // then id; d² ≥ +0, so its bits order like the values).
-        let fresh = self.candidates.fresh();
-        let list = self.candidates.list_mut(i);
-        let sorted = &mut self.scratch_cands;
-        sorted.resize(list.len(), Cand::default());
-        let (seen_xy, key_of) = (&self.seen_xy, &self.key_of);
-        for (c, &j) in sorted.iter_mut().zip(list.iter()) {
-            let p = seen_xy[j as usize];
-            let (dx, dy) = (p[0] - xi, p[1] - yi);
-            *c = Cand::new(dx * dx + dy * dy, j, key_of[j as usize]);
-        }
-        if fresh {
-            sorted.sort_unstable();
-        } else {
-            // In the order of the last tick, so nearly sorted: an insertion sort is a pass.
-            insertion_sort(sorted);
-        }
-        for (slot, c) in list.iter_mut().zip(sorted.iter()) {
-            *slot = c.j();
-        }
-        let mut nc = sorted.partition_point(|c| c.d2() < r2);
-        if loss > 0.0 {
-            let mut w = 0;
-            for k in 0..nc {
-                let c = sorted[k];
-                if !link_dropped(seed, tick, i as u32, c.j(), loss) {
-                    sorted[w] = c;
-                    w += 1;
-                }
-            }
-            nc = w;
-        }
-        let cands = &sorted[..nc];
-        let nb = nc.min(k_max);
-        // How many leaders (better ranked, not lost) are among those that count.
-        let pool = if leaders_in_range { cands } else { &cands[..nb] };
-        let n_lead = pool.iter().filter(|c| c.key() < my_rank).count();
-        // The leaders kept are the max_leaders best ranked (ranks are distinct).
-        let rank_cut = if n_lead > max_leaders {
-            // The max_leaders-th best rank among them.
-            let bits = &mut self.rank_bits;
-            for c in pool.iter().filter(|c| c.key() < my_rank) {
-                bits.insert(c.key());
-            }
-            bits.take_nth(max_leaders)
-        } else {
-            u32::MAX
-        };
-        // Neighbours, flagged when they are leaders; the remaining leaders go to `extra`.
-        let base = i * MAX_NEIGHBOURS;
-        // (Whether a UAV is a leader is as unpredictable as the ranks: no branches on it.)
-        for (k, c) in cands[..nb].iter().enumerate() {
-            let key = c.key();
-            let is_leader = (key < my_rank) & (key <= rank_cut);
-            self.nbr[base + k] = c.j() | (is_leader as u32) << 31;
-        }
-        self.n_nbr[i] = nb as u8;
-        let mut ne = 0usize;
-        if leaders_in_range && nb == k_max {
-            // At most max_leaders ≤ MAX_LEADERS of them (see rank_cut), in rank order.
-            // Every candidate is written at slot ne, which only a leader keeps. (A leader's rank
-            // is below its viewer's, at most n, so far below i32::MAX for any swarm that fits in
-            // memory: it fits an i32, whose compares SSE2 has.)
-            let mut keys = [i32::MAX; MAX_LEADERS + 1];
-            let mut ids = [0u32; MAX_LEADERS + 1];
-            for c in &cands[nb..] {
-                let key = c.key();
-                keys[ne] = key as i32;
-                ids[ne] = c.j();
-                ne += ((key < my_rank) & (key <= rank_cut)) as usize;
-            }
-            keys[ne] = i32::MAX;
-            let ebase = i * MAX_LEADERS;
-            let out = &mut self.extra[ebase..ebase + MAX_LEADERS];
-            if ne <= SMALL_RANK_SORT {
-                place_by_rank(&keys, &ids, ne, out);
-            } else {
-                let bits = &mut self.rank_bits;
-                for &k in &keys[..ne] {
-                    bits.insert(k as u32);
-                }
-                let mut q = 0;
-                bits.drain(|rank| {
-                    out[q] = self.id_of_rank[rank as usize];
-                    q += 1;
-                });
-            }
-        }
-        self.n_extra[i] = ne as u8;
-        // Sensed obstacles, nearest first.
-        let x = Vec3::from(me.pos);
-        let r_sense = self.own[i].r_sense;
-        let sbase = i * MAX_OBSTACLES;
-        let mut ns = 0usize;
-        for &k in self.obstacle_cells.near([xi, yi]) {
-            let rho = self.obstacles[k as usize].surface_distance(x).rho;
-            if rho < r_sense {
-                if ns < MAX_OBSTACLES {
-                    self.sensed[sbase + ns] = (rho, k);
-                    ns += 1;
-                } else if lt(((rho), k), self.sensed[sbase + ns - 1]) {
-                    self.sensed[sbase + ns - 1] = (rho, k);
-                } else {
-                    continue;
-                }
-                let mut q = ns - 1;
-                while q > 0 && lt(self.sensed[sbase + q], self.sensed[sbase + q - 1]) {
-                    self.sensed.swap(sbase + q, sbase + q - 1);
-                    q -= 1;
-                }
-            }
-        }
-        self.n_sensed[i] = ns as u8;
-    }
-
     /// Writes UAV `i`'s view of this tick into `v` (every field the controller reads).
     pub fn fill_view(&self, i: usize, v: &mut View) {
         self.fill_view_with(i, v, true);
@@ -492,41 +361,6 @@ impl World {
     /// is. 1,280 of a view's bytes fewer to write per uninformed UAV, and for its agent to read.
     pub fn fill_own_view(&self, i: usize, v: &mut View) {
         self.fill_view_with(i, v, self.informed[i]);
-    }
-
-    fn fill_view_with(&self, i: usize, v: &mut View, tail: bool) {
-        let delay = self.scenario.comm.delay_ticks as usize;
-        let seen: &[Body] = if delay > 0 { &self.history[0] } else { &self.current };
-        v.version = WIRE_VERSION;
-        v.uav = i as u32;
-        v.tick = self.tick;
-        v.t = self.time();
-        v.own = self.current[i];
-        v.own_params = self.own[i];
-        v.params = self.params;
-        v.state.copy_from(&self.ctrl[i], tail);
-        let nb = self.n_nbr[i] as usize;
-        for k in 0..nb {
-            let e = self.nbr[i * MAX_NEIGHBOURS + k];
-            let mut b = seen[(e & !(1 << 31)) as usize];
-            if e & (1 << 31) != 0 {
-                b.flags |= FLAG_LEADER;
-            }
-            v.neighbours[k] = b;
-        }
-        v.n_neighbours = nb as u32;
-        let ne = self.n_extra[i] as usize;
-        for k in 0..ne {
-            let mut b = seen[self.extra[i * MAX_LEADERS + k] as usize];
-            b.flags |= FLAG_LEADER;
-            v.extra_leaders[k] = b;
-        }
-        v.n_extra_leaders = ne as u32;
-        let ns = self.n_sensed[i] as usize;
-        for k in 0..ns {
-            v.obstacles[k] = self.obstacle_wire[self.sensed[i * MAX_OBSTACLES + k].1 as usize];
-        }
-        v.n_obstacles = ns as u32;
     }
 
     /// [`World::fill_view`] into a buffer that already holds the view of another UAV of this

@@ -19,15 +19,15 @@ pub struct Candidates {
     /// The grid the lists are built from.
     grid: Grid,
     /// Per UAV, the start of its list in `ids` (len n + 1).
-    start: Vec<u32>,
-    ids: Vec<u32>,
+    pub(super) start: Vec<u32>,
+    pub(super) ids: Vec<u32>,
     /// Positions at the last build: the viewers' own and the seen ones.
     own_ref: Vec<[f64; 2]>,
     seen_ref: Vec<[f64; 2]>,
     /// The R_comm of the last build.
     r_comm: f64,
     /// Built by the last refresh with no lists before (in grid order, not nearly sorted).
-    fresh: bool,
+    pub(super) fresh: bool,
     /// Scratch of the rebuild: the next lists, one UAV's grid query, membership marks.
     new_start: Vec<u32>,
     new_ids: Vec<u32>,
@@ -104,15 +104,5 @@ impl Candidates {
         self.seen_ref.extend_from_slice(seen);
         self.r_comm = r_comm;
         self.rebuilds += 1;
-    }
-
-    /// Whether the last refresh built the lists from nothing (not in any tick's order).
-    pub fn fresh(&self) -> bool {
-        self.fresh
-    }
-
-    /// UAV `i`'s list, for the caller to keep in its order of this tick.
-    pub fn list_mut(&mut self, i: usize) -> &mut [u32] {
-        &mut self.ids[self.start[i] as usize..self.start[i + 1] as usize]
     }
 }
