@@ -17,12 +17,16 @@
 //! external`, other languages) find none and use the iceoryx2 event services of `docs/wire.md`.
 //! Losing an agent only means the countdown stays above zero: the host waits in bounded slices
 //! and its supervision (exit, dead node, deadline) proceeds as with events.
+//!
+//! A gate has one or more **lanes**: consecutive ranges of agents, each with its own countdown
+//! and host word, so that a host with a thread per core (each serving the agents on its core)
+//! arms, waits and is woken per lane. The answered bitmap and the agents' wake words are shared.
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 const MAGIC: u32 = 0xC01A_6A7E;
-const VERSION: u32 = 2;
+const VERSION: u32 = 3;
 /// One cache line per word, so agents' words never share a line.
 const LINE: usize = 64;
 const OFF_MAGIC: usize = 0;
@@ -30,10 +34,14 @@ const OFF_VERSION: usize = 4;
 const OFF_AGENTS: usize = 8;
 const OFF_GROUP: usize = 12;
 const OFF_STEP: usize = 16;
+const OFF_LANES: usize = 20;
+/// The first agent of each lane (u32s).
+const OFF_LANE_START: usize = 32;
+/// Lanes a gate can have: their starts fill the first line.
+pub const MAX_LANES: usize = (LINE - OFF_LANE_START) / 4;
+/// Lane `l`'s countdown is at `LINE + 2·LINE·l`, its host word one line further.
 const OFF_COUNTDOWN: usize = LINE;
 const OFF_HOST: usize = 2 * LINE;
-/// The answered bitmap: bit `a % 64` of word `a / 64` (u64s) is agent `a`'s.
-const OFF_ANSWERED: usize = 3 * LINE;
 
 #[derive(Debug, thiserror::Error)]
 pub enum GateError {
@@ -52,14 +60,19 @@ pub struct Gate {
     group: usize,
     /// The host is woken when the countdown reaches a multiple of this (and at zero).
     step: u32,
-    /// The agent this mapping belongs to (none for the host's).
+    /// The first agent of each lane, and `agents` after the last.
+    lane_start: Vec<usize>,
+    /// The agent this mapping belongs to (none for the host's), and its lane.
     me: Option<usize>,
+    my_lane: usize,
     path: PathBuf,
     owner: bool,
 }
 
-// SAFETY: the mapping is shared memory accessed only through atomics.
+// SAFETY: the mapping is shared memory accessed only through atomics, from any thread.
 unsafe impl Send for Gate {}
+// SAFETY: as above: every access to the mapping is atomic; the other fields are read-only.
+unsafe impl Sync for Gate {}
 
 fn path_of(space: &crate::ipc::RunSpace) -> PathBuf {
     PathBuf::from(format!("/dev/shm/{}gate", space.prefix))
@@ -90,28 +103,70 @@ impl Gate {
         if ptr == libc::MAP_FAILED {
             return Err(GateError::Io { path: path.display().to_string(), source: std::io::Error::last_os_error() });
         }
-        Ok(Gate { ptr: ptr.cast(), len, agents, group: 1, step: 1, me: None, path, owner })
+        Ok(Gate {
+            ptr: ptr.cast(),
+            len,
+            agents,
+            group: 1,
+            step: 1,
+            lane_start: vec![0, agents],
+            me: None,
+            my_lane: 0,
+            path,
+            owner,
+        })
     }
 
     fn bitmap_words(agents: usize) -> usize {
         agents.div_ceil(64)
     }
 
-    fn off_agent0(agents: usize) -> usize {
-        OFF_ANSWERED + (Self::bitmap_words(agents) * 8).div_ceil(LINE) * LINE
+    /// The answered bitmap: bit `a % 64` of word `a / 64` (u64s) is agent `a`'s.
+    fn off_answered(lanes: usize) -> usize {
+        LINE + 2 * LINE * lanes
     }
 
-    fn len_for(agents: usize) -> usize {
-        Self::off_agent0(agents) + agents * LINE
+    fn off_agent0(agents: usize, lanes: usize) -> usize {
+        Self::off_answered(lanes) + (Self::bitmap_words(agents) * 8).div_ceil(LINE) * LINE
+    }
+
+    fn len_for(agents: usize, lanes: usize) -> usize {
+        Self::off_agent0(agents, lanes) + agents * LINE
+    }
+
+    fn lanes(&self) -> usize {
+        self.lane_start.len() - 1
     }
 
     /// Creates the gate of a run for `agents` agents (the host, after it created the run's
     /// iceoryx2 services, so no live run owns the namespace), `group` agents per wake word, the
     /// host woken every `step` answers: a file left by a host that was killed is replaced.
     pub fn create(space: &crate::ipc::RunSpace, agents: usize, group: usize, step: u32) -> Result<Gate, GateError> {
+        Self::create_lanes(space, agents, group, step, &[0])
+    }
+
+    /// [`Gate::create`] with lanes: lane `l` has agents `starts[l]..starts[l + 1]` (the last up
+    /// to `agents`). `starts` begins with 0, increases, and has at most [`MAX_LANES`] entries.
+    pub fn create_lanes(
+        space: &crate::ipc::RunSpace,
+        agents: usize,
+        group: usize,
+        step: u32,
+        starts: &[usize],
+    ) -> Result<Gate, GateError> {
         let group = group.clamp(1, agents.max(1));
         let step = step.max(1);
         let path = path_of(space);
+        if starts.first() != Some(&0)
+            || starts.len() > MAX_LANES
+            || starts.windows(2).any(|w| w[0] >= w[1])
+            || starts.iter().any(|&a| a > agents || (a == agents && agents > 0))
+        {
+            return Err(GateError::Invalid {
+                path: path.display().to_string(),
+                what: format!("lanes {starts:?} of {agents} agents"),
+            });
+        }
         let io = |source| GateError::Io { path: path.display().to_string(), source };
         let new = || std::fs::OpenOptions::new().read(true).write(true).create_new(true).open(&path);
         let file = match new() {
@@ -122,17 +177,22 @@ impl Gate {
             r => r,
         }
         .map_err(io)?;
-        let len = Self::len_for(agents);
+        let len = Self::len_for(agents, starts.len());
         file.set_len(len as u64).map_err(io)?;
         let mut g = Self::map(path.clone(), &file, len, agents, true)?;
         g.group = group;
         g.step = step;
+        g.lane_start = starts.iter().copied().chain([agents]).collect();
         g.u32_at(OFF_AGENTS).store(agents as u32, Ordering::Relaxed);
         g.u32_at(OFF_GROUP).store(group as u32, Ordering::Relaxed);
         g.u32_at(OFF_STEP).store(step, Ordering::Relaxed);
+        g.u32_at(OFF_LANES).store(starts.len() as u32, Ordering::Relaxed);
+        for (l, &a) in starts.iter().enumerate() {
+            g.u32_at(OFF_LANE_START + 4 * l).store(a as u32, Ordering::Relaxed);
+            // Nothing armed: tick 2^32 - 1 with nobody to answer.
+            g.countdown(l).store(u64::from(u32::MAX) << 32, Ordering::Relaxed);
+        }
         g.u32_at(OFF_VERSION).store(VERSION, Ordering::Relaxed);
-        // Nothing armed: tick 2^32 - 1 with nobody to answer.
-        g.countdown().store(u64::from(u32::MAX) << 32, Ordering::Relaxed);
         g.u32_at(OFF_MAGIC).store(MAGIC, Ordering::Release);
         Ok(g)
     }
@@ -147,7 +207,7 @@ impl Gate {
         };
         let invalid = |what: String| GateError::Invalid { path: path.display().to_string(), what };
         let len = file.metadata().map_err(|source| GateError::Io { path: path.display().to_string(), source })?.len();
-        if (len as usize) < OFF_ANSWERED {
+        if (len as usize) < LINE {
             return Err(invalid(format!("{len} bytes, too short")));
         }
         let mut g = Self::map(path.clone(), &file, len as usize, 0, false)?;
@@ -159,10 +219,20 @@ impl Gate {
         g.agents = g.u32_at(OFF_AGENTS).load(Ordering::Relaxed) as usize;
         g.group = (g.u32_at(OFF_GROUP).load(Ordering::Relaxed) as usize).max(1);
         g.step = g.u32_at(OFF_STEP).load(Ordering::Relaxed).max(1);
-        g.me = Some(agent);
-        if Self::len_for(g.agents) > g.len || agent >= g.agents {
+        let lanes = g.u32_at(OFF_LANES).load(Ordering::Relaxed) as usize;
+        if !(1..=MAX_LANES).contains(&lanes) {
+            return Err(invalid(format!("{lanes} lanes")));
+        }
+        g.lane_start = (0..lanes).map(|l| g.u32_at(OFF_LANE_START + 4 * l).load(Ordering::Relaxed) as usize).collect();
+        g.lane_start.push(g.agents);
+        if g.lane_start[0] != 0 || g.lane_start.windows(2).any(|w| w[0] > w[1]) {
+            return Err(invalid(format!("lanes {:?}", g.lane_start)));
+        }
+        if Self::len_for(g.agents, lanes) > g.len || agent >= g.agents {
             return Err(invalid(format!("agent {agent} is not among its {} agents", g.agents)));
         }
+        g.me = Some(agent);
+        g.my_lane = g.lane_of(agent);
         Ok(Some(g))
     }
 
@@ -172,29 +242,66 @@ impl Gate {
         unsafe { &*(self.ptr.add(off) as *const AtomicU32) }
     }
 
-    fn countdown(&self) -> &AtomicU64 {
-        // SAFETY: in bounds, 8-byte aligned, only ever accessed atomically.
-        unsafe { &*(self.ptr.add(OFF_COUNTDOWN) as *const AtomicU64) }
+    fn countdown(&self, lane: usize) -> &AtomicU64 {
+        assert!(lane < self.lanes(), "lane {lane} of {}", self.lanes());
+        // SAFETY: in bounds (len_for), 8-byte aligned, only ever accessed atomically.
+        unsafe { &*(self.ptr.add(OFF_COUNTDOWN + 2 * LINE * lane) as *const AtomicU64) }
+    }
+
+    fn host_at(&self, lane: usize) -> &AtomicU32 {
+        assert!(lane < self.lanes(), "lane {lane} of {}", self.lanes());
+        self.u32_at(OFF_HOST + 2 * LINE * lane)
     }
 
     fn answered_word(&self, w: usize) -> &AtomicU64 {
         assert!(w < Self::bitmap_words(self.agents));
         // SAFETY: in bounds (len_for), 8-byte aligned, only ever accessed atomically.
-        unsafe { &*(self.ptr.add(OFF_ANSWERED + 8 * w) as *const AtomicU64) }
+        unsafe { &*(self.ptr.add(Self::off_answered(self.lanes()) + 8 * w) as *const AtomicU64) }
     }
 
     fn agent_word(&self, a: usize) -> &AtomicU32 {
         assert!(a < self.agents, "agent {a} of {}", self.agents);
-        self.u32_at(Self::off_agent0(self.agents) + (a / self.group) * LINE)
+        self.u32_at(Self::off_agent0(self.agents, self.lanes()) + (a / self.group) * LINE)
     }
 
-    /// Host: arms the countdown for `tick` with `live` agents to answer and clears the answered
-    /// bitmap (before any agent is woken for the tick).
-    pub fn arm(&self, tick: u64, live: u32) {
-        for w in 0..Self::bitmap_words(self.agents) {
-            self.answered_word(w).store(0, Ordering::Relaxed);
+    /// The lane of agent `a`.
+    pub fn lane_of(&self, a: usize) -> usize {
+        self.lane_start[1..].partition_point(|&s| s <= a).min(self.lanes() - 1)
+    }
+
+    /// The agents of lane `lane`.
+    pub fn lane_agents(&self, lane: usize) -> std::ops::Range<usize> {
+        self.lane_start[lane]..self.lane_start[lane + 1]
+    }
+
+    /// The bits of lane `lane`'s agents in word `w` of the answered bitmap.
+    fn lane_mask(&self, lane: usize, w: usize) -> u64 {
+        let r = self.lane_agents(lane);
+        let (lo, hi) = ((w * 64).max(r.start), ((w + 1) * 64).min(r.end));
+        match hi.saturating_sub(lo) {
+            0 => 0,
+            64 => u64::MAX,
+            k => ((1u64 << k) - 1) << (lo - w * 64),
         }
-        self.countdown().store(((tick as u32 as u64) << 32) | live as u64, Ordering::Release);
+    }
+
+    /// Host: arms lane 0's countdown (see [`Gate::arm_lane`]).
+    pub fn arm(&self, tick: u64, live: u32) {
+        self.arm_lane(0, tick, live);
+    }
+
+    /// Host: arms lane `lane`'s countdown for `tick` with `live` of its agents to answer and clears
+    /// their answered bits (before any of them is woken for the tick).
+    pub fn arm_lane(&self, lane: usize, tick: u64, live: u32) {
+        for w in 0..Self::bitmap_words(self.agents) {
+            let mask = self.lane_mask(lane, w);
+            if mask == u64::MAX {
+                self.answered_word(w).store(0, Ordering::Relaxed);
+            } else if mask != 0 {
+                self.answered_word(w).fetch_and(!mask, Ordering::Relaxed);
+            }
+        }
+        self.countdown(lane).store(((tick as u32 as u64) << 32) | live as u64, Ordering::Release);
     }
 
     /// Host: wakes agent `a` and the others of its group (their views of the tick are out).
@@ -209,22 +316,37 @@ impl Gate {
         a / self.group
     }
 
-    /// Host: whether every armed agent answered `tick`.
+    /// Host: whether every armed agent of lane 0 answered `tick`.
     pub fn tick_done(&self, tick: u64) -> bool {
-        self.countdown().load(Ordering::Acquire) == (tick as u32 as u64) << 32
+        self.lane_done(0, tick)
     }
 
-    /// Host: the host word, bumped at every wake-up of the host. Read it before collecting
+    /// Host: whether every armed agent of lane `lane` answered `tick`.
+    pub fn lane_done(&self, lane: usize, tick: u64) -> bool {
+        self.countdown(lane).load(Ordering::Acquire) == (tick as u32 as u64) << 32
+    }
+
+    /// Host: lane 0's host word, bumped at every wake-up of its host. Read it before collecting
     /// answers ([`Gate::take_answered`]) and wait on that value ([`Gate::wait_host`]), so an
     /// answer collected too late to be seen makes the wait return at once.
     pub fn host_word(&self) -> u32 {
-        self.u32_at(OFF_HOST).load(Ordering::Acquire)
+        self.lane_word(0)
     }
 
-    /// Host: sleeps while the host word still equals `seen` (at most `timeout`); true if it
+    /// Host: lane `lane`'s host word (see [`Gate::host_word`]).
+    pub fn lane_word(&self, lane: usize) -> u32 {
+        self.host_at(lane).load(Ordering::Acquire)
+    }
+
+    /// Host: sleeps while lane 0's host word still equals `seen` (at most `timeout`); true if it
     /// changed.
     pub fn wait_host(&self, seen: u32, timeout: Duration) -> bool {
-        let host = self.u32_at(OFF_HOST);
+        self.wait_lane(0, seen, timeout)
+    }
+
+    /// Host: [`Gate::wait_host`] on lane `lane`'s word.
+    pub fn wait_lane(&self, lane: usize, seen: u32, timeout: Duration) -> bool {
+        let host = self.host_at(lane);
         let deadline = Instant::now() + timeout;
         loop {
             if host.load(Ordering::Acquire) != seen {
@@ -244,8 +366,17 @@ impl Gate {
     /// (A bit can be stale: an agent late for the last tick racing the arm. Callers treat a
     /// bit as a hint to look, never as an answer.)
     pub fn take_answered(&self, taken: &mut [u64], out: &mut Vec<usize>) {
+        self.take_lane_answered(0, taken, out);
+    }
+
+    /// Host: [`Gate::take_answered`] for the agents of lane `lane` only.
+    pub fn take_lane_answered(&self, lane: usize, taken: &mut [u64], out: &mut Vec<usize>) {
         for (w, t) in taken.iter_mut().enumerate().take(Self::bitmap_words(self.agents)) {
-            let mut new = self.answered_word(w).load(Ordering::Acquire) & !*t;
+            let mask = self.lane_mask(lane, w);
+            if mask == 0 {
+                continue;
+            }
+            let mut new = self.answered_word(w).load(Ordering::Acquire) & mask & !*t;
             *t |= new;
             while new != 0 {
                 out.push(w * 64 + new.trailing_zeros() as usize);
@@ -294,7 +425,7 @@ impl Gate {
     /// the one that brings the count to a multiple of the step, or to zero, wakes the host. A
     /// stale tick (the host armed another) or an exhausted countdown changes nothing.
     pub fn done(&self, tick: u64) {
-        let c = self.countdown();
+        let c = self.countdown(self.my_lane);
         let mut v = c.load(Ordering::Acquire);
         if (v >> 32) as u32 != tick as u32 || v as u32 == 0 {
             return;
@@ -312,7 +443,7 @@ impl Gate {
             }
         }
         if ((v - 1) as u32).is_multiple_of(self.step) {
-            let host = self.u32_at(OFF_HOST);
+            let host = self.host_at(self.my_lane);
             host.fetch_add(1, Ordering::Release);
             futex(host, libc::FUTEX_WAKE, 1, None);
         }
@@ -374,7 +505,7 @@ mod tests {
         host.take_answered(&mut taken, &mut out);
         assert_eq!(out, [1, 2], "each bit is collected once");
         agents[2].done(7); // exhausted countdown stays at zero
-        assert_eq!(host.countdown().load(Ordering::Relaxed), 7 << 32);
+        assert_eq!(host.countdown(0).load(Ordering::Relaxed), 7 << 32);
         // Arming the next tick clears the bitmap.
         host.arm(8, 3);
         taken.fill(0);
@@ -459,6 +590,49 @@ mod tests {
         let t0 = Instant::now();
         agent.wait_wake(0, seen, Duration::from_secs(60));
         assert!(t0.elapsed() < Duration::from_secs(30), "a wake-up before the wait is not lost");
+    }
+
+    #[test]
+    fn lanes_count_down_and_wake_their_own_host_only() {
+        let space = RunSpace::generate();
+        assert!(Gate::create_lanes(&space, 10, 1, 1, &[1, 5]).is_err(), "lanes start at agent 0");
+        assert!(Gate::create_lanes(&space, 10, 1, 1, &[0, 5, 5]).is_err(), "an empty lane");
+        assert!(Gate::create_lanes(&space, 10, 1, 1, &[0, 10]).is_err(), "a lane past the agents");
+        // Lane 0: agents 0..70 (across a bitmap word), lane 1: 70..130.
+        let host = Gate::create_lanes(&space, 130, 4, 1000, &[0, 70]).unwrap();
+        let agents: Vec<Gate> = (0..130).map(|a| Gate::open(&space, a).unwrap().unwrap()).collect();
+        assert_eq!((agents[69].my_lane, agents[70].my_lane, agents[129].my_lane), (0, 1, 1));
+        assert_eq!((host.lane_of(0), host.lane_of(69), host.lane_of(70), host.lane_of(129)), (0, 0, 1, 1));
+        assert_eq!(host.lane_agents(1), 70..130);
+        host.arm_lane(0, 3, 70);
+        host.arm_lane(1, 3, 60);
+        let (w0, w1) = (host.lane_word(0), host.lane_word(1));
+        for a in &agents[70..] {
+            a.done(3);
+        }
+        assert!(host.lane_done(1, 3) && !host.lane_done(0, 3));
+        assert_eq!((host.lane_word(0), host.lane_word(1).wrapping_sub(w1)), (w0, 1), "only lane 1's host woke");
+        let mut taken = vec![0; host.answered_words()];
+        let mut out = Vec::new();
+        host.take_lane_answered(0, &mut taken, &mut out);
+        assert!(out.is_empty(), "lane 0 sees none of lane 1's bits: {out:?}");
+        host.take_lane_answered(1, &mut taken, &mut out);
+        assert_eq!(out, (70..130).collect::<Vec<_>>());
+        for a in &agents[..70] {
+            a.done(3);
+        }
+        assert!(host.wait_lane(0, w0, Duration::from_secs(5)) && host.lane_done(0, 3));
+        // Arming lane 0 again clears its bits only.
+        host.arm_lane(0, 4, 70);
+        let mut fresh = vec![0; host.answered_words()];
+        out.clear();
+        host.take_lane_answered(0, &mut fresh, &mut out);
+        assert!(out.is_empty());
+        host.take_lane_answered(1, &mut fresh, &mut out);
+        assert_eq!(out.len(), 60, "lane 1's bits stay until lane 1 is armed");
+        drop(agents);
+        drop(host);
+        assert!(space.leftovers().is_empty());
     }
 
     #[test]
