@@ -124,8 +124,10 @@ fn spread_placement_pins_host_and_agents_and_keeps_the_trajectory() {
     let scn = short_paper(dir.path(), 10.0);
     let expect = sim_hash(&scn);
     let id = run_id("place");
+    // One host thread: the plan of `placement::spread` (a sharded host plans its own, tested in
+    // shard_e2e.rs).
     let out = columba()
-        .args(["run", "--json", "--placement", "spread", "--run-id", &id])
+        .args(["run", "--json", "--placement", "spread", "--host-threads", "1", "--run-id", &id])
         .arg("--scenario")
         .arg(&scn)
         .output()

@@ -46,6 +46,7 @@ pub fn lockstep_config(
         misbehave: vec![],
         // As `columba run` by default.
         placement: columba_host::placement::PlacementPolicy::Auto,
+        host_threads: 0,
     }
 }
 

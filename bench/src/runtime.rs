@@ -16,6 +16,8 @@ pub struct RuntimeRow {
     pub wake: String,
     /// CPU placement in force (`spread` or `none`).
     pub placement: String,
+    /// Host threads that served agents (one per core when the tick was sharded).
+    pub host_threads: usize,
     pub ticks: u64,
     pub ticks_per_s: f64,
     pub uav_updates_per_s: f64,
@@ -35,6 +37,7 @@ pub fn measure(
     transport: Transport,
     wake: Wake,
     placement: PlacementPolicy,
+    host_threads: usize,
     n: usize,
     uavs_per_agent: usize,
     wait: Wait,
@@ -45,6 +48,7 @@ pub fn measure(
     scn.mission.t_max = (warmup + ticks) as f64 * scn.params.dt_ctrl;
     let mut cfg = crate::lockstep_config(scn, exe, transport, wake, wait, uavs_per_agent, warmup);
     cfg.placement = placement;
+    cfg.host_threads = host_threads;
     let r = crate::run_host(&cfg, |_| {})?;
     let row = RuntimeRow {
         transport: transport.name().into(),
@@ -54,6 +58,7 @@ pub fn measure(
         wait: wait.name().into(),
         wake: r.wake.clone(),
         placement: r.placement.clone(),
+        host_threads: r.host_threads,
         // (The ticks timed: fewer than asked if the run ended early.)
         ticks: r.summary.ticks.saturating_sub(warmup),
         ticks_per_s: r.ticks_per_s,

@@ -110,6 +110,20 @@ impl Default for Restart {
     }
 }
 
+/// Rejections that come from the UAV's own agent sending garbage: they count as its answer of the
+/// tick (it answered, badly) and against the agent.
+pub const GARBAGE: [&str; 5] = ["not-finite", "out-of-limits", "wrong-tick", "wrong-uav", "version"];
+
+/// Whether a command of a live UAV that is not a hello answers `tick`: a valid one, or garbage of
+/// this tick or a later one (a late command, of an earlier tick, does not).
+pub fn counts_as_answer(c: &Command, reason: Option<&str>, tick: u64) -> bool {
+    let late = c.tick < tick && reason == Some("wrong-tick");
+    match reason {
+        None => true,
+        Some(r) => !late && GARBAGE.contains(&r) && c.tick != READY_TICK,
+    }
+}
+
 /// Why a command is rejected, if it is.
 #[allow(clippy::too_many_arguments)]
 pub fn reject_reason(
@@ -161,6 +175,25 @@ pub fn reject_reason(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn garbage_of_this_tick_or_later_answers_and_late_or_foreign_commands_do_not() {
+        let mut c = Command::zeroed();
+        c.tick = 10;
+        assert!(counts_as_answer(&c, None, 10));
+        for r in GARBAGE {
+            assert!(counts_as_answer(&c, Some(r), 10), "{r}");
+        }
+        // An earlier tick's command is late, not garbage.
+        assert!(!counts_as_answer(&c, Some("wrong-tick"), 11));
+        // A later tick's is garbage.
+        assert!(counts_as_answer(&c, Some("wrong-tick"), 9));
+        for r in ["wrong-publisher", "old-incarnation", "duplicate-hello"] {
+            assert!(!counts_as_answer(&c, Some(r), 10), "{r}");
+        }
+        c.tick = READY_TICK;
+        assert!(!counts_as_answer(&c, Some("version"), 10), "a hello never answers");
+    }
 
     #[test]
     fn kill_and_chaos_specs_parse_and_refuse_nonsense() {

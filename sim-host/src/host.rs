@@ -2,9 +2,10 @@
 //! agents on three paths (deadline, process exit, dead iceoryx2 node), loss policy, restarts,
 //! command validation, fault injection, and a stop that leaves nothing behind.
 use crate::faults::{ChaosProcess, RestartPolicy, reject_reason};
-use crate::iox::{DoneWaiter, IoxHost, IoxLink};
+use crate::iox::{DoneWaiter, IoxHost, IoxLink, PortSet};
 use crate::latency::Latencies;
 use crate::link::HostLink;
+use crate::shard::{AgentTick, Pass, ShardPass, UavTick, Worker};
 use crate::supervisor::Supervisor;
 use crate::{
     AgentInfo, Agents, Faults, HostConfig, HostPhases, HostReport, Loss, Mode, Outcome, Realtime, RestartEvent,
@@ -124,6 +125,60 @@ struct Host<'a> {
     phase_ticks: u64,
     /// Commands collected by the poll that completed each tick (`HostPhases::last_batch`).
     last_batch_sum: u64,
+    /// A host thread per core (`shard.rs`), when the tick is sharded, and its CPU plan.
+    shard: Option<Sharding<'a>>,
+    sharded_plan: Option<crate::placement::Plan>,
+}
+
+/// The sharded tick's threads and per-thread state (`shard.rs`). Lane `l` of the gate is served by
+/// `workers[l]`; the last lane by the main thread.
+struct Sharding<'a> {
+    workers: Vec<Worker>,
+    /// The main thread's ports (its lane's UAVs).
+    ports: &'a PortSet,
+    gate: Arc<Gate>,
+    /// Per lane: its agents and its UAVs.
+    lane_agents: Vec<std::ops::Range<usize>>,
+    lane_uavs: Vec<std::ops::Range<usize>>,
+    /// The UAV ranges' starts after the first (`World::split`).
+    cuts: Vec<usize>,
+    agent_uavs: Vec<std::ops::Range<usize>>,
+    agent_ticks: Vec<AgentTick>,
+    uav_ticks: Vec<UavTick>,
+    taken: Vec<Vec<u64>>,
+    /// The main thread's last view of the tick out.
+    published_ns: u64,
+}
+
+/// The plan of a sharded host for this run, with the first agent of each lane, or None.
+fn shard_plan(cfg: &HostConfig, n_agents: usize, k: usize) -> Option<(crate::placement::Plan, Vec<usize>)> {
+    let eligible = cfg.host_threads != 1
+        && cfg.transport == Transport::Iceoryx2
+        && cfg.wake == Wake::Gate
+        && cfg.wait == Wait::Block
+        && cfg.mode == Mode::Lockstep
+        && matches!(cfg.agents, Agents::Spawn { .. })
+        && cfg.placement.spreads(n_agents, k);
+    if !eligible {
+        return None;
+    }
+    let mut cpus = crate::placement::allowed_cpus();
+    let most = if cfg.host_threads == 0 { columba_core::gate::MAX_LANES } else { cfg.host_threads };
+    cpus.truncate(most.min(columba_core::gate::MAX_LANES));
+    let plan = crate::placement::spread_with(&cpus, n_agents, crate::placement::SHARDED_HOST_CORE_SHARE);
+    let host = plan.host_cpu?;
+    // Lanes: the plan's blocks of agents per core, in order (the host's core's block last).
+    let mut starts = vec![0];
+    for a in 1..n_agents {
+        if plan.agent_cpu[a] != plan.agent_cpu[a - 1] {
+            starts.push(a);
+        }
+    }
+    // Every core must have agents, the host's too (else one thread does as well).
+    if starts.len() != cpus.len() || plan.agent_cpu[n_agents - 1] != host {
+        return None;
+    }
+    Some((plan, starts))
 }
 
 /// prepare, publish, wait, apply, step (`HostPhases`).
@@ -149,7 +204,16 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
     let uav_agent: Vec<usize> = (0..n).map(|i| i / k).collect();
     match cfg.transport {
         Transport::Iceoryx2 => {
-            let iox = IoxHost::create(&cfg.space, n, n_agents)?;
+            let sharded = shard_plan(cfg, n_agents, k);
+            let lanes = sharded.as_ref().map_or(vec![0], |(_, l)| l.clone());
+            // The main thread owns the ports of the last lane's UAVs; each worker its lane's.
+            let lane_uavs: Vec<std::ops::Range<usize>> = (0..lanes.len())
+                .map(|l| {
+                    let end = lanes.get(l + 1).map_or(n, |&a| a * k);
+                    lanes[l] * k..end
+                })
+                .collect();
+            let iox = IoxHost::create(&cfg.space, n, n_agents, lane_uavs[lanes.len() - 1].clone())?;
             let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>()?;
             let waiter = DoneWaiter::new(&waitset, &iox)?;
             let gate = match (&cfg.agents, cfg.wake) {
@@ -159,33 +223,64 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
                     // The host is woken about every GATE_ANSWER_UAVS answers, to collect them
                     // while the rest still compute.
                     let step = (GATE_ANSWER_UAVS / k).max(1) as u32;
-                    Some(Gate::create(&cfg.space, n_agents, (GATE_WAKE_UAVS / k).max(1), step)?)
+                    Some(Arc::new(Gate::create_lanes(&cfg.space, n_agents, (GATE_WAKE_UAVS / k).max(1), step, &lanes)?))
                 }
                 _ => None,
             };
-            let mut link = IoxLink::new(&iox, waiter, cfg.space.config(), gate)?;
-            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick)
+            let mut link = IoxLink::new(&iox, waiter, cfg.space.config(), gate.clone())?;
+            let shard = match (sharded, gate) {
+                (Some((plan, lanes)), Some(gate)) => {
+                    let mut workers = Vec::new();
+                    for l in 0..lanes.len() - 1 {
+                        let cpu = plan.agent_cpu[lanes[l]];
+                        workers.push(Worker::start(&cfg.space, lane_uavs[l].clone(), l + 1, Some(cpu))?);
+                    }
+                    link.lane = lanes.len() - 1;
+                    let agent_uavs: Vec<_> = (0..n_agents).map(|a| a * k..((a + 1) * k).min(n)).collect();
+                    Some((
+                        plan,
+                        Sharding {
+                            workers,
+                            ports: &iox.ports,
+                            taken: vec![vec![0; gate.answered_words()]; lanes.len()],
+                            gate,
+                            lane_agents: (0..lanes.len())
+                                .map(|l| lanes[l]..lanes.get(l + 1).copied().unwrap_or(n_agents))
+                                .collect(),
+                            cuts: lane_uavs[1..].iter().map(|r| r.start).collect(),
+                            lane_uavs,
+                            agent_ticks: vec![AgentTick { live: false, incarnation: 0 }; n_agents],
+                            uav_ticks: (0..n).map(|i| UavTick { agent: i / k, ..Default::default() }).collect(),
+                            agent_uavs,
+                            published_ns: 0,
+                        },
+                    ))
+                }
+                _ => None,
+            };
+            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick, shard)
         }
         Transport::Uds => {
             let mut link = crate::uds::UdsHost::create(&cfg.space, n, n_agents, uav_agent)?;
-            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick)
+            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick, None)
         }
         Transport::Inproc => {
             let mut link = crate::inproc::InprocHost::new(cfg, n, k)?;
-            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick)
+            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick, None)
         }
     }
 }
 
 #[allow(clippy::too_many_arguments)]
-fn fly_over(
-    cfg: &HostConfig,
-    link: &mut dyn HostLink,
+fn fly_over<'a>(
+    cfg: &'a HostConfig,
+    link: &'a mut dyn HostLink,
     world: World,
     own: Vec<columba_core::wire::OwnParams>,
     stop: Arc<AtomicBool>,
     t_start: Instant,
     on_tick: &mut impl FnMut(&World),
+    shard: Option<(crate::placement::Plan, Sharding<'a>)>,
 ) -> Result<HostReport> {
     let n = cfg.scenario.n_uavs();
     let k = cfg.uavs_per_agent.clamp(1, n);
@@ -248,6 +343,8 @@ fn fly_over(
         phase_ns: [0; PHASES],
         last_batch_sum: 0,
         phase_ticks: 0,
+        sharded_plan: shard.as_ref().map(|(p, _)| p.clone()),
+        shard: shard.map(|(_, s)| s),
     };
     let result = h.fly(&stop, t_start, on_tick);
     // Whatever happened: stop every agent, then the files go with `_files`.
@@ -323,7 +420,11 @@ impl Host<'_> {
             && matches!(self.cfg.agents, Agents::Spawn { .. })
             && self.link.processes()
         {
-            let plan = crate::placement::spread(&crate::placement::allowed_cpus(), self.agents.len());
+            // A sharded host planned its cores before it started its threads.
+            let plan = self
+                .sharded_plan
+                .clone()
+                .unwrap_or_else(|| crate::placement::spread(&crate::placement::allowed_cpus(), self.agents.len()));
             match plan.host_cpu.map(crate::placement::HostPin::pin) {
                 Some(Ok(g)) => {
                     self.plan = plan;
@@ -393,6 +494,14 @@ impl Host<'_> {
             phase[1] = first_pub;
             self.last_cmd_ns = first_pub;
             self.pending = 0;
+            if self.shard.is_some() {
+                let deadline = Instant::now() + self.cfg.tick_timeout;
+                self.sharded_tick(tick, deadline)?;
+                phase[2] = self.shard.as_ref().map_or(first_pub, |s| s.published_ns);
+                phase[3] = mono_ns();
+                self.finish_tick(tick, None, first_pub, &mut phase, on_tick);
+                continue;
+            }
             if self.cfg.wait.notifies() {
                 let live = self.agents.iter().filter(|a| a.status == Status::Live).count();
                 self.link.begin_tick(tick, live as u32);
@@ -473,55 +582,7 @@ impl Host<'_> {
                 self.supervise()?;
             }
             phase[3] = mono_ns();
-            // Lockstep: silent past the deadline = lost. Realtime: silent for two periods = lost.
-            for a in 0..self.agents.len() {
-                if self.agents[a].status != Status::Live {
-                    continue;
-                }
-                let silent = self.agents[a].uavs.clone().any(|i| {
-                    let u = &self.uavs[i];
-                    u.live
-                        && u.viewed
-                        && !u.answered
-                        && match period {
-                            None => true,
-                            Some(_) => {
-                                let last = u.last_tick.map_or(u.since_tick, |t| t.max(u.since_tick));
-                                tick.saturating_sub(last) >= REALTIME_MISSED_PERIODS
-                            }
-                        }
-                });
-                if silent {
-                    self.lose(a, "deadline");
-                }
-            }
-            self.lat.tick.record_ns(self.last_cmd_ns.saturating_sub(first_pub));
-            for i in 0..self.uavs.len() {
-                if !self.uavs[i].live {
-                    continue;
-                }
-                if period.is_some() {
-                    if !self.uavs[i].answered {
-                        self.rt.deadline_misses += 1;
-                    }
-                    let Some(t) = self.uavs[i].last_tick else { continue };
-                    let age = tick.saturating_sub(t);
-                    self.age_sum += age;
-                    self.age_count += 1;
-                    self.rt.command_age_max_ticks = self.rt.command_age_max_ticks.max(age);
-                }
-                if self.uavs[i].last_tick.is_some() {
-                    self.world.apply_command(i, &self.cmds[i]);
-                }
-            }
-            phase[4] = mono_ns();
-            self.world.step();
-            on_tick(&self.world);
-            phase[5] = mono_ns();
-            for (k, ns) in self.phase_ns.iter_mut().enumerate() {
-                *ns += phase[k + 1].saturating_sub(phase[k]);
-            }
-            self.phase_ticks += 1;
+            self.finish_tick(tick, period, first_pub, &mut phase, on_tick);
             if let Some(p) = period
                 && Instant::now() > next_tick_at + p / 2
             {
@@ -531,6 +592,182 @@ impl Host<'_> {
         let loop_s = loop_start.elapsed().as_secs_f64();
         self.stop_agents();
         Ok(self.report(t_start, loop_s, period.is_some(), interrupted))
+    }
+
+    /// The end of a tick: losses past the deadline, the tick latency, apply, step, phases.
+    fn finish_tick(
+        &mut self,
+        tick: u64,
+        period: Option<Duration>,
+        first_pub: u64,
+        phase: &mut [u64; PHASES + 1],
+        on_tick: &mut impl FnMut(&World),
+    ) {
+        // Lockstep: silent past the deadline = lost. Realtime: silent for two periods = lost.
+        for a in 0..self.agents.len() {
+            if self.agents[a].status != Status::Live {
+                continue;
+            }
+            let silent = self.agents[a].uavs.clone().any(|i| {
+                let u = &self.uavs[i];
+                u.live
+                    && u.viewed
+                    && !u.answered
+                    && match period {
+                        None => true,
+                        Some(_) => {
+                            let last = u.last_tick.map_or(u.since_tick, |t| t.max(u.since_tick));
+                            tick.saturating_sub(last) >= REALTIME_MISSED_PERIODS
+                        }
+                    }
+            });
+            if silent {
+                self.lose(a, "deadline");
+            }
+        }
+        self.lat.tick.record_ns(self.last_cmd_ns.saturating_sub(first_pub));
+        for i in 0..self.uavs.len() {
+            if !self.uavs[i].live {
+                continue;
+            }
+            if period.is_some() {
+                if !self.uavs[i].answered {
+                    self.rt.deadline_misses += 1;
+                }
+                let Some(t) = self.uavs[i].last_tick else { continue };
+                let age = tick.saturating_sub(t);
+                self.age_sum += age;
+                self.age_count += 1;
+                self.rt.command_age_max_ticks = self.rt.command_age_max_ticks.max(age);
+            }
+            if self.uavs[i].last_tick.is_some() {
+                self.world.apply_command(i, &self.cmds[i]);
+            }
+        }
+        phase[4] = mono_ns();
+        self.world.step();
+        on_tick(&self.world);
+        phase[5] = mono_ns();
+        for (k, ns) in self.phase_ns.iter_mut().enumerate() {
+            *ns += phase[k + 1].saturating_sub(phase[k]);
+        }
+        self.phase_ticks += 1;
+    }
+
+    /// A sharded tick (`shard.rs`): every host thread publishes to and collects from its agents;
+    /// then this thread takes what they collected, supervises, and has them collect again until
+    /// every live UAV answered or the deadline passed.
+    fn sharded_tick(&mut self, tick: u64, deadline: Instant) -> Result<()> {
+        self.pending = 0;
+        for i in 0..self.uavs.len() {
+            let u = &mut self.uavs[i];
+            u.answered = false;
+            u.viewed = u.live;
+            self.pending += u.live as usize;
+        }
+        self.sync_shards(tick);
+        self.run_lanes(Pass::Publish, tick, deadline)?;
+        loop {
+            self.take_collected(tick);
+            self.supervise()?;
+            if self.pending == 0 || Instant::now() >= deadline {
+                return Ok(());
+            }
+            self.sync_shards(tick);
+            self.run_lanes(Pass::Collect, tick, deadline)?;
+        }
+    }
+
+    /// What the host threads must know of agents and UAVs for their next pass.
+    fn sync_shards(&mut self, tick: u64) {
+        let Some(sh) = self.shard.as_mut() else { return };
+        for (a, t) in sh.agent_ticks.iter_mut().enumerate() {
+            *t = AgentTick { live: self.agents[a].status == Status::Live, incarnation: self.agents[a].incarnation };
+        }
+        for (i, t) in sh.uav_ticks.iter_mut().enumerate() {
+            let u = &self.uavs[i];
+            t.live = u.live;
+            t.publisher = u.publisher;
+            t.answered = u.answered;
+            t.z = self.world.uav_state(i).pos[2];
+            t.tail = self.world.is_informed(i);
+            if tick == u64::MAX {
+                // Hellos only: nothing to answer.
+                t.live = false;
+            }
+        }
+    }
+
+    /// One pass of every host thread over its lane, the main thread's own on this thread.
+    fn run_lanes(&mut self, pass: Pass, tick: u64, deadline: Instant) -> Result<()> {
+        let sh = self.shard.as_mut().expect("a sharded host");
+        let (frozen, lists) = if pass == Pass::Publish {
+            let (f, l) = self.world.split(&sh.cuts);
+            (Some(f), l.into_iter().map(Some).collect())
+        } else {
+            (None, (0..sh.lane_uavs.len()).map(|_| None).collect::<Vec<_>>())
+        };
+        let mut passes = Vec::with_capacity(sh.lane_uavs.len());
+        let mut rest = &mut sh.uav_ticks[..];
+        for ((l, lists), taken) in lists.into_iter().enumerate().zip(sh.taken.iter_mut()) {
+            let (uavs, r) = std::mem::take(&mut rest).split_at_mut(sh.lane_uavs[l].len());
+            rest = r;
+            let agents = sh.lane_agents[l].clone();
+            passes.push(ShardPass {
+                pass,
+                tick,
+                deadline,
+                frozen: frozen.as_ref(),
+                lists,
+                first_agent: agents.start,
+                agents: &sh.agent_ticks[agents.clone()],
+                agent_uavs: &sh.agent_uavs[agents],
+                first_uav: sh.lane_uavs[l].start,
+                uavs,
+                own: &self.own,
+                t_h: self.cfg.scenario.params.t_h,
+                interrupt: &self.reaped,
+                gate: &sh.gate,
+                lane: l,
+                taken,
+                published_ns: 0,
+                error: None,
+            });
+        }
+        run_lanes(&mut sh.workers, &mut passes, sh.ports)?;
+        if let Some(p) = passes.last()
+            && pass == Pass::Publish
+        {
+            sh.published_ns = p.published_ns;
+        }
+        for p in &mut passes {
+            if let Some(e) = p.error.take() {
+                return Err(e.context(format!("host thread of lane {}", p.lane)));
+            }
+        }
+        Ok(())
+    }
+
+    /// Takes every command the host threads collected, UAV by UAV, in the order they came.
+    fn take_collected(&mut self, tick: u64) {
+        for i in 0..self.uavs.len() {
+            let Some(sh) = self.shard.as_mut() else { return };
+            let t = &mut sh.uav_ticks[i];
+            if t.n_inbox == 0 {
+                continue;
+            }
+            let n = std::mem::take(&mut t.n_inbox);
+            let inbox = std::mem::take(&mut t.inbox);
+            if t.viewed {
+                self.uavs[i].sent_ns = t.sent_ns;
+            }
+            for (c, publisher, recv_ns) in &inbox[..n] {
+                self.take_command(i, tick, c, *publisher, *recv_ns);
+            }
+            if let Some(sh) = self.shard.as_mut() {
+                sh.uav_ticks[i].inbox = inbox;
+            }
+        }
     }
 
     /// Polls the UAVs of the agents in `self.woken` (those not yet answered, if the link says so).
@@ -556,6 +793,12 @@ impl Host<'_> {
 
     /// Drains every UAV (hello phase).
     fn poll_all(&mut self, tick: u64) -> Result<()> {
+        if self.shard.is_some() {
+            self.sync_shards(tick);
+            self.run_lanes(Pass::Drain, tick, Instant::now())?;
+            self.take_collected(tick);
+            return Ok(());
+        }
         for i in 0..self.uavs.len() {
             self.poll_uav(i, tick)?;
         }
@@ -565,8 +808,6 @@ impl Host<'_> {
     /// Drains UAV `i`'s commands: hellos, this tick's answer, and everything to reject.
     fn poll_uav(&mut self, i: usize, tick: u64) -> Result<()> {
         let recv_ns = mono_ns();
-        let a = self.uavs[i].agent;
-        let realtime = matches!(self.cfg.mode, Mode::Realtime { .. });
         let mut inbox = std::mem::take(&mut self.inbox);
         // An uninformed UAV's state tail is zero the whole run and not kept (World::apply_command):
         // its 1,280 bytes are not copied out of shared memory either.
@@ -584,78 +825,86 @@ impl Host<'_> {
         })?;
         // By reference: a command is 1.5 kB.
         for (c, publisher) in &inbox[..n] {
-            let publisher = *publisher;
-            let agent = &mut self.agents[a];
-            if c.tick == READY_TICK {
-                if c.incarnation == agent.incarnation && c.uav as usize == i && agent.status == Status::Starting {
-                    self.uavs[i].publisher = Some(publisher);
-                    agent.hello_missing = agent.hello_missing.saturating_sub(1);
-                    agent.last_seen = Instant::now();
-                    if agent.hello_missing == 0 {
-                        self.agent_ready(a);
-                    }
-                } else {
-                    *self.faults.rejected.entry("stray-hello".into()).or_default() += 1;
+            self.take_command(i, tick, c, *publisher, recv_ns);
+        }
+        self.inbox = inbox;
+        Ok(())
+    }
+
+    /// Takes one command for UAV `i` received at `recv_ns`: a hello, this tick's answer, or
+    /// something to reject.
+    fn take_command(&mut self, i: usize, tick: u64, c: &Command, publisher: u128, recv_ns: u64) {
+        let a = self.uavs[i].agent;
+        let realtime = matches!(self.cfg.mode, Mode::Realtime { .. });
+        let tail = self.world.is_informed(i);
+        let agent = &mut self.agents[a];
+        if c.tick == READY_TICK {
+            if c.incarnation == agent.incarnation && c.uav as usize == i && agent.status == Status::Starting {
+                self.uavs[i].publisher = Some(publisher);
+                agent.hello_missing = agent.hello_missing.saturating_sub(1);
+                agent.last_seen = Instant::now();
+                if agent.hello_missing == 0 {
+                    self.agent_ready(a);
                 }
-                continue;
+            } else {
+                *self.faults.rejected.entry("stray-hello".into()).or_default() += 1;
             }
-            if !self.uavs[i].live {
-                *self.faults.rejected.entry("not-live".into()).or_default() += 1;
-                continue;
+            return;
+        }
+        if !self.uavs[i].live {
+            *self.faults.rejected.entry("not-live".into()).or_default() += 1;
+            return;
+        }
+        let own = self.own[i];
+        let z = self.world.uav_state(i).pos[2];
+        let reason = reject_reason(
+            c,
+            i,
+            tick,
+            agent.incarnation,
+            publisher,
+            self.uavs[i].publisher,
+            &own,
+            z,
+            self.cfg.scenario.params.t_h,
+        );
+        let late = c.tick < tick && reason == Some("wrong-tick");
+        let newer = self.uavs[i].last_tick.is_none_or(|t| c.tick > t);
+        match reason {
+            None => {
+                agent.invalid_streak = 0;
+                agent.last_seen = Instant::now();
+                if !self.uavs[i].answered {
+                    self.uavs[i].answered = true;
+                    self.pending = self.pending.saturating_sub(1);
+                    self.lat.record_command(self.uavs[i].sent_ns, c.recv_stamp_ns, c.send_stamp_ns, recv_ns);
+                    self.last_cmd_ns = self.last_cmd_ns.max(recv_ns);
+                }
+                self.uavs[i].last_tick = Some(c.tick);
+                self.cmds[i].copy_from(c, tail);
             }
-            let own = self.own[i];
-            let z = self.world.uav_state(i).pos[2];
-            let reason = reject_reason(
-                c,
-                i,
-                tick,
-                agent.incarnation,
-                publisher,
-                self.uavs[i].publisher,
-                &own,
-                z,
-                self.cfg.scenario.params.t_h,
-            );
-            let late = c.tick < tick && reason == Some("wrong-tick");
-            let newer = self.uavs[i].last_tick.is_none_or(|t| c.tick > t);
-            match reason {
-                None => {
-                    agent.invalid_streak = 0;
-                    agent.last_seen = Instant::now();
-                    if !self.uavs[i].answered {
+            Some(_) if late && realtime && newer && c.incarnation == agent.incarnation => {
+                // Realtime: a late command applies at the next tick.
+                agent.last_seen = Instant::now();
+                self.uavs[i].last_tick = Some(c.tick);
+                self.cmds[i].copy_from(c, tail);
+            }
+            Some(r) => {
+                let r = if late { "late" } else { r };
+                *self.faults.rejected.entry(r.into()).or_default() += 1;
+                // Garbage from the UAV's own agent counts as its answer and against it.
+                if crate::faults::GARBAGE.contains(&r) {
+                    agent.invalid_streak += 1;
+                    if !self.uavs[i].answered && c.tick != READY_TICK {
                         self.uavs[i].answered = true;
                         self.pending = self.pending.saturating_sub(1);
-                        self.lat.record_command(self.uavs[i].sent_ns, c.recv_stamp_ns, c.send_stamp_ns, recv_ns);
-                        self.last_cmd_ns = recv_ns;
                     }
-                    self.uavs[i].last_tick = Some(c.tick);
-                    self.cmds[i].copy_from(c, tail);
-                }
-                Some(_) if late && realtime && newer && c.incarnation == agent.incarnation => {
-                    // Realtime: a late command applies at the next tick.
-                    agent.last_seen = Instant::now();
-                    self.uavs[i].last_tick = Some(c.tick);
-                    self.cmds[i].copy_from(c, tail);
-                }
-                Some(r) => {
-                    let r = if late { "late" } else { r };
-                    *self.faults.rejected.entry(r.into()).or_default() += 1;
-                    // Garbage from the UAV's own agent counts as its answer and against it.
-                    if matches!(r, "not-finite" | "out-of-limits" | "wrong-tick" | "wrong-uav" | "version") {
-                        agent.invalid_streak += 1;
-                        if !self.uavs[i].answered && c.tick != READY_TICK {
-                            self.uavs[i].answered = true;
-                            self.pending = self.pending.saturating_sub(1);
-                        }
-                        if agent.invalid_streak >= FAULTY_STREAK {
-                            self.lose(a, "faulty");
-                        }
+                    if agent.invalid_streak >= FAULTY_STREAK {
+                        self.lose(a, "faulty");
                     }
                 }
             }
         }
-        self.inbox = inbox;
-        Ok(())
     }
 
     fn agent_ready(&mut self, a: usize) {
@@ -814,6 +1063,20 @@ impl Host<'_> {
 
     /// A stop view to every live UAV, then SIGTERM / SIGKILL for whatever is left.
     fn stop_agents(&mut self) {
+        if let Some(sh) = &mut self.shard {
+            // Each host thread publishes the stop views of its UAVs.
+            for w in &mut sh.workers {
+                let mut job = |ports: &PortSet| {
+                    for i in ports.uavs() {
+                        let _ = ports.publish(i, &mut |v| {
+                            v.uav = i as u32;
+                            v.tick = columba_core::ipc::STOP_TICK;
+                        });
+                    }
+                };
+                let _ = w.alongside(&mut job, || ());
+            }
+        }
         self.link.stop_all(self.uavs.len(), self.agents.len());
         self.sup.stop_all(Duration::from_secs(2));
     }
@@ -887,12 +1150,28 @@ impl Host<'_> {
             wait: self.cfg.wait.name().into(),
             placement: if self.plan.host_cpu.is_some() { "spread" } else { "none" }.into(),
             host_cpu: self.plan.host_cpu,
+            host_threads: self.shard.as_ref().map_or(1, |s| s.workers.len() + 1),
             agents,
             latency: self.lat.report(),
             faults: std::mem::take(&mut self.faults),
             realtime: realtime.then(|| self.rt.clone()),
             interrupted,
         }
+    }
+}
+
+/// Runs `passes[k]` on `workers[k]` and the last pass on this thread, all at once.
+fn run_lanes(workers: &mut [Worker], passes: &mut [ShardPass], ports: &PortSet) -> Result<()> {
+    match (workers.split_first_mut(), passes.split_first_mut()) {
+        (Some((w, ws)), Some((p, ps))) => {
+            let mut job = |ports: &PortSet| p.run(ports);
+            w.alongside(&mut job, || run_lanes(ws, ps, ports))?
+        }
+        (None, Some((p, _))) => {
+            p.run(ports);
+            Ok(())
+        }
+        _ => Ok(()),
     }
 }
 

@@ -16,16 +16,107 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
-/// Nodes per service: the host, the agent, and a dead predecessor not yet cleaned up.
-const NODES_PER_SERVICE: usize = 3;
+/// Nodes per service: the host, a host thread's own node (a sharded host, see `shard.rs`), the
+/// agent, and a dead predecessor not yet cleaned up.
+const NODES_PER_SERVICE: usize = 4;
 /// Event id a listener receives when a notifier's node is found dead and cleaned up.
 pub const DEAD_NOTIFIER_EVENT: usize = 15;
 
-struct UavPorts {
+struct UavServices {
     _view_svc: PubSubFactory<Svc, View, ()>,
     _cmd_svc: PubSubFactory<Svc, Command, ()>,
+}
+
+struct UavPorts {
     view: Publisher<Svc, View, ()>,
     cmd: Subscriber<Svc, Command, ()>,
+}
+
+/// The view publishers and command subscribers of a range of UAVs, all on one node and so used
+/// by one thread: the host's own, or (a sharded host) a host thread's with its own node.
+pub struct PortSet {
+    uavs: std::ops::Range<usize>,
+    ports: Vec<UavPorts>,
+    // Dropped last: the ports above belong to it (None: they belong to the host's node).
+    _node: Option<Node<Svc>>,
+}
+
+fn service_name(s: String) -> Result<ServiceName> {
+    ServiceName::new(&s).map_err(|e| anyhow::anyhow!("service name {s}: {e:?}"))
+}
+
+impl PortSet {
+    /// Opens the services of `uavs` (the host created them) on a node of the calling thread,
+    /// `columba-host-shard-K`, and creates their host-side ports.
+    pub fn open(space: &RunSpace, uavs: std::ops::Range<usize>, shard: usize) -> Result<PortSet> {
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(&format!("{}-shard-{shard}", columba_core::ipc::HOST_NODE))?)
+            .config(&space.config())
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Svc>()
+            .context("creating a host thread's node")?;
+        let mut ports = Vec::with_capacity(uavs.len());
+        for i in uavs.clone() {
+            let view = node
+                .service_builder(&service_name(space.view_service(i))?)
+                .publish_subscribe::<View>()
+                .open()
+                .with_context(|| format!("opening the view service of UAV {i}"))?;
+            let cmd = node
+                .service_builder(&service_name(space.cmd_service(i))?)
+                .publish_subscribe::<Command>()
+                .open()
+                .with_context(|| format!("opening the command service of UAV {i}"))?;
+            ports.push(UavPorts {
+                view: view.publisher_builder().create().context("view publisher")?,
+                cmd: cmd.subscriber_builder().create().context("command subscriber")?,
+            });
+        }
+        Ok(PortSet { uavs, ports, _node: Some(node) })
+    }
+
+    /// The UAVs whose ports these are.
+    pub fn uavs(&self) -> std::ops::Range<usize> {
+        self.uavs.clone()
+    }
+
+    fn port(&self, i: usize) -> Result<&UavPorts> {
+        if !self.uavs.contains(&i) {
+            anyhow::bail!("UAV {i}'s ports are not in this set ({:?})", self.uavs);
+        }
+        Ok(&self.ports[i - self.uavs.start])
+    }
+
+    /// Writes UAV `i`'s view in place in shared memory and publishes it. Only the parts `fill`
+    /// writes are touched (a view is 13 kB, a typical one uses under 2 kB of it).
+    pub fn publish(&self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
+        let mut sample = self.port(i)?.view.loan_uninit().map_err(|e| anyhow::anyhow!("loan view: {e:?}"))?;
+        let ptr: *mut View = sample.payload_mut().as_mut_ptr();
+        // SAFETY: every byte of the chunk is initialised: the data segment is fresh shared
+        // memory, zero-filled by the kernel, and only ever holds Views (plain numbers, no
+        // invalid bit patterns) written by this function. `fill` writes every header field and
+        // the used entries of the arrays (`World::fill_own_view` leaves an uninformed UAV's
+        // state tail as it is: zero); the agent reads no entry past the counts.
+        let sample = unsafe {
+            fill(&mut *ptr);
+            sample.assume_init()
+        };
+        sample.send().map_err(|e| anyhow::anyhow!("send view: {e:?}"))?;
+        Ok(())
+    }
+
+    /// Calls `f(command, publisher id)` with every command waiting for UAV `i`.
+    pub fn drain(&self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
+        while let Some(s) = self.port(i)?.cmd.receive().map_err(|e| anyhow::anyhow!("receive command: {e:?}"))? {
+            f(s.payload(), s.header().publisher_id().value());
+        }
+        Ok(())
+    }
+
+    /// Whether a command is waiting for UAV `i`.
+    pub fn has_command(&self, i: usize) -> bool {
+        self.port(i).is_ok_and(|p| p.cmd.has_samples().unwrap_or(false))
+    }
 }
 
 struct AgentPorts {
@@ -35,17 +126,20 @@ struct AgentPorts {
     done: Listener<Svc>,
 }
 
-/// Every service and port of a run, owned by the host node.
+/// Every service of a run, owned by the host node, and the ports of the UAVs the host's main
+/// thread serves (all of them, unless the host is sharded).
 pub struct IoxHost {
-    uavs: Vec<UavPorts>,
+    pub ports: PortSet,
+    _uavs: Vec<UavServices>,
     agents: Vec<AgentPorts>,
     // Dropped last: the ports above belong to it.
     _node: Node<Svc>,
 }
 
 impl IoxHost {
-    /// Creates the host node and every service of `n_uavs` UAVs and `n_agents` agents.
-    pub fn create(space: &RunSpace, n_uavs: usize, n_agents: usize) -> Result<IoxHost> {
+    /// Creates the host node and every service of `n_uavs` UAVs and `n_agents` agents, and the
+    /// host-side ports of the UAVs `own`.
+    pub fn create(space: &RunSpace, n_uavs: usize, n_agents: usize, own: std::ops::Range<usize>) -> Result<IoxHost> {
         // iceoryx2 logs warnings (e.g. harmless config notes while many nodes exit at once) to stderr.
         iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
         let cfg = space.config();
@@ -55,8 +149,9 @@ impl IoxHost {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .context("creating the host node")?;
-        let name = |s: String| ServiceName::new(&s).map_err(|e| anyhow::anyhow!("service name {s}: {e:?}"));
+        let name = service_name;
         let mut uavs = Vec::with_capacity(n_uavs);
+        let mut ports = Vec::with_capacity(own.len());
         for i in 0..n_uavs {
             let view_svc = node
                 .service_builder(&name(space.view_service(i))?)
@@ -82,9 +177,12 @@ impl IoxHost {
                 .enable_safe_overflow(true)
                 .create()
                 .with_context(|| format!("creating the command service of UAV {i}"))?;
-            let view = view_svc.publisher_builder().create().context("view publisher")?;
-            let cmd = cmd_svc.subscriber_builder().create().context("command subscriber")?;
-            uavs.push(UavPorts { _view_svc: view_svc, _cmd_svc: cmd_svc, view, cmd });
+            if own.contains(&i) {
+                let view = view_svc.publisher_builder().create().context("view publisher")?;
+                let cmd = cmd_svc.subscriber_builder().create().context("command subscriber")?;
+                ports.push(UavPorts { view, cmd });
+            }
+            uavs.push(UavServices { _view_svc: view_svc, _cmd_svc: cmd_svc });
         }
         let mut agents = Vec::with_capacity(n_agents);
         for a in 0..n_agents {
@@ -105,26 +203,13 @@ impl IoxHost {
             let done = done_svc.listener_builder().create().context("done listener")?;
             agents.push(AgentPorts { _wake_svc: wake_svc, _done_svc: done_svc, wake, done });
         }
-        let host = IoxHost { uavs, agents, _node: node };
+        let host = IoxHost { ports: PortSet { uavs: own, ports, _node: None }, _uavs: uavs, agents, _node: node };
         Ok(host)
     }
 
-    /// Writes UAV `i`'s view in place in shared memory and publishes it. Only the parts `fill`
-    /// writes are touched (a view is 13 kB, a typical one uses under 2 kB of it).
+    /// [`PortSet::publish`] on the host's own ports.
     pub fn publish(&self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
-        let mut sample = self.uavs[i].view.loan_uninit().map_err(|e| anyhow::anyhow!("loan view: {e:?}"))?;
-        let ptr: *mut View = sample.payload_mut().as_mut_ptr();
-        // SAFETY: every byte of the chunk is initialised: the data segment is fresh shared
-        // memory, zero-filled by the kernel, and only ever holds Views (plain numbers, no
-        // invalid bit patterns) written by this function. `fill` writes every header field and
-        // the used entries of the arrays (`World::fill_own_view` leaves an uninformed UAV's
-        // state tail as it is: zero); the agent reads no entry past the counts.
-        let sample = unsafe {
-            fill(&mut *ptr);
-            sample.assume_init()
-        };
-        sample.send().map_err(|e| anyhow::anyhow!("send view: {e:?}"))?;
-        Ok(())
+        self.ports.publish(i, fill)
     }
 
     /// Wakes agent `a`.
@@ -133,17 +218,14 @@ impl IoxHost {
         Ok(())
     }
 
-    /// Calls `f(command, publisher id)` with every command waiting for UAV `i`.
+    /// [`PortSet::drain`] on the host's own ports.
     pub fn drain(&self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
-        while let Some(s) = self.uavs[i].cmd.receive().map_err(|e| anyhow::anyhow!("receive command: {e:?}"))? {
-            f(s.payload(), s.header().publisher_id().value());
-        }
-        Ok(())
+        self.ports.drain(i, f)
     }
 
-    /// Whether a command is waiting for UAV `i`.
+    /// [`PortSet::has_command`] on the host's own ports.
     pub fn has_command(&self, i: usize) -> bool {
-        self.uavs[i].cmd.has_samples().unwrap_or(false)
+        self.ports.has_command(i)
     }
 
     /// Drops any pending wake-ups of agent `a` (used while spinning).
@@ -198,7 +280,9 @@ pub struct IoxLink<'a> {
     pub host: &'a IoxHost,
     pub waiter: DoneWaiter<'a>,
     pub config: iceoryx2::config::Config,
-    pub gate: Option<Gate>,
+    pub gate: Option<Arc<Gate>>,
+    /// The gate's lane of this thread's agents (the last; the only one unless sharded).
+    pub lane: usize,
     /// The tick armed on the gate.
     pub tick: Option<u64>,
     /// The host polled every agent after the armed tick was complete.
@@ -218,15 +302,16 @@ impl<'a> IoxLink<'a> {
         host: &'a IoxHost,
         waiter: DoneWaiter<'a>,
         config: iceoryx2::config::Config,
-        gate: Option<Gate>,
+        gate: Option<Arc<Gate>>,
     ) -> Result<Self> {
-        let taken = vec![0; gate.as_ref().map_or(0, Gate::answered_words)];
+        let taken = vec![0; gate.as_ref().map_or(0, |g| g.answered_words())];
         let watch = NodeWatch::start(config.clone())?;
         Ok(IoxLink {
             host,
             waiter,
             config,
             gate,
+            lane: 0,
             tick: None,
             done_polled: false,
             wake_pending: None,
@@ -336,9 +421,9 @@ impl crate::link::HostLink for IoxLink<'_> {
     }
     fn begin_tick(&mut self, tick: u64, live: u32) {
         if let Some(g) = &self.gate {
-            g.arm(tick, live);
+            g.arm_lane(self.lane, tick, live);
             self.taken.fill(0);
-            self.host_seen = g.host_word();
+            self.host_seen = g.lane_word(self.lane);
             self.tick = Some(tick);
             self.done_polled = false;
         }
@@ -375,24 +460,24 @@ impl crate::link::HostLink for IoxLink<'_> {
             return self.waiter.wait(timeout, woken);
         };
         let mut woke = true;
-        if !g.tick_done(tick) {
+        if !g.lane_done(self.lane, tick) {
             // The host word moves every `step` answers: this returns at once if it moved since
             // the answered bits were last looked at.
-            woke = g.wait_host(self.host_seen, timeout);
+            woke = g.wait_lane(self.lane, self.host_seen, timeout);
         } else if self.done_polled {
             // Everyone answered and was polled (realtime waits out its period): nothing to wait for.
             std::thread::sleep(timeout);
         }
-        self.host_seen = g.host_word();
+        self.host_seen = g.lane_word(self.lane);
         woken.clear();
-        let done = g.tick_done(tick);
+        let done = g.lane_done(self.lane, tick);
         if done || !woke {
             self.done_polled = done;
             // Complete, or a slice without answers: poll them all. The bits do not tell a
             // restarted agent's hello, nor an agent lost halfway.
             woken.extend(0..self.host.agents.len());
         } else {
-            g.take_answered(&mut self.taken, woken);
+            g.take_lane_answered(self.lane, &mut self.taken, woken);
         }
         Ok(())
     }
@@ -404,8 +489,8 @@ impl crate::link::HostLink for IoxLink<'_> {
     fn answered_early(&mut self, out: &mut Vec<usize>) {
         out.clear();
         if let Some(g) = &self.gate {
-            self.host_seen = g.host_word();
-            g.take_answered(&mut self.taken, out);
+            self.host_seen = g.lane_word(self.lane);
+            g.take_lane_answered(self.lane, &mut self.taken, out);
         }
     }
     fn dead_agents(&mut self, dead: &mut Vec<(usize, Instant)>) {

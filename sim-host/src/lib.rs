@@ -9,6 +9,7 @@ pub mod iox;
 pub mod latency;
 pub mod link;
 pub mod placement;
+pub mod shard;
 pub mod supervisor;
 pub mod uds;
 
@@ -120,6 +121,8 @@ pub struct HostConfig {
     pub misbehave: Vec<(usize, String)>,
     /// CPU placement of the host and its spawned agents (lockstep only; see `placement`).
     pub placement: placement::PlacementPolicy,
+    /// Host threads at most (0: one per core of a spread plan, see `shard`; 1: one thread).
+    pub host_threads: usize,
 }
 
 /// One agent as reported in the result (its last incarnation).
@@ -212,6 +215,8 @@ pub struct HostReport {
     pub placement: String,
     /// The core the host ran on under `spread`.
     pub host_cpu: Option<usize>,
+    /// Host threads that served agents: one per core when the tick was sharded (`shard`), else 1.
+    pub host_threads: usize,
     pub agents: Vec<AgentInfo>,
     pub latency: LatencyReport,
     /// Where the host's ticks went (means over the timed ticks).

@@ -67,13 +67,24 @@ const HOST_CORE_SHARE: f64 = 0.5;
 /// The spread plan for `n_agents` agents (in publish order) on the cores `cpus` the host may
 /// use. One core: nothing to pin.
 pub fn spread(cpus: &[usize], n_agents: usize) -> Plan {
+    spread_with(cpus, n_agents, HOST_CORE_SHARE)
+}
+
+/// The share of the host's core in a plan for a sharded host (`shard`): each core's host thread
+/// prepares and collects for its own agents, but the host's core also does the tick's serial
+/// part, so it takes fewer agents than another core (at N = 100, 44 against 56, as the
+/// thread-per-core trial of BENCHMARKS.md "Session 10" found best).
+pub const SHARDED_HOST_CORE_SHARE: f64 = 0.8;
+
+/// [`spread`] with `share` for the host's core: the host's core counts as `share` of a core.
+pub fn spread_with(cpus: &[usize], n_agents: usize, share: f64) -> Plan {
     if cpus.len() < 2 || n_agents == 0 {
         return Plan::default();
     }
     let host = cpus[0];
     let others = &cpus[1..];
-    let weight = others.len() as f64 + HOST_CORE_SHARE;
-    let on_host = ((n_agents as f64 * HOST_CORE_SHARE / weight).round() as usize).min(n_agents);
+    let weight = others.len() as f64 + share;
+    let on_host = ((n_agents as f64 * share / weight).round() as usize).min(n_agents);
     let rest = n_agents - on_host;
     let mut agent_cpu = Vec::with_capacity(n_agents);
     for (k, &c) in others.iter().enumerate() {

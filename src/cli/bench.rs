@@ -76,6 +76,9 @@ pub enum What {
         /// pinned, `columba run --placement spread`), or both (none and spread side by side).
         #[arg(long, default_value = "auto")]
         placement: String,
+        /// Host threads at most, as `columba run --host-threads` (0: one per core when spread).
+        #[arg(long, default_value_t = 0)]
+        host_threads: usize,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -134,8 +137,8 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             columba_bench::pingpong::peer(&run, spin).map_err(Failure::runtime)?;
             Ok(EXIT_OK)
         }
-        What::Runtime { configs, ticks, wait, wake, placement, json } => {
-            runtime(configs, ticks, &wait, &wake, &placement, json)
+        What::Runtime { configs, ticks, wait, wake, placement, host_threads, json } => {
+            runtime(configs, ticks, &wait, &wake, &placement, host_threads, json)
         }
         What::Record { n, ticks, repeats, json } => record(n, ticks, repeats, json),
         What::Soak { runs, scenario, t_max, timeout_s, json } => {
@@ -237,6 +240,7 @@ fn runtime(
     wait: &str,
     wake: &str,
     placement: &str,
+    host_threads: usize,
     json: bool,
 ) -> Result<u8, Failure> {
     use columba_bench::{pingpong, runtime};
@@ -312,7 +316,8 @@ fn runtime(
                     b.inc(1);
                 }
                 let t = columba_host::Transport::Iceoryx2;
-                let (row, _) = runtime::measure(&exe, t, wake, place, n, k, wait, 50, ticks).map_err(failed)?;
+                let (row, _) =
+                    runtime::measure(&exe, t, wake, place, host_threads, n, k, wait, 50, ticks).map_err(failed)?;
                 rows.push(row);
             }
         }
@@ -382,15 +387,16 @@ fn runtime(
     }
     println!("(tick/pingpong: median tick latency over one raw blocking round trip;");
     println!(" tick/fan-out: over the median fan-out round of as many processes as the row has agents)");
-    println!("the host's tick by phase, mean µs (wall time, whoever ran on the host's core meanwhile):");
+    println!("the host's tick by phase, mean µs (wall time, whoever ran on the host's core meanwhile; sharded, the");
+    println!(" main thread's: it publishes to its own core's agents, waits for every thread, then applies and steps):");
     println!(
-        "{:>6} {:>4} {:>7} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
-        "N", "K", "wake", "place", "prepare", "publish", "wait", "apply", "step", "last-batch"
+        "{:>6} {:>4} {:>7} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10} {:>7}",
+        "N", "K", "wake", "place", "prepare", "publish", "wait", "apply", "step", "last-batch", "threads"
     );
     for r in &rows {
         let p = &r.host_phases;
         println!(
-            "{:>6} {:>4} {:>7} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10.1}",
+            "{:>6} {:>4} {:>7} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>10.1} {:>7}",
             r.n,
             r.uavs_per_agent,
             r.wake,
@@ -400,7 +406,8 @@ fn runtime(
             p.wait_us,
             p.apply_us,
             p.step_us,
-            p.last_batch
+            p.last_batch,
+            r.host_threads
         );
     }
     Ok(EXIT_OK)

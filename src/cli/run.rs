@@ -89,6 +89,11 @@ pub struct RunArgs {
     /// (see taskset).
     #[arg(long, value_enum, default_value = "auto")]
     pub placement: PlacementArg,
+    /// Lockstep, blocking, spread over the cores: at most this many host threads, one per core,
+    /// each preparing, publishing to and collecting from the agents pinned to its core (0: one
+    /// per core; 1: a single host thread).
+    #[arg(long, default_value_t = 0)]
+    pub host_threads: usize,
     /// Hybrid only: how long to spin before blocking (µs).
     #[arg(long, default_value_t = 50)]
     pub spin_us: u64,
@@ -256,6 +261,7 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
             PlacementArg::None => columba_host::placement::PlacementPolicy::None,
             PlacementArg::Auto => columba_host::placement::PlacementPolicy::Auto,
         },
+        host_threads: a.host_threads,
     };
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir).map_err(|e| bad(format!("--out {}: {e}", dir.display())))?;

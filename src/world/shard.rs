@@ -48,6 +48,18 @@ pub struct Frozen<'a> {
     cand_start: &'a [u32],
 }
 
+impl Frozen<'_> {
+    /// UAV `i` as it is at this tick.
+    pub fn body(&self, i: usize) -> &Body {
+        &self.current[i]
+    }
+
+    /// Whether UAV `i` is informed.
+    pub fn is_informed(&self, i: usize) -> bool {
+        self.informed[i]
+    }
+}
+
 /// The lists of the UAVs of one range, for one thread to prepare and read.
 pub struct Lists<'a> {
     range: Range<usize>,

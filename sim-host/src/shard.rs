@@ -1,0 +1,421 @@
+//! A sharded lockstep tick: one host thread per core, each serving the agents pinned to its core.
+//!
+//! With the agents spread over the cores (`placement`), a single host thread prepares, publishes
+//! and collects for every core while the other cores' agents wait on it, and each core halts and
+//! is woken again between ticks (about 45 µs per wake-up of an idle vCPU on the VM of
+//! BENCHMARKS.md). Sharded, the host's main thread keeps the agents of its own core and a worker
+//! thread pinned to each other core takes that core's agents: it prepares their neighbourhoods
+//! (`World::split`), writes and publishes their views through iceoryx2 ports of its own node (no
+//! port is shared between threads), wakes them through its own lane of the tick gate, and
+//! collects their commands. Each thread checks every command it collects with the same rules as
+//! the host (`faults::reject_reason`) to know when its agents have answered; the main thread then
+//! takes every collected command through its usual bookkeeping (validation, latency, faults,
+//! losses, hellos), in UAV order, and does the tick's serial part (apply, step, snapshot) alone.
+//! The threads meet twice a tick and wait for each other by spinning at most [`SPIN`] before
+//! they sleep: at those moments their cores have nothing else to run.
+use crate::faults::{counts_as_answer, reject_reason};
+use crate::iox::PortSet;
+use anyhow::{Result, anyhow};
+use columba_core::gate::Gate;
+use columba_core::ipc::{READY_TICK, RunSpace, mono_ns};
+use columba_core::wire::{Command, OwnParams};
+use columba_core::world::{Frozen, Lists};
+use std::ops::Range;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+/// How long a host thread spins for the other before it sleeps (the tick's serial part and the
+/// other thread's last answers usually take less).
+pub const SPIN: Duration = Duration::from_millis(1);
+/// A host thread that waited this long without an answer returns, so the main thread supervises.
+const SLICE: Duration = Duration::from_millis(20);
+/// Views per early look at the gate's answered bits (as the unsharded host).
+const LOOK_EVERY_UAVS: usize = 8;
+
+/// An agent as a host thread sees it for one tick.
+#[derive(Debug, Clone, Copy)]
+pub struct AgentTick {
+    /// Live (said hello, not lost): its UAVs get views and must answer.
+    pub live: bool,
+    pub incarnation: u32,
+}
+
+/// A UAV for one pass of a host thread: what it must know, and what it found.
+#[derive(Debug, Default)]
+pub struct UavTick {
+    pub agent: usize,
+    pub live: bool,
+    pub publisher: Option<u128>,
+    /// Set when its view of the tick was published.
+    pub viewed: bool,
+    pub answered: bool,
+    pub sent_ns: u64,
+    /// Its height and whether it is informed (to check commands, and to copy their state tail).
+    pub z: f64,
+    pub tail: bool,
+    /// The commands collected (command, publisher, host receive stamp), in order: the first
+    /// `n_inbox` slots (reused from tick to tick, so an uninformed UAV's slot keeps a stale tail
+    /// nobody reads).
+    pub inbox: Vec<(Command, u128, u64)>,
+    pub n_inbox: usize,
+}
+
+/// What one pass of a host thread does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pass {
+    /// Prepares and publishes the views of the tick, wakes the agents and collects.
+    Publish,
+    /// Collects more answers of the tick (after the main thread supervised).
+    Collect,
+    /// Drains every UAV once (hellos before the first tick).
+    Drain,
+}
+
+/// One pass of a host thread over its range of agents and UAVs.
+pub struct ShardPass<'a> {
+    pub pass: Pass,
+    pub tick: u64,
+    pub deadline: Instant,
+    pub frozen: Option<&'a Frozen<'a>>,
+    pub lists: Option<Lists<'a>>,
+    /// The agents of the range (agent `first_agent + k` at `k`), with their UAVs.
+    pub first_agent: usize,
+    pub agents: &'a [AgentTick],
+    pub agent_uavs: &'a [Range<usize>],
+    /// The UAVs of the range (UAV `first_uav + k` at `k`).
+    pub first_uav: usize,
+    pub uavs: &'a mut [UavTick],
+    pub own: &'a [OwnParams],
+    pub t_h: f64,
+    /// Set by SIGCHLD: return so the main thread reaps.
+    pub interrupt: &'a AtomicBool,
+    pub gate: &'a Gate,
+    pub lane: usize,
+    /// Scratch of the gate's answered bits (per thread).
+    pub taken: &'a mut Vec<u64>,
+    /// Out: when the last view went out.
+    pub published_ns: u64,
+    pub error: Option<anyhow::Error>,
+}
+
+impl ShardPass<'_> {
+    fn uav(&mut self, i: usize) -> &mut UavTick {
+        &mut self.uavs[i - self.first_uav]
+    }
+
+    /// Live UAVs with a view and no answer yet.
+    fn left(&self) -> usize {
+        self.uavs.iter().filter(|u| u.live && u.viewed && !u.answered).count()
+    }
+
+    /// Drains UAV `i`'s commands into its inbox and marks it answered by the first that answers.
+    fn poll(&mut self, ports: &PortSet, i: usize) -> Result<()> {
+        let recv_ns = mono_ns();
+        let (tick, t_h, own) = (self.tick, self.t_h, self.own[i]);
+        let first_agent = self.first_agent;
+        let u = &mut self.uavs[i - self.first_uav];
+        let a = self.agents[u.agent - first_agent];
+        ports.drain(i, &mut |c, publisher| {
+            if c.tick != READY_TICK && u.live && !u.answered {
+                let reason = reject_reason(c, i, tick, a.incarnation, publisher, u.publisher, &own, u.z, t_h);
+                u.answered = counts_as_answer(c, reason, tick);
+            }
+            if u.n_inbox == u.inbox.len() {
+                u.inbox.push((Command::zeroed(), 0, 0));
+            }
+            let slot = &mut u.inbox[u.n_inbox];
+            slot.0.copy_from(c, u.tail);
+            (slot.1, slot.2) = (publisher, recv_ns);
+            u.n_inbox += 1;
+        })
+    }
+
+    /// Polls the UAVs of the agents in `agents` (indices of the whole run) that have not answered.
+    fn poll_agents(&mut self, ports: &PortSet, agents: &[usize]) -> Result<()> {
+        for &a in agents {
+            for i in self.agent_uavs[a - self.first_agent].clone() {
+                if !self.uav(i).answered {
+                    self.poll(ports, i)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn poll_unanswered(&mut self, ports: &PortSet) -> Result<()> {
+        for k in 0..self.uavs.len() {
+            if !self.uavs[k].answered {
+                self.poll(ports, self.first_uav + k)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Runs the pass on `ports` (the thread's own); errors end up in `error`.
+    pub fn run(&mut self, ports: &PortSet) {
+        if let Err(e) = self.run_inner(ports) {
+            self.error = Some(e);
+        }
+    }
+
+    fn run_inner(&mut self, ports: &PortSet) -> Result<()> {
+        let mut woken = Vec::new();
+        match self.pass {
+            Pass::Drain => {
+                for k in 0..self.uavs.len() {
+                    self.poll(ports, self.first_uav + k)?;
+                }
+                return Ok(());
+            }
+            Pass::Publish => self.publish(ports, &mut woken)?,
+            Pass::Collect => {}
+        }
+        let mut seen = self.gate.lane_word(self.lane);
+        loop {
+            if self.left() == 0 {
+                break;
+            }
+            let now = Instant::now();
+            if now >= self.deadline || self.interrupt.load(Ordering::Relaxed) {
+                break;
+            }
+            let mut woke = true;
+            if !self.gate.lane_done(self.lane, self.tick) {
+                woke = self.gate.wait_lane(self.lane, seen, SLICE.min(self.deadline - now));
+            }
+            seen = self.gate.lane_word(self.lane);
+            let done = self.gate.lane_done(self.lane, self.tick);
+            if done || !woke {
+                // Complete, or a slice without answers: poll them all (a bit does not tell a
+                // restarted agent's hello, nor an agent lost halfway).
+                self.poll_unanswered(ports)?;
+                if !done && self.left() > 0 {
+                    // Let the main thread supervise (exits, dead nodes, restarts, deadlines).
+                    return Ok(());
+                }
+            } else {
+                woken.clear();
+                self.gate.take_lane_answered(self.lane, &mut self.taken[..], &mut woken);
+                self.poll_agents(ports, &woken)?;
+            }
+        }
+        // Hellos of restarted agents, and anything else sent to the UAVs not answered.
+        self.poll_unanswered(ports)
+    }
+
+    /// Agent by agent: its UAVs' neighbourhoods and views, then its wake-up, so the first agents
+    /// compute while this thread still works for the others.
+    fn publish(&mut self, ports: &PortSet, woken: &mut Vec<usize>) -> Result<()> {
+        let (f, mut lists) = match (self.frozen, self.lists.take()) {
+            (Some(f), Some(l)) => (f, l),
+            _ => return Err(anyhow!("a publishing pass without the tick's world")),
+        };
+        let live = self.agents.iter().filter(|a| a.live).count();
+        self.gate.arm_lane(self.lane, self.tick, live as u32);
+        self.taken.fill(0);
+        let mut wake_pending: Option<usize> = None;
+        let mut since_look = 0;
+        for k in 0..self.agents.len() {
+            let a = self.first_agent + k;
+            let agent = self.agents[k];
+            for i in self.agent_uavs[k].clone() {
+                // Every UAV, published or not: the dynamics checks read every UAV's lists.
+                lists.prepare_uav(f, i);
+                let u = self.uav(i);
+                u.answered = false;
+                u.viewed = u.live;
+                if !u.live {
+                    continue;
+                }
+                let stamp = mono_ns();
+                u.sent_ns = stamp;
+                ports.publish(i, &mut |v| {
+                    lists.fill_own_view(f, i, v);
+                    v.send_stamp_ns = stamp;
+                    v.incarnation = agent.incarnation;
+                })?;
+            }
+            if agent.live {
+                // One FUTEX_WAKE per group: fire the previous group when a new one starts.
+                if let Some(p) = wake_pending
+                    && self.gate.group_of(p) != self.gate.group_of(a)
+                {
+                    self.gate.wake(p);
+                }
+                wake_pending = Some(a);
+            }
+            since_look += self.agent_uavs[k].len();
+            if since_look >= LOOK_EVERY_UAVS {
+                since_look = 0;
+                woken.clear();
+                self.gate.take_lane_answered(self.lane, &mut self.taken[..], woken);
+                self.poll_agents(ports, woken)?;
+            }
+        }
+        if let Some(p) = wake_pending {
+            self.gate.wake(p);
+        }
+        self.published_ns = mono_ns();
+        Ok(())
+    }
+}
+
+const IDLE: u32 = 0;
+const GO: u32 = 1;
+const DONE: u32 = 2;
+const QUIT: u32 = 3;
+
+/// A job for the worker: runs with the worker's ports.
+type Job<'a> = dyn FnMut(&PortSet) + Send + 'a;
+
+struct Slot {
+    state: AtomicU32,
+    /// A pointer to the (fat) pointer to the job, which lives in `alongside`'s frame.
+    job: AtomicPtr<*mut Job<'static>>,
+    panicked: AtomicBool,
+}
+
+/// A host thread pinned to one core that owns the ports of a range of UAVs and runs jobs on them
+/// while the main thread runs its own part of the tick ([`Worker::alongside`]).
+pub struct Worker {
+    slot: Arc<Slot>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    uavs: Range<usize>,
+}
+
+fn futex_wait(word: &AtomicU32, val: u32, timeout: Duration) {
+    let ts = libc::timespec { tv_sec: timeout.as_secs() as libc::time_t, tv_nsec: timeout.subsec_nanos() as _ };
+    // SAFETY: a futex wait on a live, aligned word of this process; the kernel only reads it.
+    unsafe {
+        libc::syscall(
+            libc::SYS_futex,
+            word.as_ptr(),
+            libc::FUTEX_WAIT | libc::FUTEX_PRIVATE_FLAG,
+            val,
+            &ts as *const libc::timespec,
+            std::ptr::null::<u32>(),
+            0,
+        );
+    }
+}
+
+fn futex_wake(word: &AtomicU32) {
+    // SAFETY: a futex wake on a live, aligned word of this process.
+    unsafe {
+        libc::syscall(libc::SYS_futex, word.as_ptr(), libc::FUTEX_WAKE | libc::FUTEX_PRIVATE_FLAG, i32::MAX, 0, 0, 0);
+    }
+}
+
+/// Waits until `word` holds one of `want`: spins for at most `spin`, then sleeps.
+fn wait_state(word: &AtomicU32, want: &[u32], spin: Duration) -> u32 {
+    let t0 = Instant::now();
+    loop {
+        let v = word.load(Ordering::Acquire);
+        if want.contains(&v) {
+            return v;
+        }
+        if t0.elapsed() < spin {
+            std::hint::spin_loop();
+        } else {
+            futex_wait(word, v, Duration::from_millis(50));
+        }
+    }
+}
+
+impl Worker {
+    /// Starts the worker on `cpu` (if it may pin there) with the ports of `uavs` on its own node.
+    pub fn start(space: &RunSpace, uavs: Range<usize>, shard: usize, cpu: Option<usize>) -> Result<Worker> {
+        let slot = Arc::new(Slot {
+            state: AtomicU32::new(IDLE),
+            job: AtomicPtr::new(std::ptr::null_mut()),
+            panicked: AtomicBool::new(false),
+        });
+        let (tx, rx) = std::sync::mpsc::channel::<Result<()>>();
+        let (s, space, range) = (slot.clone(), space.clone(), uavs.clone());
+        let thread = std::thread::Builder::new()
+            .name(format!("host-shard-{shard}"))
+            .spawn(move || {
+                if let Some(c) = cpu {
+                    let _ = crate::placement::pin_self(&[c]);
+                }
+                let ports = match PortSet::open(&space, range, shard) {
+                    Ok(p) => {
+                        let _ = tx.send(Ok(()));
+                        p
+                    }
+                    Err(e) => {
+                        let _ = tx.send(Err(e));
+                        return;
+                    }
+                };
+                loop {
+                    if wait_state(&s.state, &[GO, QUIT], SPIN) == QUIT {
+                        return;
+                    }
+                    let job = s.job.load(Ordering::Acquire);
+                    // SAFETY: `alongside` stored a job that lives until it sees DONE (it waits
+                    // for DONE before it returns or unwinds), and nothing else touches it.
+                    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| unsafe { (**job)(&ports) }));
+                    if r.is_err() {
+                        s.panicked.store(true, Ordering::Release);
+                    }
+                    s.state.store(DONE, Ordering::Release);
+                    futex_wake(&s.state);
+                }
+            })
+            .map_err(|e| anyhow!("starting a host thread: {e}"))?;
+        match rx.recv() {
+            Ok(Ok(())) => Ok(Worker { slot, thread: Some(thread), uavs }),
+            Ok(Err(e)) => {
+                let _ = thread.join();
+                Err(e.context(format!("host thread {shard}")))
+            }
+            Err(_) => {
+                let _ = thread.join();
+                Err(anyhow!("host thread {shard} ended while opening its ports"))
+            }
+        }
+    }
+
+    /// The UAVs whose ports the worker owns.
+    pub fn uavs(&self) -> Range<usize> {
+        self.uavs.clone()
+    }
+
+    /// Runs `job` on the worker while `here` runs on this thread; returns when both are done
+    /// (an error if the job panicked). `&mut self`: one job at a time.
+    pub fn alongside<R>(&mut self, job: &mut Job<'_>, here: impl FnOnce() -> R) -> Result<R> {
+        struct Join<'s>(&'s Slot);
+        impl Drop for Join<'_> {
+            fn drop(&mut self) {
+                // Also when `here` panics: the job must not outlive this call.
+                wait_state(&self.0.state, &[DONE], SPIN);
+                self.0.job.store(std::ptr::null_mut(), Ordering::Release);
+            }
+        }
+        // SAFETY: only the lifetime is erased. The worker runs the job between GO and DONE, and
+        // `Join` waits for DONE before this function returns or unwinds, so the job outlives its use.
+        let mut ptr: *mut Job<'static> = unsafe { std::mem::transmute::<*mut Job<'_>, *mut Job<'static>>(job) };
+        self.slot.job.store(&mut ptr, Ordering::Release);
+        self.slot.state.store(GO, Ordering::Release);
+        futex_wake(&self.slot.state);
+        let join = Join(&self.slot);
+        let r = here();
+        drop(join);
+        if self.slot.panicked.swap(false, Ordering::AcqRel) {
+            return Err(anyhow!("a host thread panicked"));
+        }
+        Ok(r)
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        self.slot.state.store(QUIT, Ordering::Release);
+        futex_wake(&self.slot.state);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
