@@ -146,3 +146,18 @@ fn misbehaving_agents_of_every_host_thread_are_rejected_and_lost() {
     assert_eq!(v["ticks"], 30);
     assert_clean_exit(&v, &id);
 }
+
+#[test]
+fn an_intruder_on_either_host_thread_changes_no_trajectory() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scn = swarm30(dir.path(), 3.0);
+    let sim = json(&columba().args(["sim", "--json", "--scenario"]).arg(&scn).output().unwrap());
+    let id = run_id("shard-foreign");
+    // Agents 6 (a worker thread's) and 26 (the main thread's) also try to command the next UAV.
+    let (_, v) = run(&scn, &id, &["--misbehave", "6:other-uav-service", "--misbehave", "26:other-uav-service"]);
+    assert_eq!(v["host_threads"], threads_here());
+    assert_eq!(v["trajectory_hash"], sim["trajectory_hash"], "{}", v["faults"]);
+    assert!(v["faults"]["losses"].as_array().unwrap().is_empty(), "{}", v["faults"]);
+    assert_clean_exit(&v, &id);
+}

@@ -190,7 +190,13 @@ impl ShardPass<'_> {
                 // Complete, or a slice without answers: poll them all (a bit does not tell a
                 // restarted agent's hello, nor an agent lost halfway).
                 self.poll_unanswered(ports)?;
-                if !done && self.left() > 0 {
+                if self.left() > 0 {
+                    if done {
+                        // Every agent counted down and was polled, yet some UAV has no answer
+                        // (its command was rejected without counting as one): nothing will wake
+                        // this thread; wait out a slice, as the unsharded host does.
+                        std::thread::sleep(SLICE.min(self.deadline.saturating_duration_since(Instant::now())));
+                    }
                     // Let the main thread supervise (exits, dead nodes, restarts, deadlines).
                     return Ok(());
                 }
