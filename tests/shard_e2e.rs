@@ -161,3 +161,19 @@ fn an_intruder_on_either_host_thread_changes_no_trajectory() {
     assert!(v["faults"]["losses"].as_array().unwrap().is_empty(), "{}", v["faults"]);
     assert_clean_exit(&v, &id);
 }
+
+#[test]
+fn packed_agents_are_sharded_whole_and_keep_the_trajectory() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scn = swarm30(dir.path(), 10.0);
+    let sim = json(&columba().args(["sim", "--json", "--scenario"]).arg(&scn).output().unwrap());
+    // 4 UAVs per agent: 8 agents, the last with 2; each host thread serves whole agents.
+    let id = run_id("shard-packed");
+    let (_, v) = run(&scn, &id, &["--uavs-per-agent", "4", "--placement", "spread"]);
+    assert_eq!(v["host_threads"], threads_here());
+    assert_eq!(v["agents"].as_array().unwrap().len(), 8);
+    assert_eq!(v["trajectory_hash"], sim["trajectory_hash"], "{}", v["faults"]);
+    assert!(v["faults"]["losses"].as_array().unwrap().is_empty(), "{}", v["faults"]);
+    assert_clean_exit(&v, &id);
+}
