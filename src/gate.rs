@@ -285,11 +285,6 @@ impl Gate {
         }
     }
 
-    /// Host: arms lane 0's countdown (see [`Gate::arm_lane`]).
-    pub fn arm(&self, tick: u64, live: u32) {
-        self.arm_lane(0, tick, live);
-    }
-
     /// Host: arms lane `lane`'s countdown for `tick` with `live` of its agents to answer and clears
     /// their answered bits (before any of them is woken for the tick).
     pub fn arm_lane(&self, lane: usize, tick: u64, live: u32) {
@@ -316,35 +311,21 @@ impl Gate {
         a / self.group
     }
 
-    /// Host: whether every armed agent of lane 0 answered `tick`.
-    pub fn tick_done(&self, tick: u64) -> bool {
-        self.lane_done(0, tick)
-    }
-
     /// Host: whether every armed agent of lane `lane` answered `tick`.
     pub fn lane_done(&self, lane: usize, tick: u64) -> bool {
         self.countdown(lane).load(Ordering::Acquire) == (tick as u32 as u64) << 32
     }
 
-    /// Host: lane 0's host word, bumped at every wake-up of its host. Read it before collecting
-    /// answers ([`Gate::take_answered`]) and wait on that value ([`Gate::wait_host`]), so an
-    /// answer collected too late to be seen makes the wait return at once.
-    pub fn host_word(&self) -> u32 {
-        self.lane_word(0)
-    }
-
-    /// Host: lane `lane`'s host word (see [`Gate::host_word`]).
+    /// Host: lane `lane`'s host word, bumped at every wake-up of its host. Read it before
+    /// collecting answers ([`Gate::take_lane_answered`]) and wait on that value
+    /// ([`Gate::wait_lane`]), so an answer collected too late to be seen makes the wait return at
+    /// once.
     pub fn lane_word(&self, lane: usize) -> u32 {
         self.host_at(lane).load(Ordering::Acquire)
     }
 
-    /// Host: sleeps while lane 0's host word still equals `seen` (at most `timeout`); true if it
-    /// changed.
-    pub fn wait_host(&self, seen: u32, timeout: Duration) -> bool {
-        self.wait_lane(0, seen, timeout)
-    }
-
-    /// Host: [`Gate::wait_host`] on lane `lane`'s word.
+    /// Host: sleeps while lane `lane`'s host word still equals `seen` (at most `timeout`); true if
+    /// it changed.
     pub fn wait_lane(&self, lane: usize, seen: u32, timeout: Duration) -> bool {
         let host = self.host_at(lane);
         let deadline = Instant::now() + timeout;
@@ -360,16 +341,11 @@ impl Gate {
         }
     }
 
-    /// Host: pushes onto `out` every agent whose answered bit is set and not in `taken` (one bit
-    /// per agent, as in the gate; cleared by the caller when it arms a tick), and adds them to
-    /// `taken`. A bit means the agent counted down, so its commands of the tick are published.
-    /// (A bit can be stale: an agent late for the last tick racing the arm. Callers treat a
-    /// bit as a hint to look, never as an answer.)
-    pub fn take_answered(&self, taken: &mut [u64], out: &mut Vec<usize>) {
-        self.take_lane_answered(0, taken, out);
-    }
-
-    /// Host: [`Gate::take_answered`] for the agents of lane `lane` only.
+    /// Host: pushes onto `out` every agent of lane `lane` whose answered bit is set and not in
+    /// `taken` (one bit per agent, as in the gate; cleared by the caller when it arms a tick),
+    /// and adds them to `taken`. A bit means the agent counted down, so its commands of the tick
+    /// are published. (A bit can be stale: an agent late for the last tick racing the arm.
+    /// Callers treat a bit as a hint to look, never as an answer.)
     pub fn take_lane_answered(&self, lane: usize, taken: &mut [u64], out: &mut Vec<usize>) {
         for (w, t) in taken.iter_mut().enumerate().take(Self::bitmap_words(self.agents)) {
             let mask = self.lane_mask(lane, w);
@@ -385,7 +361,7 @@ impl Gate {
         }
     }
 
-    /// The number of u64 words of the answered bitmap (the size of `take_answered`'s `taken`).
+    /// The number of u64 words of the answered bitmap (the size of `take_lane_answered`'s `taken`).
     pub fn answered_words(&self) -> usize {
         Self::bitmap_words(self.agents)
     }
@@ -469,12 +445,12 @@ mod tests {
     fn wait_tick(g: &Gate, tick: u64, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
         loop {
-            let seen = g.host_word();
-            if g.tick_done(tick) {
+            let seen = g.lane_word(0);
+            if g.lane_done(0, tick) {
                 return true;
             }
             let now = Instant::now();
-            if now >= deadline || !g.wait_host(seen, deadline - now) && !g.tick_done(tick) {
+            if now >= deadline || !g.wait_lane(0, seen, deadline - now) && !g.lane_done(0, tick) {
                 return false;
             }
         }
@@ -488,31 +464,31 @@ mod tests {
         let agents: Vec<Gate> = (0..3).map(|a| Gate::open(&space, a).unwrap().unwrap()).collect();
         let mut taken = vec![0; host.answered_words()];
         let mut out = Vec::new();
-        host.arm(7, 3);
-        let seen = host.host_word();
+        host.arm_lane(0, 7, 3);
+        let seen = host.lane_word(0);
         agents[0].done(7);
         agents[1].done(6); // stale: not counted, no bit
         // Step 8: one answer of three wakes nobody, but its bit is there to collect.
-        assert!(!host.wait_host(seen, Duration::from_millis(20)));
-        assert!(!host.tick_done(7));
-        host.take_answered(&mut taken, &mut out);
+        assert!(!host.wait_lane(0, seen, Duration::from_millis(20)));
+        assert!(!host.lane_done(0, 7));
+        host.take_lane_answered(0, &mut taken, &mut out);
         assert_eq!(out, [0]);
         agents[1].done(7);
         agents[2].done(7);
-        assert!(host.wait_host(seen, Duration::from_secs(5)));
-        assert!(host.tick_done(7));
+        assert!(host.wait_lane(0, seen, Duration::from_secs(5)));
+        assert!(host.lane_done(0, 7));
         out.clear();
-        host.take_answered(&mut taken, &mut out);
+        host.take_lane_answered(0, &mut taken, &mut out);
         assert_eq!(out, [1, 2], "each bit is collected once");
         agents[2].done(7); // exhausted countdown stays at zero
         assert_eq!(host.countdown(0).load(Ordering::Relaxed), 7 << 32);
         // Arming the next tick clears the bitmap.
-        host.arm(8, 3);
+        host.arm_lane(0, 8, 3);
         taken.fill(0);
         out.clear();
-        host.take_answered(&mut taken, &mut out);
+        host.take_lane_answered(0, &mut taken, &mut out);
         assert!(out.is_empty(), "{out:?}");
-        assert!(!host.tick_done(7) && !host.tick_done(8));
+        assert!(!host.lane_done(0, 7) && !host.lane_done(0, 8));
         drop(agents);
         drop(host);
         assert!(space.leftovers().is_empty(), "{:?}", space.leftovers());
@@ -528,24 +504,24 @@ mod tests {
         let mut taken = vec![0; host.answered_words()];
         assert_eq!(taken.len(), 3);
         let mut out = Vec::new();
-        host.arm(1, 130);
-        let w0 = host.host_word();
+        host.arm_lane(0, 1, 130);
+        let w0 = host.lane_word(0);
         let mut collected = Vec::new();
         for a in (0..130).rev() {
             agents[a].done(1);
             // Wake-ups at 128, 124, ..., 4, 0 still to answer.
             let left = a as u32;
-            let bumps = host.host_word().wrapping_sub(w0);
+            let bumps = host.lane_word(0).wrapping_sub(w0);
             assert_eq!(bumps, 33 - left.div_ceil(4), "{left} left");
-            host.take_answered(&mut taken, &mut out);
+            host.take_lane_answered(0, &mut taken, &mut out);
             collected.append(&mut out);
         }
-        assert_eq!(host.host_word().wrapping_sub(w0), 33);
-        assert!(host.tick_done(1));
+        assert_eq!(host.lane_word(0).wrapping_sub(w0), 33);
+        assert!(host.lane_done(0, 1));
         assert_eq!(collected, (0..130).rev().collect::<Vec<_>>());
         // Agent words do not overlap the bitmap: waking agent 129 leaves the bits alone.
         host.wake(129);
-        host.take_answered(&mut taken, &mut out);
+        host.take_lane_answered(0, &mut taken, &mut out);
         assert!(out.is_empty());
         assert_ne!(agents[129].seen(129), agents[0].seen(0));
     }
@@ -569,7 +545,7 @@ mod tests {
             }
         });
         for k in 1..=200u64 {
-            host.arm(k, 1);
+            host.arm_lane(0, k, 1);
             host.wake(0);
             assert!(wait_tick(&host, k, Duration::from_secs(5)), "tick {k} not answered");
         }

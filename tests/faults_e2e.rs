@@ -47,15 +47,6 @@ fn run_with(t: &str, id: &str, t_max: f64, args: &[&str]) -> (Option<i32>, serde
     (out.status.code(), json(&out))
 }
 
-fn losses(v: &serde_json::Value) -> Vec<(u64, String)> {
-    v["faults"]["losses"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|l| (l["uav"].as_u64().unwrap(), l["path"].as_str().unwrap().to_string()))
-        .collect()
-}
-
 fn agent(v: &serde_json::Value, a: u64) -> serde_json::Value {
     v["agents"].as_array().unwrap().iter().find(|x| x["agent"] == a).unwrap().clone()
 }

@@ -29,15 +29,6 @@ fn run(scn: &Path, id: &str, args: &[&str]) -> (Option<i32>, serde_json::Value) 
     (out.status.code(), v)
 }
 
-fn losses(v: &serde_json::Value) -> Vec<(u64, String)> {
-    v["faults"]["losses"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|l| (l["uav"].as_u64().unwrap(), l["path"].as_str().unwrap().to_string()))
-        .collect()
-}
-
 #[test]
 fn a_sharded_run_flies_bit_for_bit_as_sim_and_as_a_single_host_thread() {
     let _g = serial();
@@ -152,12 +143,12 @@ fn an_intruder_on_either_host_thread_changes_no_trajectory() {
     let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = swarm30(dir.path(), 3.0);
-    let sim = json(&columba().args(["sim", "--json", "--scenario"]).arg(&scn).output().unwrap());
+    let expect = sim_hash(&scn);
     let id = run_id("shard-foreign");
     // Agents 6 (a worker thread's) and 26 (the main thread's) also try to command the next UAV.
     let (_, v) = run(&scn, &id, &["--misbehave", "6:other-uav-service", "--misbehave", "26:other-uav-service"]);
     assert_eq!(v["host_threads"], threads_here());
-    assert_eq!(v["trajectory_hash"], sim["trajectory_hash"], "{}", v["faults"]);
+    assert_eq!(v["trajectory_hash"].as_str().unwrap(), expect, "{}", v["faults"]);
     assert!(v["faults"]["losses"].as_array().unwrap().is_empty(), "{}", v["faults"]);
     assert_clean_exit(&v, &id);
 }
@@ -167,13 +158,13 @@ fn packed_agents_are_sharded_whole_and_keep_the_trajectory() {
     let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = swarm30(dir.path(), 10.0);
-    let sim = json(&columba().args(["sim", "--json", "--scenario"]).arg(&scn).output().unwrap());
+    let expect = sim_hash(&scn);
     // 4 UAVs per agent: 8 agents, the last with 2; each host thread serves whole agents.
     let id = run_id("shard-packed");
     let (_, v) = run(&scn, &id, &["--uavs-per-agent", "4", "--placement", "spread"]);
     assert_eq!(v["host_threads"], threads_here());
     assert_eq!(v["agents"].as_array().unwrap().len(), 8);
-    assert_eq!(v["trajectory_hash"], sim["trajectory_hash"], "{}", v["faults"]);
+    assert_eq!(v["trajectory_hash"].as_str().unwrap(), expect, "{}", v["faults"]);
     assert!(v["faults"]["losses"].as_array().unwrap().is_empty(), "{}", v["faults"]);
     assert_clean_exit(&v, &id);
 }

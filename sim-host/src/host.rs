@@ -665,7 +665,7 @@ impl Host<'_> {
             u.viewed = u.live;
             self.pending += u.live as usize;
         }
-        self.sync_shards(tick);
+        self.sync_shards();
         self.run_lanes(Pass::Publish, tick, deadline)?;
         loop {
             self.take_collected(tick);
@@ -673,13 +673,13 @@ impl Host<'_> {
             if self.pending == 0 || Instant::now() >= deadline {
                 return Ok(());
             }
-            self.sync_shards(tick);
+            self.sync_shards();
             self.run_lanes(Pass::Collect, tick, deadline)?;
         }
     }
 
     /// What the host threads must know of agents and UAVs for their next pass.
-    fn sync_shards(&mut self, tick: u64) {
+    fn sync_shards(&mut self) {
         let Some(sh) = self.shard.as_mut() else { return };
         for (a, t) in sh.agent_ticks.iter_mut().enumerate() {
             *t = AgentTick { live: self.agents[a].status == Status::Live, incarnation: self.agents[a].incarnation };
@@ -691,10 +691,6 @@ impl Host<'_> {
             t.answered = u.answered;
             t.z = self.world.uav_state(i).pos[2];
             t.tail = self.world.is_informed(i);
-            if tick == u64::MAX {
-                // Hellos only: nothing to answer.
-                t.live = false;
-            }
         }
     }
 
@@ -794,7 +790,7 @@ impl Host<'_> {
     /// Drains every UAV (hello phase).
     fn poll_all(&mut self, tick: u64) -> Result<()> {
         if self.shard.is_some() {
-            self.sync_shards(tick);
+            self.sync_shards();
             self.run_lanes(Pass::Drain, tick, Instant::now())?;
             self.take_collected(tick);
             return Ok(());

@@ -113,11 +113,13 @@ impl ShardPass<'_> {
     fn poll(&mut self, ports: &PortSet, i: usize) -> Result<()> {
         let recv_ns = mono_ns();
         let (tick, t_h, own) = (self.tick, self.t_h, self.own[i]);
+        // A drain pass (hellos before the first tick) has nothing to answer.
+        let judge = self.pass != Pass::Drain;
         let first_agent = self.first_agent;
         let u = &mut self.uavs[i - self.first_uav];
         let a = self.agents[u.agent - first_agent];
         ports.drain(i, &mut |c, publisher| {
-            if c.tick != READY_TICK && u.live && !u.answered {
+            if judge && c.tick != READY_TICK && u.live && !u.answered {
                 let reason = reject_reason(c, i, tick, a.incarnation, publisher, u.publisher, &own, u.z, t_h);
                 u.answered = counts_as_answer(c, reason, tick);
             }

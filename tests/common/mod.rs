@@ -46,6 +46,16 @@ pub fn sim_hash(scenario: &Path) -> String {
     json(&out)["trajectory_hash"].as_str().unwrap().to_string()
 }
 
+/// A run's losses as (UAV, detection path), in the order reported.
+pub fn losses(v: &serde_json::Value) -> Vec<(u64, String)> {
+    v["faults"]["losses"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| (l["uav"].as_u64().unwrap(), l["path"].as_str().unwrap().to_string()))
+        .collect()
+}
+
 /// Whether a process runs (a zombie does not).
 pub fn alive(pid: u64) -> bool {
     match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
