@@ -1,4 +1,4 @@
-//! Issue 8 at scale, end to end: a distributed lockstep run of `swarm-200` with its 200 UAVs
+//! The arrival and trap rules at scale, end to end: a distributed lockstep run of `swarm-200` with its 200 UAVs
 //! packed 20 to an agent process gives the same trajectory, bit for bit, as `columba sim`; the run
 //! leaves no shared memory and no agent process behind. The time limit is cut to 20 s (a temp
 //! scenario file) to keep the test quick; the trajectory hash covers every UAV at every tick.

@@ -8,8 +8,8 @@
 use crate::misbehave::{Killed, killed};
 use crate::{AgentConfig, AgentExit, AgentLink, Misbehave, Served, stamped};
 use anyhow::Result;
-use columba_core::ipc::mono_ns;
-use columba_core::wire::{Command, View};
+use columba_model::wire::{Command, View};
+use columba_os::mono_ns;
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, TryRecvError};
 use std::time::Duration;
 
@@ -59,9 +59,9 @@ impl InprocAgent {
         for &u in &cfg.uavs {
             let mut c = self.command_box();
             *c = Command::zeroed();
-            c.version = columba_core::wire::WIRE_VERSION;
+            c.version = columba_model::wire::WIRE_VERSION;
             c.uav = u as u32;
-            c.tick = columba_core::ipc::READY_TICK;
+            c.tick = columba_model::wire::READY_TICK;
             c.incarnation = cfg.incarnation;
             c.send_stamp_ns = mono_ns();
             if self.tx.send(FromAgent { agent: self.agent, cmd: c, view: None }).is_err() {

@@ -2,9 +2,11 @@
 //! wake/done events, receives views in shared memory and writes commands in place.
 use crate::{AgentConfig, AgentLink, Misbehave, Served, stamped};
 use anyhow::{Context, Result, bail};
-use columba_core::gate::Gate;
-use columba_core::ipc::{HOST_NODE, READY_TICK, RunSpace, STOP_TICK, Svc, mono_ns, node_liveness};
-use columba_core::wire::{Command, View, WIRE_VERSION};
+use columba_model::wire::{Command, View, WIRE_VERSION};
+use columba_model::wire::{READY_TICK, STOP_TICK};
+use columba_os::mono_ns;
+use columba_transport::gate::Gate;
+use columba_transport::ipc::{HOST_NODE, RunSpace, Svc, node_liveness};
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;

@@ -8,9 +8,11 @@ pub mod misbehave;
 pub mod uds;
 
 use anyhow::Result;
-use columba_core::ipc::{RunSpace, Wait, mono_ns};
-use columba_core::model::{control, control_own};
-use columba_core::wire::{Command, View};
+use columba_model::wire::{Command, View};
+use columba_model::{control, control_own};
+use columba_os::mono_ns;
+use columba_transport::Wait;
+use columba_transport::ipc::RunSpace;
 pub use misbehave::Misbehave;
 use std::time::{Duration, Instant};
 

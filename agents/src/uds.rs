@@ -1,10 +1,10 @@
 //! The agent side of the Unix-domain-socket baseline: one stream to the host, views and
-//! commands as bincode frames (`columba_core::frame`), every byte copied through the kernel.
+//! commands as bincode frames (`columba_transport::frame`), every byte copied through the kernel.
 use crate::{AgentConfig, AgentLink, Misbehave, Served, stamped};
 use anyhow::{Context, Result};
-use columba_core::frame::{Frame, decode_view, encode_command, read_frames, write_frame};
-use columba_core::ipc::mono_ns;
-use columba_core::wire::{Command, View};
+use columba_model::wire::{Command, View};
+use columba_os::mono_ns;
+use columba_transport::frame::{Frame, decode_view, encode_command, read_frames, write_frame};
 use std::collections::VecDeque;
 use std::io::{Read, Write};
 use std::os::unix::io::AsRawFd;

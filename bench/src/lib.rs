@@ -9,10 +9,11 @@ pub mod sim_speed;
 pub mod soak;
 pub mod sweep;
 
-use columba_core::Scenario;
-use columba_core::ipc::{RunSpace, Wait};
-use columba_core::world::Variant;
 use columba_host::{Agents, HostConfig, Mode, Transport, Wake};
+use columba_transport::Wait;
+use columba_transport::ipc::RunSpace;
+use columba_world::Scenario;
+use columba_world::Variant;
 use std::time::Duration;
 
 /// The host configuration every runtime benchmark flies: seed 1, the pigeon controller, lockstep,
@@ -82,7 +83,7 @@ impl std::error::Error for Interrupted {}
 /// Runs a host under [`interrupt_flag`]; an interrupted run is an [`Interrupted`] error.
 pub fn run_host(
     cfg: &HostConfig,
-    on_tick: impl FnMut(&columba_core::world::World),
+    on_tick: impl FnMut(&columba_world::World),
 ) -> anyhow::Result<columba_host::HostReport> {
     let stop = interrupt_flag();
     let r = columba_host::run(cfg, stop.clone(), on_tick);

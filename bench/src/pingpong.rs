@@ -2,7 +2,8 @@
 //! runtime, a 64-byte payload), and a pipe ping-pong between two threads pinned to the same core
 //! or to different cores. One-way latency = round trip / 2.
 use anyhow::{Context, Result, anyhow};
-use columba_core::ipc::{RunSpace, Svc, mono_ns};
+use columba_os::mono_ns;
+use columba_transport::ipc::{RunSpace, Svc};
 use iceoryx2::prelude::*;
 use serde::Serialize;
 use std::os::unix::process::CommandExt;

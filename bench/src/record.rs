@@ -2,9 +2,9 @@
 //! recorder on the host's `on_tick` hook, alternated in the same run (median of the repeats).
 //! The recorded rate counts the time the writer needs after the last tick to drain its queue
 //! and close the file, so a writer that falls behind cannot hide in its buffer.
-use columba_core::ipc::Wait;
-use columba_core::record::{Finish, Recorder, ScenarioRecord};
 use columba_host::Transport;
+use columba_record::{Finish, Recorder, ScenarioRecord};
+use columba_transport::Wait;
 use serde::Serialize;
 use std::time::Instant;
 

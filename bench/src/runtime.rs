@@ -1,8 +1,8 @@
 //! Throughput of the distributed runtime: lockstep ticks per second of a host and its agent
 //! processes, for a swarm size and a packing, over a fixed number of ticks after a warm-up.
-use columba_core::ipc::Wait;
 use columba_host::placement::PlacementPolicy;
 use columba_host::{HostReport, Transport, Wake};
+use columba_transport::Wait;
 use serde::Serialize;
 
 #[derive(Debug, Clone, Serialize)]

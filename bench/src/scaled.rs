@@ -3,8 +3,8 @@
 //! field of cylinders ahead of it that the swarm reaches within the benchmark's ticks. The target
 //! lies beyond what the swarm can fly in the ticks a benchmark asks for, so a run flies all of them
 //! instead of ending when the swarm arrives.
-use columba_core::Scenario;
-use columba_core::scenario::{Cylinder, Group, ScenarioError, load};
+use columba_world::Scenario;
+use columba_world::scenario::{Cylinder, Group, ScenarioError, load};
 
 /// The swarm of `n` UAVs for a run of `ticks` control ticks (warm-up included).
 pub fn scaled_swarm(n: usize, ticks: u64) -> Result<Scenario, ScenarioError> {
@@ -35,7 +35,7 @@ pub fn scaled_swarm(n: usize, ticks: u64) -> Result<Scenario, ScenarioError> {
     let reach = 1.2 * v_max * ticks as f64 * s.params.dt_ctrl;
     s.mission.target = [side + reach.max(2000.0), 0.0, 100.0];
     let text = toml_roundtrip(&s);
-    columba_core::scenario::parse_str(&text, &s.name)
+    columba_world::scenario::parse_str(&text, &s.name)
 }
 
 fn toml_roundtrip(s: &Scenario) -> String {

@@ -1,8 +1,8 @@
 //! In-process simulation speed: UAV control steps per second (one control tick of dt_ctrl with
 //! its dynamics substeps, per UAV) against N, on one core, and the growth exponent of the cost.
-use columba_core::sim::{tick, tick_phases};
-use columba_core::wire::{Command, View};
-use columba_core::world::{Variant, World};
+use columba_model::wire::{Command, View};
+use columba_world::sim::{tick, tick_phases};
+use columba_world::{Variant, World};
 use serde::Serialize;
 use std::time::Instant;
 

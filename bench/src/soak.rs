@@ -1,7 +1,7 @@
 //! Soak test of fault handling: many seeded chaos runs (random kills, restarts on), each a real
 //! `columba run` process with a watchdog; counts hangs, orphan processes, leaked shared-memory
 //! files and injected kills that went undetected.
-use columba_core::ipc::RunSpace;
+use columba_transport::ipc::RunSpace;
 use serde::Serialize;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -45,7 +45,7 @@ pub fn processes_mentioning(arg: &str) -> Vec<u32> {
 /// Runs `runs` chaos runs of `scn` through `exe`.
 pub fn soak(
     exe: &std::path::Path,
-    scn: &columba_core::Scenario,
+    scn: &columba_world::Scenario,
     runs: usize,
     timeout: Duration,
 ) -> anyhow::Result<SoakReport> {

@@ -2,8 +2,8 @@
 //! transport × wait strategy × N × packing with warm-up and a fixed number of ticks; reports
 //! throughput, latency, CPU per tick and memory, and the ratios that say what distribution costs.
 use crate::pingpong::{OneWay, iceoryx2_pingpong_until, pipe_pingpong_until};
-use columba_core::ipc::Wait;
 use columba_host::Transport;
+use columba_transport::Wait;
 use serde::Serialize;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};

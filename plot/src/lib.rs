@@ -11,8 +11,8 @@
 //! Text needs a TrueType font, read at run time (no fontconfig): `$COLUMBA_FONT`, else the first
 //! of a few usual system paths (DejaVu Sans, Liberation Sans, Noto Sans).
 use anyhow::{Context, Result, anyhow, bail};
-use columba_core::Scenario;
-use columba_core::geometry::Obstacle;
+use columba_model::geometry::Obstacle;
+use columba_world::Scenario;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -151,10 +151,10 @@ pub fn read_run(dir: &Path) -> Result<RunData> {
     )?;
     let file = dir.join("scenario.toml");
     let scenario = if file.exists() {
-        columba_core::scenario::load(&file.to_string_lossy())?
+        columba_world::scenario::load(&file.to_string_lossy())?
     } else {
         let name = summary["scenario"].as_str().context("summary.json has no scenario")?;
-        columba_core::scenario::load(name)?
+        columba_world::scenario::load(name)?
     };
     Ok(RunData { ticks: read_trajectory(&csv)?, scenario, summary })
 }
@@ -163,7 +163,7 @@ fn velocity(s: &Sample) -> [f64; 3] {
     [s.speed * s.heading.cos(), s.speed * s.heading.sin(), s.zdot]
 }
 
-/// Order parameter of one tick: |Σ v_i| / Σ |v_i| (MODEL.md §9).
+/// Order parameter of one tick: |Σ v_i| / Σ |v_i| (docs/model.md §9).
 pub fn order_parameter(tick: &[Sample]) -> f64 {
     let (mut sum, mut norm) = ([0.0; 3], 0.0);
     for s in tick {
@@ -245,7 +245,7 @@ fn obstacles(s: &Scenario) -> Vec<Obstacle> {
         .cylinders
         .iter()
         .map(|c| Obstacle::Cylinder {
-            center: columba_core::math::Vec2::new(c.x, c.y),
+            center: columba_model::math::Vec2::new(c.x, c.y),
             radius: c.radius,
             height: c.height,
         })

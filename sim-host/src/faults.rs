@@ -1,7 +1,7 @@
 //! Fault injection and the policies that answer faults: kill schedules (`--kill UAV@T`), seeded
 //! chaos (`--chaos rate=R,seed=S,max=M`), restart policies, and command validation.
-use columba_core::ipc::READY_TICK;
-use columba_core::wire::{Command, DYNAMICS_POINT_MASS, OwnParams, WIRE_VERSION};
+use columba_model::wire::READY_TICK;
+use columba_model::wire::{Command, DYNAMICS_POINT_MASS, OwnParams, WIRE_VERSION};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;

@@ -12,10 +12,13 @@ use crate::{
     Transport, Wake,
 };
 use anyhow::{Context, Result, anyhow};
-use columba_core::gate::Gate;
-use columba_core::ipc::{READY_TICK, RunSpace, Svc, Wait, cleanup_dead_nodes, mono_ns};
-use columba_core::wire::Command;
-use columba_core::world::World;
+use columba_model::wire::Command;
+use columba_model::wire::READY_TICK;
+use columba_os::mono_ns;
+use columba_transport::Wait;
+use columba_transport::gate::Gate;
+use columba_transport::ipc::{RunSpace, Svc, cleanup_dead_nodes};
+use columba_world::World;
 use iceoryx2::prelude::*;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -115,7 +118,7 @@ struct Host<'a> {
     woken: Vec<usize>,
     last_cmd_ns: u64,
     /// Each UAV's own parameters (type limits) for command validation.
-    own: Vec<columba_core::wire::OwnParams>,
+    own: Vec<columba_model::wire::OwnParams>,
     /// Commands drained from one UAV's subscriber (INBOX slots, reused: no allocation per poll).
     inbox: Vec<(Command, u128)>,
     /// The CPU plan in force (empty: nothing pinned).
@@ -163,8 +166,8 @@ fn shard_plan(cfg: &HostConfig, n_agents: usize, k: usize) -> Option<(crate::pla
         return None;
     }
     let mut cpus = crate::placement::allowed_cpus();
-    let most = if cfg.host_threads == 0 { columba_core::gate::MAX_LANES } else { cfg.host_threads };
-    cpus.truncate(most.min(columba_core::gate::MAX_LANES));
+    let most = if cfg.host_threads == 0 { columba_transport::gate::MAX_LANES } else { cfg.host_threads };
+    cpus.truncate(most.min(columba_transport::gate::MAX_LANES));
     let plan = crate::placement::spread_with(&cpus, n_agents, crate::placement::SHARDED_HOST_CORE_SHARE);
     let host = plan.host_cpu?;
     // Lanes: the plan's blocks of agents per core, in order (the host's core's block last).
@@ -191,7 +194,7 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
     let n_agents = n.div_ceil(k);
     raise_fd_limit();
     let world = World::new(&cfg.scenario, cfg.seed, cfg.variant).map_err(|e| anyhow!("{e}"))?;
-    let mut scratch = columba_core::wire::View::boxed();
+    let mut scratch = columba_model::wire::View::boxed();
     let own = (0..n)
         .map(|i| {
             world.fill_view(i, &mut scratch);
@@ -276,7 +279,7 @@ fn fly_over<'a>(
     cfg: &'a HostConfig,
     link: &'a mut dyn HostLink,
     world: World,
-    own: Vec<columba_core::wire::OwnParams>,
+    own: Vec<columba_model::wire::OwnParams>,
     stop: Arc<AtomicBool>,
     t_start: Instant,
     on_tick: &mut impl FnMut(&World),
@@ -1066,7 +1069,7 @@ impl Host<'_> {
                     for i in ports.uavs() {
                         let _ = ports.publish(i, &mut |v| {
                             v.uav = i as u32;
-                            v.tick = columba_core::ipc::STOP_TICK;
+                            v.tick = columba_model::wire::STOP_TICK;
                         });
                     }
                 };
@@ -1104,13 +1107,13 @@ impl Host<'_> {
             .chain(threads)
             .collect();
         let mut summary = self.world.summary(t_start.elapsed().as_secs_f64());
-        let target = columba_core::math::v3(self.cfg.scenario.mission.target);
+        let target = columba_model::math::v3(self.cfg.scenario.mission.target);
         for i in 0..self.uavs.len() {
             let u = &self.uavs[i];
             if u.lost_count == 0 {
                 continue;
             }
-            let pos = columba_core::math::v3(self.world.uav_state(i).pos);
+            let pos = columba_model::math::v3(self.world.uav_state(i).pos);
             self.faults.outcomes.push(Outcome {
                 uav: i,
                 losses: u.lost_count,

@@ -13,7 +13,7 @@ use crate::link::HostLink;
 use anyhow::Result;
 use columba_agent::inproc::{FromAgent, InprocAgent, ToAgent};
 use columba_agent::{AgentConfig, Misbehave};
-use columba_core::wire::{Command, View};
+use columba_model::wire::{Command, View};
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, bounded, unbounded};
 use std::collections::VecDeque;
 use std::sync::Arc;

@@ -2,9 +2,9 @@
 //! (agent → host) publish-subscribe service, per agent a `wake` and a `done` event service, all
 //! created by the host with limits sized for the run; views are written in place.
 use anyhow::{Context, Result};
-use columba_core::gate::Gate;
-use columba_core::ipc::{RunSpace, Svc};
-use columba_core::wire::{Command, View};
+use columba_model::wire::{Command, View};
+use columba_transport::gate::Gate;
+use columba_transport::ipc::{RunSpace, Svc};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -50,7 +50,7 @@ impl PortSet {
     /// `columba-host-shard-K`, and creates their host-side ports.
     pub fn open(space: &RunSpace, uavs: std::ops::Range<usize>, shard: usize) -> Result<PortSet> {
         let node = NodeBuilder::new()
-            .name(&NodeName::new(&format!("{}-shard-{shard}", columba_core::ipc::HOST_NODE))?)
+            .name(&NodeName::new(&format!("{}-shard-{shard}", columba_transport::ipc::HOST_NODE))?)
             .config(&space.config())
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
@@ -144,7 +144,7 @@ impl IoxHost {
         iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
         let cfg = space.config();
         let node = NodeBuilder::new()
-            .name(&NodeName::new(columba_core::ipc::HOST_NODE)?)
+            .name(&NodeName::new(columba_transport::ipc::HOST_NODE)?)
             .config(&cfg)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
@@ -497,6 +497,6 @@ impl crate::link::HostLink for IoxLink<'_> {
         self.watch.take(dead);
     }
     fn cleanup_dead(&mut self) {
-        columba_core::ipc::cleanup_dead_nodes(&self.config);
+        columba_transport::ipc::cleanup_dead_nodes(&self.config);
     }
 }

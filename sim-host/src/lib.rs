@@ -14,9 +14,10 @@ pub mod supervisor;
 pub mod uds;
 
 use anyhow::Result;
-use columba_core::Scenario;
-use columba_core::ipc::{RunSpace, Wait};
-use columba_core::world::{Summary, Variant, World};
+use columba_transport::Wait;
+use columba_transport::ipc::RunSpace;
+use columba_world::Scenario;
+use columba_world::{Summary, Variant, World};
 pub use faults::{Chaos, Kill, Restart, RestartPolicy};
 use latency::LatencyReport;
 use serde::Serialize;
@@ -68,7 +69,7 @@ impl Transport {
 /// their own channels).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Wake {
-    /// The futex tick gate of `columba_core::gate` (spawned agents only).
+    /// The futex tick gate of `columba_transport::gate` (spawned agents only).
     Gate,
     /// The iceoryx2 event services (`agent/<a>/wake`, `agent/<a>/done`).
     Events,

@@ -1,7 +1,7 @@
 //! The host's side of a transport. The control loop (`host.rs`) only talks to this trait, so the
 //! same run goes over iceoryx2 shared memory, Unix domain sockets or in-process channels.
 use anyhow::Result;
-use columba_core::wire::{Command, View};
+use columba_model::wire::{Command, View};
 use std::time::Duration;
 
 pub trait HostLink {
@@ -71,7 +71,7 @@ pub trait HostLink {
         for i in 0..n_uavs {
             let _ = self.publish(i, &mut |v| {
                 v.uav = i as u32;
-                v.tick = columba_core::ipc::STOP_TICK;
+                v.tick = columba_model::wire::STOP_TICK;
             });
         }
         for a in 0..n_agents {

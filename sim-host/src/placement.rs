@@ -10,10 +10,8 @@
 //! Agents are also made `SCHED_BATCH` (no privilege needed), so an agent woken on the host's core
 //! waits for the host to block instead of preempting it.
 //!
-//! Measured on the 2-core VM of BENCHMARKS.md (session 8, with the tick gate's early collection
-//! of answers), it pays with many small agents: 8–18% at N = 20–50 and up to 38% at N = 100, one
-//! UAV per agent; it costs 5–15% at N = 10, and with 50 UAVs per agent it is within noise (a
-//! static plan cannot follow the load of a few big agents). So the default, `auto`, spreads only
+//! It pays with many small agents and costs with few (BENCHMARKS.md, "Placement: spread against
+//! none"); a static plan cannot follow the load of a few big agents. So the default, `auto`, spreads only
 //! runs of at least [`AUTO_MIN_AGENTS`] agents of at most [`AUTO_MAX_UAVS_PER_AGENT`] UAVs each;
 //! `columba bench runtime --placement both` measures both on other machines.
 use serde::Serialize;
@@ -72,8 +70,8 @@ pub fn spread(cpus: &[usize], n_agents: usize) -> Plan {
 
 /// The share of the host's core in a plan for a sharded host (`shard`): each core's host thread
 /// prepares and collects for its own agents, but the host's core also does the tick's serial
-/// part, so it takes fewer agents than another core (at N = 100, 44 against 56, as the
-/// thread-per-core trial of BENCHMARKS.md "Session 10" found best).
+/// part, so it takes fewer agents than another core (at N = 100, 44 against 56, which measured
+/// best on the 2-core VM).
 pub const SHARDED_HOST_CORE_SHARE: f64 = 0.8;
 
 /// [`spread`] with `share` for the host's core: the host's core counts as `share` of a core.

@@ -16,10 +16,12 @@
 use crate::faults::{counts_as_answer, reject_reason};
 use crate::iox::PortSet;
 use anyhow::{Result, anyhow};
-use columba_core::gate::Gate;
-use columba_core::ipc::{READY_TICK, RunSpace, mono_ns};
-use columba_core::wire::{Command, OwnParams};
-use columba_core::world::{Frozen, Lists};
+use columba_model::wire::READY_TICK;
+use columba_model::wire::{Command, OwnParams};
+use columba_os::mono_ns;
+use columba_transport::gate::Gate;
+use columba_transport::ipc::RunSpace;
+use columba_world::{Frozen, Lists};
 use std::ops::Range;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU32, Ordering};

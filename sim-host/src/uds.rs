@@ -1,11 +1,11 @@
 //! The host side of the Unix-domain-socket baseline transport: one listening socket, one stream
-//! per agent, bincode frames (`columba_core::frame`); views and commands are copied into and out
+//! per agent, bincode frames (`columba_transport::frame`); views and commands are copied into and out
 //! of the kernel. Agents are `columba agent --transport uds` processes.
 use crate::link::HostLink;
 use anyhow::{Context, Result};
-use columba_core::frame::{Frame, decode_command, encode_view, read_frames, write_frame};
-use columba_core::ipc::RunSpace;
-use columba_core::wire::{Command, View};
+use columba_model::wire::{Command, View};
+use columba_transport::frame::{Frame, decode_command, encode_view, read_frames, write_frame};
+use columba_transport::ipc::RunSpace;
 use std::collections::VecDeque;
 use std::io::{Read, Write};
 use std::os::unix::io::AsRawFd;
@@ -149,9 +149,9 @@ fn push_frame(f: Frame, inbox: &mut [VecDeque<(Command, u128)>], agent: &mut Opt
             let from = *agent.get_or_insert(a as usize);
             if let Some(q) = inbox.get_mut(uav as usize) {
                 let mut c = Command::zeroed();
-                c.version = columba_core::wire::WIRE_VERSION;
+                c.version = columba_model::wire::WIRE_VERSION;
                 c.uav = uav;
-                c.tick = columba_core::ipc::READY_TICK;
+                c.tick = columba_model::wire::READY_TICK;
                 c.incarnation = incarnation;
                 q.push_back((c, from as u128));
             }

@@ -1,7 +1,8 @@
 //! `columba agent`: one agent process (usually spawned by the host; can be started by hand).
 use super::{EXIT_OK, EXIT_RUNTIME, Failure};
 use columba_agent::{AgentConfig, AgentExit};
-use columba_core::ipc::{RunSpace, Wait};
+use columba_transport::Wait;
+use columba_transport::ipc::RunSpace;
 use std::time::Duration;
 
 #[derive(clap::Args)]

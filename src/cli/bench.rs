@@ -146,7 +146,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             if runs == 0 || !positive(timeout_s) || !positive(t_max) {
                 return Err(Failure::bad_input(anyhow::anyhow!("--runs, --t-max and --timeout-s must be positive")));
             }
-            let mut scn = columba_core::scenario::load(&scenario).map_err(Failure::bad_input)?;
+            let mut scn = columba_world::scenario::load(&scenario).map_err(Failure::bad_input)?;
             scn.mission.t_max = t_max;
             let exe = std::env::current_exe().map_err(Failure::runtime)?;
             let bar = super::progress(runs as u64, json, "bench soak");
@@ -224,8 +224,8 @@ pub fn run(a: Args) -> Result<u8, Failure> {
     }
 }
 
-fn parse_wait(w: &str) -> Result<columba_core::ipc::Wait, Failure> {
-    use columba_core::ipc::Wait;
+fn parse_wait(w: &str) -> Result<columba_transport::Wait, Failure> {
+    use columba_transport::Wait;
     match w {
         "block" => Ok(Wait::Block),
         "spin" => Ok(Wait::Spin),

@@ -1,7 +1,7 @@
 //! `columba compare`: every controller over seeds 1..K, one table.
 use super::{ControllerArg, EXIT_OK, Failure, ScenarioArgs};
 use clap::ValueEnum;
-use columba_core::compare::{Loss, Row, aggregate_with, check_losses, run_seeds_with};
+use columba_world::compare::{Loss, Row, aggregate_with, check_losses, run_seeds_with};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -27,7 +27,7 @@ pub struct Args {
     /// Lose UAV at time T in every run (its agent gone: it holds its last command); repeatable.
     #[arg(long = "lose", value_name = "UAV@T")]
     pub lose: Vec<Loss>,
-    /// Turn these [SCALE] rules off (comma-separated names, e.g. `arrival_orbit`), for ablations;
+    /// Turn these [SCALE] rules off (comma-separated names, e.g. `target_turn`), for ablations;
     /// the table's `rules` column then reads `scale-without-NAME`.
     #[arg(long, value_delimiter = ',', value_name = "RULE")]
     pub without: Vec<String>,

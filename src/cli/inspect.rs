@@ -1,6 +1,6 @@
 //! `columba inspect FILE.mcap`: what a recording holds.
 use super::{EXIT_OK, Failure};
-use columba_core::record::read::{Info, Recording};
+use columba_record::read::{Info, Recording};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]

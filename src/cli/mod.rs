@@ -112,8 +112,8 @@ pub enum ControllerArg {
 }
 
 impl ControllerArg {
-    pub fn variant(self) -> columba_core::world::Variant {
-        use columba_core::world::Variant;
+    pub fn variant(self) -> columba_world::Variant {
+        use columba_world::Variant;
         match self {
             ControllerArg::Pigeon => Variant::Pigeon,
             ControllerArg::Egalitarian => Variant::Egalitarian,
@@ -132,10 +132,10 @@ pub enum RulesArg {
 }
 
 impl RulesArg {
-    pub fn rules(self) -> columba_core::compare::Rules {
+    pub fn rules(self) -> columba_world::compare::Rules {
         match self {
-            RulesArg::Spec => columba_core::compare::Rules::Spec,
-            RulesArg::Scale => columba_core::compare::Rules::Scale,
+            RulesArg::Spec => columba_world::compare::Rules::Spec,
+            RulesArg::Scale => columba_world::compare::Rules::Scale,
         }
     }
 }
@@ -153,8 +153,8 @@ pub struct ScenarioArgs {
 
 impl ScenarioArgs {
     /// Loads and validates the scenario with the rule set applied.
-    pub fn load(&self) -> Result<columba_core::Scenario, Failure> {
-        let s = columba_core::scenario::load(&self.scenario).map_err(Failure::bad_input)?;
+    pub fn load(&self) -> Result<columba_world::Scenario, Failure> {
+        let s = columba_world::scenario::load(&self.scenario).map_err(Failure::bad_input)?;
         Ok(self.rules.rules().apply(&s))
     }
 }
@@ -175,31 +175,31 @@ pub fn progress(len: u64, json: bool, what: &str) -> Option<indicatif::ProgressB
 }
 
 /// Ticks of a scenario's time limit (the length of a run's progress bar).
-pub fn ticks_of(s: &columba_core::Scenario) -> u64 {
+pub fn ticks_of(s: &columba_world::Scenario) -> u64 {
     (s.mission.t_max / s.params.dt_ctrl).round().max(1.0) as u64
 }
 
 /// What `sim` and `run` do with every tick: record it (`--record`), move the progress bar and
 /// write the CSV trace (`--out`). The first write error is kept and reported by [`TickSinks::close`].
 pub struct TickSinks {
-    pub recorder: Option<columba_core::record::Recorder>,
+    pub recorder: Option<columba_record::Recorder>,
     bar: Option<indicatif::ProgressBar>,
-    trace: Option<columba_core::sim::CsvTrace<std::io::BufWriter<std::fs::File>>>,
+    trace: Option<columba_world::sim::CsvTrace<std::io::BufWriter<std::fs::File>>>,
     io_err: Option<std::io::Error>,
 }
 
 impl TickSinks {
     /// `trace_dir`: the `--out` directory (it must exist) for `trajectory.csv`.
     pub fn new(
-        scenario: &columba_core::Scenario,
+        scenario: &columba_world::Scenario,
         json: bool,
         trace_dir: Option<&std::path::Path>,
-        recorder: Option<columba_core::record::Recorder>,
+        recorder: Option<columba_record::Recorder>,
     ) -> Result<TickSinks, Failure> {
         let trace = match trace_dir {
             Some(dir) => {
                 let f = std::fs::File::create(dir.join("trajectory.csv")).map_err(Failure::runtime)?;
-                Some(columba_core::sim::CsvTrace::new(std::io::BufWriter::new(f)).map_err(Failure::runtime)?)
+                Some(columba_world::sim::CsvTrace::new(std::io::BufWriter::new(f)).map_err(Failure::runtime)?)
             }
             None => None,
         };
@@ -207,7 +207,7 @@ impl TickSinks {
         Ok(TickSinks { recorder, bar, trace, io_err: None })
     }
 
-    pub fn on_tick(&mut self, w: &columba_core::world::World) {
+    pub fn on_tick(&mut self, w: &columba_world::World) {
         if let Some(r) = self.recorder.as_mut() {
             r.on_tick(w);
         }
@@ -223,7 +223,7 @@ impl TickSinks {
 
     /// Clears the bar and flushes the trace; the recorder back for its finish, or the first
     /// trace write error.
-    pub fn close(self) -> Result<Option<columba_core::record::Recorder>, Failure> {
+    pub fn close(self) -> Result<Option<columba_record::Recorder>, Failure> {
         if let Some(b) = self.bar {
             b.finish_and_clear();
         }

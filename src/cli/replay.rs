@@ -1,7 +1,7 @@
 //! `columba replay FILE.mcap`: re-run the recorded scenario and seed in process and check that
 //! every UAV's state at every tick is identical, bit for bit, to the recording.
 use super::{EXIT_INCOMPLETE, EXIT_OK, Failure};
-use columba_core::record::read::{Recording, replay};
+use columba_record::read::{Recording, replay};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]

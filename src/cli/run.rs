@@ -1,8 +1,9 @@
 //! `columba run` and `columba host`: a host and its agents over iceoryx2 shared memory.
 use super::{ControllerArg, EXIT_INCOMPLETE, EXIT_OK, Failure, ScenarioArgs};
-use columba_core::ipc::{RunSpace, Wait};
-use columba_core::record::{Finish, Recorder, ScenarioRecord};
 use columba_host::{Agents, HostConfig, HostReport, Mode};
+use columba_record::{Finish, Recorder, ScenarioRecord};
+use columba_transport::Wait;
+use columba_transport::ipc::RunSpace;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;

@@ -1,7 +1,7 @@
 //! `columba scenario generate forest|trap --seed S [--out FILE]`: a seeded random scenario as a
 //! valid TOML file (src/scenario/generate.rs), to fly layouts the controller was never traced on.
 use super::{EXIT_OK, Failure};
-use columba_core::scenario::generate::{Kind, generate, to_toml};
+use columba_world::scenario::generate::{Kind, generate, to_toml};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]

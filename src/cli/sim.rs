@@ -1,7 +1,7 @@
 //! `columba sim`: the in-process simulator.
 use super::{EXIT_INCOMPLETE, EXIT_OK, Failure};
-use columba_core::record::{Finish, Recorder, ScenarioRecord};
-use columba_core::world::Summary;
+use columba_record::{Finish, Recorder, ScenarioRecord};
+use columba_world::Summary;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -23,7 +23,7 @@ pub struct Args {
     /// Lose UAV at time T (its agent gone: it holds its last command, neighbours see it lost);
     /// repeatable.
     #[arg(long = "lose", value_name = "UAV@T")]
-    pub lose: Vec<columba_core::compare::Loss>,
+    pub lose: Vec<columba_world::compare::Loss>,
     /// Record the run to an MCAP file (open it in Foxglove; `columba inspect`, `columba replay`).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
@@ -36,7 +36,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         std::fs::create_dir_all(dir)
             .map_err(|e| Failure::bad_input(anyhow::anyhow!("--out {}: {e}", dir.display())))?;
     }
-    columba_core::compare::check_losses(&scn, &a.lose).map_err(Failure::bad_input)?;
+    columba_world::compare::check_losses(&scn, &a.lose).map_err(Failure::bad_input)?;
     let recorder = match &a.record {
         Some(path) => {
             let mut meta =
@@ -47,7 +47,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         None => None,
     };
     let mut sinks = super::TickSinks::new(&scn, a.json, a.out.as_deref(), recorder)?;
-    let summary = columba_core::compare::run_one(&scn, seed, a.controller.variant(), &a.lose, |w| sinks.on_tick(w))
+    let summary = columba_world::compare::run_one(&scn, seed, a.controller.variant(), &a.lose, |w| sinks.on_tick(w))
         .map_err(Failure::bad_input)?;
     if let Some(r) = sinks.close()? {
         let summary = serde_json::to_value(&summary).map_err(Failure::runtime)?;

@@ -1,0 +1,44 @@
+//! `columba-transport`: how views and commands travel between the host and its agents.
+//!
+//! - [`ipc`]: one run's iceoryx2 namespace (prefix, root, service and node names), dead-node
+//!   cleanup and the removal of the run's files.
+//! - [`gate`]: the futex tick gate in the run's shared memory that wakes agents and host.
+//! - [`frame`]: the framed bincode messages of the Unix-socket baseline.
+//! - [`Wait`]: how a process waits for its next message, on every transport.
+pub mod frame;
+pub mod gate;
+pub mod ipc;
+
+/// How a process waits for its next message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wait {
+    /// Block until woken (the tick gate, an event listener, a socket, a channel).
+    Block,
+    /// Busy-poll, yielding the core between polls (pure busy-waiting starves a peer that shares
+    /// the core).
+    Spin,
+    /// Spin for a bounded time, then block.
+    Hybrid { spin_us: u64 },
+}
+
+impl Wait {
+    pub fn name(self) -> &'static str {
+        match self {
+            Wait::Block => "block",
+            Wait::Spin => "spin",
+            Wait::Hybrid { .. } => "hybrid",
+        }
+    }
+    /// Whether senders notify the peer (everyone but pure spinners).
+    pub fn notifies(self) -> bool {
+        self != Wait::Spin
+    }
+    /// The spin budget before blocking; unlimited for `Spin`.
+    pub fn spin_budget(self) -> Option<std::time::Duration> {
+        match self {
+            Wait::Block => Some(std::time::Duration::ZERO),
+            Wait::Spin => None,
+            Wait::Hybrid { spin_us } => Some(std::time::Duration::from_micros(spin_us)),
+        }
+    }
+}

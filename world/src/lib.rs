@@ -1,0 +1,15 @@
+//! `columba-world`: what the host owns and how a tick runs it, with no transport, recording or
+//! OS dependency.
+//!
+//! - [`World`]: world time, the UAV dynamics (docs/model.md §§1, 5), obstacles, the
+//!   communication model, neighbourhoods, metrics (§9) and the trajectory hash.
+//! - [`scenario`]: scenario files (TOML), validation, the built-in scenarios and seeded starts.
+//! - [`sim`]: the in-process simulator (`columba sim`), the same code as host + agents.
+//! - [`compare`]: controllers over seeds (`columba compare`).
+pub mod compare;
+pub mod scenario;
+pub mod sim;
+pub mod world;
+
+pub use scenario::Scenario;
+pub use world::*;
