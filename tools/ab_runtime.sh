@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Paired A/B of two `columba` binaries on `bench runtime` (BENCHMARKS.md, session 8): ROUNDS
-# rounds, each running A then B back to back with the same arguments, so the machine's
-# minute-to-minute drift hits both alike. Prints every pair's ticks/s per configuration and their
-# B/A ratio, then each configuration's median ratio. Each binary runs with its own defaults
+# Paired A/B of two `columba` binaries on `bench runtime` (BENCHMARKS.md, "How to read these
+# figures"): ROUNDS rounds, each running A then B back to back with the same arguments, so the
+# machine's minute-to-minute drift hits both alike. Prints every pair's ticks/s per configuration
+# and their B/A ratio, then each configuration's median ratio. Each binary runs with its own defaults
 # (placement, wake) unless ARGS say otherwise.
 # Usage: tools/ab_runtime.sh BIN_A BIN_B [CONFIGS=10:1,100:1,1000:50] [ROUNDS=5] [TICKS=1000] [ARGS...]
 set -euo pipefail

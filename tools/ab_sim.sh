@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Paired A/B of two `columba` binaries on `bench sim` (BENCHMARKS.md, session 5): ROUNDS rounds,
-# each running A then B back to back on CPU 1, so the machine's minute-to-minute drift hits both
-# alike. Prints every pair's B/A ratio of UAV-steps/s and of the dynamics share
+# Paired A/B of two `columba` binaries on `bench sim` (BENCHMARKS.md, "How to read these figures"):
+# ROUNDS rounds, each running A then B back to back on CPU 1, so the machine's minute-to-minute
+# drift hits both alike. Prints every pair's B/A ratio of UAV-steps/s and of the dynamics share
 # (dynamics / (prepare + controllers); n/a for a binary older than the phase split), then the
 # median ratio.
 # Usage: tools/ab_sim.sh BIN_A BIN_B [N=2000] [ROUNDS=10] [TICKS=100]

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Who uses the cores during a lockstep benchmark (BENCHMARKS.md, session 7): starts
+# Who uses the cores during a lockstep benchmark (BENCHMARKS.md, "Where a tick's time goes"): starts
 # `columba bench runtime --configs 100:1 --ticks 8000 [ARGS...]`, records 1 s of `perf record -a`
 # (cpu-clock) once its agents run, and prints the share of all cores' time spent by the host
 # (the bench process), by the agents and idle, split into user and kernel, then the agents' and

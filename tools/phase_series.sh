@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# The machine's phase beside the runtime's throughput (BENCHMARKS.md, session 10): RUNS default
-# `columba bench runtime` runs, one line each: the UTC time, the run's machine-speed reading (its
-# in-process simulation of N = 1000 on one core, UAV-steps/s, as `columba bench sim --n 1000
-# --ticks 100 --repeats 1`), the fan-out floors of 10 and 100 processes, and ticks/s of the
+# The machine's phase beside the runtime's throughput (BENCHMARKS.md, "Lockstep throughput"):
+# RUNS default `columba bench runtime` runs, one line each: the UTC time, the run's machine-speed
+# reading (its in-process simulation of N = 1000 on one core, UAV-steps/s, as `columba bench sim
+# --n 1000 --ticks 100 --repeats 1`), the fan-out floors of 10 and 100 processes, and ticks/s of the
 # N = 10, N = 100 and 1000-packed-50 rows. The same binary reads about twice as fast in some
 # minutes as in others on the shared VM; this puts each throughput figure next to the speed the
 # machine had when it was taken.

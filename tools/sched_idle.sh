@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Where the cores idle during a lockstep benchmark (BENCHMARKS.md, "Where the time goes"):
+# Where the cores idle during a lockstep benchmark (BENCHMARKS.md, "Where a tick's time goes"):
 # starts `columba bench runtime --configs 100:1 --ticks 4000 [ARGS...]`, records 0.5 s of
 # `perf sched` once its agents run, and prints the host's share of one core, the idle share of
 # all cores and how much of that idle fell while the host was running.

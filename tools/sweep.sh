@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Clean runs of 20 per scenario: every shipped scenario, then 10 generated forests and 10
 # generated traps (generator seeds 1..10). Usage:
-#   tools/sweep.sh OUTDIR [CONTROLLERS] [extra compare args, e.g. --without arrival_orbit]
+#   tools/sweep.sh OUTDIR [CONTROLLERS] [extra compare args, e.g. --without target_turn]
 # Writes OUTDIR/<scenario>.json (the compare rows) and prints a table (tools/table.py OUTDIR).
 set -euo pipefail
 out=$1; shift

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# What each core runs during a lockstep benchmark (BENCHMARKS.md, session 7): starts
+# What each core runs during a lockstep benchmark (BENCHMARKS.md, "Where a tick's time goes"): starts
 # `columba bench runtime --configs CONFIG --ticks TICKS [ARGS...]`, records 0.3 s of `perf sched`
 # once it runs, and draws both cores as rows of characters, one per RES µs: H the host, a an
 # agent, . idle, o anything else; then each core's total per kind over the 0.3 s.
