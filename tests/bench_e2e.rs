@@ -148,12 +148,15 @@ fn bench_runtime_keeps_to_the_cores_it_was_given() {
 
 #[test]
 fn bench_sim_reports_speed_and_where_the_time_goes() {
-    let out =
-        columba().args(["bench", "sim", "--n", "50,100", "--ticks", "5", "--repeats", "1", "--json"]).output().unwrap();
+    let mut cmd = columba();
+    cmd.args(["bench", "sim", "--n", "50,100", "--threads", "1,2", "--ticks", "5", "--repeats", "1", "--json"]);
+    let out = cmd.output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v = json(&out);
     let rows = v["rows"].as_array().unwrap();
-    assert_eq!(rows.iter().map(|r| r["n"].as_u64().unwrap()).collect::<Vec<_>>(), [50, 100]);
+    let keys: Vec<(u64, u64)> =
+        rows.iter().map(|r| (r["n"].as_u64().unwrap(), r["threads"].as_u64().unwrap())).collect();
+    assert_eq!(keys, [(50, 1), (50, 2), (100, 1), (100, 2)]);
     for r in rows {
         let n = r["n"].as_f64().unwrap();
         let tick_us = r["tick_us"].as_f64().unwrap();
@@ -165,6 +168,8 @@ fn bench_sim_reports_speed_and_where_the_time_goes() {
         assert!(phases.iter().sum::<f64>() <= per_step_ns * 1.000_001, "{r}");
     }
     assert!(v["growth_exponent"].as_f64().unwrap().is_finite());
-    let bad = columba().args(["bench", "sim", "--n", "0"]).output().unwrap();
-    assert_eq!(bad.status.code(), Some(2), "{}", String::from_utf8_lossy(&bad.stderr));
+    for bad in [["--n", "0"], ["--threads", "0"]] {
+        let bad = columba().args(["bench", "sim"]).args(bad).output().unwrap();
+        assert_eq!(bad.status.code(), Some(2), "{}", String::from_utf8_lossy(&bad.stderr));
+    }
 }

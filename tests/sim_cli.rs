@@ -84,6 +84,32 @@ fn default_seed_of_paper_arrives_clean_with_exit_zero() {
     assert_eq!(out.status.code(), Some(0));
 }
 
+/// `--threads T` cuts every tick's work over T threads: every summary field but the wall time is
+/// the same for every T, with and without a lost UAV.
+#[test]
+fn every_thread_count_flies_the_same_run() {
+    let run = |threads: &str, lose: &[&str]| {
+        let out = columba()
+            .args(["sim", "--scenario", "swarm30", "--seed", "3", "--json", "--threads", threads])
+            .args(lose)
+            .output()
+            .unwrap();
+        assert!(matches!(out.status.code(), Some(0 | 1)), "{}", String::from_utf8_lossy(&out.stderr));
+        let mut v = serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap();
+        v.as_object_mut().unwrap().remove("wall_s");
+        v
+    };
+    for lose in [&[][..], &["--lose", "4@20"][..]] {
+        let one = run("1", lose);
+        for t in ["2", "3", "7"] {
+            assert_eq!(run(t, lose), one, "--threads {t} {lose:?}");
+        }
+    }
+    assert_ne!(run("1", &[])["trajectory_hash"], run("1", &["--lose", "4@20"])["trajectory_hash"]);
+    let bad = columba().args(["sim", "--threads", "0"]).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+}
+
 #[test]
 fn out_dir_holds_a_csv_per_tick_and_the_summary() {
     let dir = tempfile::tempdir().unwrap();

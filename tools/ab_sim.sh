@@ -2,12 +2,19 @@
 # Paired A/B of two `columba` binaries on `bench sim` (BENCHMARKS.md, "How to read these figures"):
 # ROUNDS rounds, each running A then B back to back on CPU 1, so the machine's minute-to-minute
 # drift hits both alike. Prints every pair's B/A ratio of UAV-steps/s and of the dynamics share
-# (dynamics / (prepare + controllers); n/a for a binary older than the phase split), then the
+# (dynamics / (prepare + controllers)), then the
 # median ratio.
 # Usage: tools/ab_sim.sh BIN_A BIN_B [N=2000] [ROUNDS=10] [TICKS=100]
+# (A binary whose `bench sim` measures several thread counts measures one thread here.)
 set -euo pipefail
 a=$1 b=$2 n=${3:-2000} rounds=${4:-10} ticks=${5:-100}
-row() { taskset -c 1 "$1" bench sim --n "$n" --ticks "$ticks" --repeats 1 | awk -v n="$n" '$1 == n {print $3, (NF >= 6 ? sprintf("%.3f", $6 / ($4 + $5)) : "n/a")}'; }
+# A binary's `bench sim --json` row of N on one thread: UAV-steps/s and the dynamics share.
+row() {
+  taskset -c 1 "$1" bench sim --n "$n" --ticks "$ticks" --repeats 1 --json "${@:2}" | python3 -c '
+import json, sys
+r = json.load(sys.stdin)["rows"][0]
+print(r["uav_steps_per_s"], "%.3f" % (r["dynamics_ns"] / (r["prepare_ns"] + r["controllers_ns"])))'
+}
 ratios=()
 for _ in $(seq "$rounds"); do
   read -r sa da <<< "$(row "$a")"

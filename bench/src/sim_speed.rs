@@ -1,7 +1,7 @@
 //! In-process simulation speed: UAV control steps per second (one control tick of dt_ctrl with
-//! its dynamics substeps, per UAV) against N, on one core, and the growth exponent of the cost.
-use columba_model::wire::{Command, View};
-use columba_world::sim::{tick, tick_phases};
+//! its dynamics substeps, per UAV) against N and the tick's threads, and the growth exponent of
+//! the cost.
+use columba_world::tick::Ticker;
 use columba_world::{Variant, World};
 use serde::Serialize;
 use std::time::Instant;
@@ -9,6 +9,8 @@ use std::time::Instant;
 #[derive(Debug, Clone, Serialize)]
 pub struct SpeedRow {
     pub n: usize,
+    /// Threads the tick ran on (`columba sim --threads`).
+    pub threads: usize,
     pub ticks: u64,
     /// Median over repeats of the wall time per control tick (µs).
     pub tick_us: f64,
@@ -26,23 +28,24 @@ pub struct SpeedRow {
 /// which must read the same as `bench sim`).
 pub const WARMUP_TICKS: u64 = 20;
 
-/// Measures `ticks` control ticks after `warmup` ticks, median of `repeats`, for each N.
-pub fn measure(ns: &[usize], warmup: u64, ticks: u64, repeats: usize) -> anyhow::Result<Vec<SpeedRow>> {
+/// Measures `ticks` control ticks after `warmup` ticks on `threads` threads, median of
+/// `repeats`, for each N.
+pub fn measure(ns: &[usize], threads: usize, warmup: u64, ticks: u64, repeats: usize) -> anyhow::Result<Vec<SpeedRow>> {
     let mut rows = Vec::new();
     for &n in ns {
         let scn = crate::scaled::scaled_swarm(n, warmup + ticks)?;
         let mut samples = Vec::new();
         for r in 0..repeats {
             let mut w = World::new(&scn, 1 + r as u64, Variant::Pigeon)?;
-            let mut view = View::boxed();
-            let mut cmd = Box::new(Command::zeroed());
+            let mut ticker = Ticker::new(&w, threads);
             for _ in 0..warmup {
-                tick(&mut w, &mut view, &mut cmd);
+                ticker.tick(&mut w);
             }
             let mut phases = [0.0; 3];
             let t0 = Instant::now();
             for _ in 0..ticks {
-                for (sum, t) in phases.iter_mut().zip(tick_phases(&mut w, &mut view, &mut cmd)) {
+                let st = ticker.tick(&mut w);
+                for (sum, t) in phases.iter_mut().zip([st.prepare, st.control, st.step]) {
                     *sum += t;
                 }
             }
@@ -53,6 +56,7 @@ pub fn measure(ns: &[usize], warmup: u64, ticks: u64, repeats: usize) -> anyhow:
         let per_step_ns = |t: f64| t / (ticks as f64 * n as f64) * 1e9;
         rows.push(SpeedRow {
             n,
+            threads,
             ticks,
             tick_us: med * 1e6,
             uav_steps_per_s: n as f64 / med,

@@ -39,11 +39,15 @@ pub struct Args {
 
 #[derive(clap::Subcommand)]
 pub enum What {
-    /// In-process simulation speed on one core: UAV-steps/s per N and the growth exponent.
+    /// In-process simulation speed: UAV-steps/s per N on one thread and on one per core, and the
+    /// growth exponent.
     Sim {
         /// Swarm sizes.
         #[arg(long, value_delimiter = ',', default_value = "100,200,500,1000,2000")]
         n: Vec<usize>,
+        /// Threads of the tick to measure each N with (default: 1 and one per available core).
+        #[arg(long, value_delimiter = ',')]
+        threads: Vec<usize>,
         /// Control ticks timed per repeat (after 20 warm-up ticks).
         #[arg(long, default_value_t = 100)]
         ticks: u64,
@@ -182,41 +186,62 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             }
             Ok(EXIT_OK)
         }
-        What::Sim { n, ticks, repeats, json } => {
-            if n.is_empty() || n.contains(&0) || ticks == 0 || repeats == 0 {
-                return Err(Failure::bad_input(anyhow::anyhow!("--n, --ticks and --repeats must be positive")));
+        What::Sim { n, threads, ticks, repeats, json } => {
+            if n.is_empty() || n.contains(&0) || ticks == 0 || repeats == 0 || threads.contains(&0) {
+                return Err(Failure::bad_input(anyhow::anyhow!(
+                    "--n, --threads, --ticks and --repeats must be positive"
+                )));
             }
-            let bar = super::progress(n.len() as u64, json, "bench sim");
+            let mut threads = threads;
+            if threads.is_empty() {
+                let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+                threads = vec![1, cores];
+            }
+            threads.dedup();
+            let bar = super::progress((n.len() * threads.len()) as u64, json, "bench sim");
             let mut rows = Vec::new();
             for &k in &n {
-                rows.extend(
-                    sim_speed::measure(&[k], sim_speed::WARMUP_TICKS, ticks, repeats).map_err(Failure::runtime)?,
-                );
-                if let Some(b) = &bar {
-                    b.inc(1);
+                for &t in &threads {
+                    rows.extend(
+                        sim_speed::measure(&[k], t, sim_speed::WARMUP_TICKS, ticks, repeats)
+                            .map_err(Failure::runtime)?,
+                    );
+                    if let Some(b) = &bar {
+                        b.inc(1);
+                    }
                 }
             }
             if let Some(b) = bar {
                 b.finish_and_clear();
             }
-            let k = (rows.len() > 1).then(|| sim_speed::growth_exponent(&rows));
+            let single: Vec<_> = rows.iter().filter(|r| r.threads == threads[0]).cloned().collect();
+            let k = (single.len() > 1).then(|| sim_speed::growth_exponent(&single));
             if json {
                 let v = serde_json::json!({ "rows": rows, "growth_exponent": k });
                 println!("{v}");
             } else {
-                println!("in-process simulation, one core, {ticks} ticks x {repeats} repeats (median)");
+                println!("in-process simulation, {ticks} ticks x {repeats} repeats (median)");
                 println!(
-                    "{:>6} {:>12} {:>16}   per UAV step (ns): {:>8} {:>11} {:>8}",
-                    "N", "tick µs", "UAV-steps/s", "prepare", "controllers", "dynamics"
+                    "{:>6} {:>7} {:>12} {:>16} {:>8}   per UAV step (ns): {:>8} {:>11} {:>8}",
+                    "N", "threads", "tick µs", "UAV-steps/s", "speedup", "prepare", "controllers", "dynamics"
                 );
                 for r in &rows {
+                    let base =
+                        rows.iter().find(|b| b.n == r.n && b.threads == threads[0]).map_or(r.tick_us, |b| b.tick_us);
                     println!(
-                        "{:>6} {:>12.1} {:>16.0}                      {:>8.0} {:>11.0} {:>8.0}",
-                        r.n, r.tick_us, r.uav_steps_per_s, r.prepare_ns, r.controllers_ns, r.dynamics_ns
+                        "{:>6} {:>7} {:>12.1} {:>16.0} {:>7.2}x                      {:>8.0} {:>11.0} {:>8.0}",
+                        r.n,
+                        r.threads,
+                        r.tick_us,
+                        r.uav_steps_per_s,
+                        base / r.tick_us,
+                        r.prepare_ns,
+                        r.controllers_ns,
+                        r.dynamics_ns
                     );
                 }
                 if let Some(k) = k {
-                    println!("growth exponent of tick time in N: {k:.3} (1 = linear)");
+                    println!("growth exponent of tick time in N ({} thread): {k:.3} (1 = linear)", threads[0]);
                 }
             }
             Ok(EXIT_OK)
@@ -296,7 +321,7 @@ fn runtime(
     // within minutes): the in-process simulation of N = 1000 on one core, as `columba bench sim
     // --n 1000 --ticks 100 --repeats 1` measures it.
     let machine_speed =
-        sim_speed::measure(&[MACHINE_SPEED_N], sim_speed::WARMUP_TICKS, 100, 1).map_err(failed)?[0].uav_steps_per_s;
+        sim_speed::measure(&[MACHINE_SPEED_N], 1, sim_speed::WARMUP_TICKS, 100, 1).map_err(failed)?[0].uav_steps_per_s;
     check()?;
     let mut fanouts = Vec::new();
     for &(n, k) in &parsed {

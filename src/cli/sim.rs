@@ -27,6 +27,10 @@ pub struct Args {
     /// Record the run to an MCAP file (open it in Foxglove; `columba inspect`, `columba replay`).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Threads of each tick (the swarm cut into that many ranges of UAVs); every count flies the
+    /// same bits.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=1024))]
+    pub threads: u16,
 }
 
 pub fn run(a: Args) -> Result<u8, Failure> {
@@ -47,7 +51,8 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         None => None,
     };
     let mut sinks = super::TickSinks::new(&scn, a.json, a.out.as_deref(), recorder)?;
-    let summary = columba_world::compare::run_one(&scn, seed, a.controller.variant(), &a.lose, |w| sinks.on_tick(w))
+    let threads = a.threads as usize;
+    let summary = columba_world::sim::run(&scn, seed, a.controller.variant(), threads, &a.lose, |w| sinks.on_tick(w))
         .map_err(Failure::bad_input)?;
     if let Some(r) = sinks.close()? {
         let summary = serde_json::to_value(&summary).map_err(Failure::runtime)?;

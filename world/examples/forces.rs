@@ -1,14 +1,13 @@
 //! Which force dominated: runs a scenario with the pigeon controller, tick by tick exactly as
-//! `columba sim` does (`sim::tick_reference`), and writes every chosen UAV's force terms
+//! `columba sim` does (`tick::Ticker`, one thread), and writes every chosen UAV's force terms
 //! (docs/model.md §2) at every control tick in [T0, T1] as CSV on stdout.
 //!
-//!     cargo run --release -p columba-core --example forces -- SCENARIO SEED UAVS [T0 T1]
+//!     cargo run --release -p columba-world --example forces -- SCENARIO SEED UAVS [T0 T1]
 //!
 //! UAVS: comma-separated ids, or `all`. Columns: the term's x, y (f_ve also z) and the UAV's
 //! state, mode, leader count and temporary target.
 use columba_model::controller::force_terms;
-use columba_model::wire::{Command, View};
-use columba_world::sim::tick_reference;
+use columba_world::tick::Ticker;
 use columba_world::{Variant, World};
 
 fn main() {
@@ -30,22 +29,21 @@ fn main() {
     } else {
         args[3].split(',').map(|s| s.parse().expect("uav id")).collect()
     };
-    let mut view = View::boxed();
-    let mut cmd = Box::new(Command::zeroed());
+    let mut ticker = Ticker::new(&world, 1);
     println!(
         "t,uav,x,y,speed,heading,mode_h,n_leaders,temp,temp_x,temp_y,ff_x,ff_y,ft_x,ft_y,fo_x,fo_y,fc_x,fc_y,fvn_x,fvn_y,fve_x,fve_y,sum_x,sum_y,psi_c,v_c"
     );
     while world.outcome().is_none() {
         let t = world.time();
-        if t >= t0 - 1e-9 && t <= t1 + 1e-9 {
-            world.prepare_tick();
-            for &i in &uavs {
-                world.fill_view(i, &mut view);
+        if !(t >= t0 - 1e-9 && t <= t1 + 1e-9) {
+            ticker.tick(&mut world);
+            continue;
+        }
+        ticker.tick_observed(&mut world, &|i, view, c| {
+            if uavs.contains(&i) {
                 let mut st = view.state;
-                let tr = force_terms(&view, &mut st);
-                let mut c = Command::zeroed();
-                columba_model::control(&view, &mut c);
-                let s = world.uav_state(i);
+                let tr = force_terms(view, &mut st);
+                let s = &view.own;
                 println!(
                     "{t:.1},{i},{:.1},{:.1},{:.2},{:.1},{},{},{},{:.0},{:.0},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.1},{:.1}",
                     s.pos[0],
@@ -75,7 +73,6 @@ fn main() {
                     c.v_c,
                 );
             }
-        }
-        tick_reference(&mut world, &mut view, &mut cmd);
+        });
     }
 }

@@ -4,82 +4,20 @@
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim;
 use crate::world::{Summary, Variant, World};
-use columba_model::control;
-use columba_model::wire::{Command, View};
 use serde::Serialize;
 
-/// `--lose UAV@T`: UAV `uav` is lost at simulated time `t` (its agent gone: the UAV holds its last
-/// command, its neighbours see it flagged lost), in process, for the robustness comparison.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Loss {
-    pub uav: u32,
-    pub t: f64,
-}
+pub use crate::sim::{Loss, check_losses};
 
-impl std::str::FromStr for Loss {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Loss, String> {
-        let (u, t) = s.split_once('@').ok_or_else(|| format!("`{s}`: expected UAV@T, e.g. 0@30"))?;
-        let uav = u.trim().parse().map_err(|_| format!("`{s}`: UAV must be an id"))?;
-        let t: f64 = t.trim().parse().map_err(|_| format!("`{s}`: T must be a time in seconds"))?;
-        if !(t.is_finite() && t >= 0.0) {
-            return Err(format!("`{s}`: T must be a finite time >= 0"));
-        }
-        Ok(Loss { uav, t })
-    }
-}
-
-/// Checks the losses against the scenario (UAV ids in range).
-pub fn check_losses(scn: &Scenario, losses: &[Loss]) -> Result<(), ScenarioError> {
-    let n = scn.n_uavs();
-    match losses.iter().find(|l| l.uav as usize >= n) {
-        Some(l) => Err(ScenarioError::invalid(
-            &scn.name,
-            "--lose",
-            format!("UAV {} out of range (the swarm has {n} UAVs, ids 0..{n})", l.uav),
-        )),
-        None => Ok(()),
-    }
-}
-
-/// Runs one seed like [`sim::run`], with `losses` applied: at the first tick at or after each
-/// loss time the UAV is marked lost ([`World::set_lost`]); from then on its controller no longer
-/// runs and it holds its last command. Without losses this is [`sim::run`] (same bits).
+/// Runs one seed with `losses` applied, on one thread (the runs of a comparison are spread
+/// over the cores instead): [`sim::run`].
 pub fn run_one(
     scn: &Scenario,
     seed: u64,
     variant: Variant,
     losses: &[Loss],
-    mut on_tick: impl FnMut(&World),
+    on_tick: impl FnMut(&World),
 ) -> Result<Summary, ScenarioError> {
-    if losses.is_empty() {
-        return sim::run(scn, seed, variant, on_tick);
-    }
-    check_losses(scn, losses)?;
-    let t0 = std::time::Instant::now();
-    let mut world = World::new(scn, seed, variant)?;
-    let mut view = View::boxed();
-    let mut cmd = Box::new(Command::zeroed());
-    let eps = 1e-9 * scn.params.dt_ctrl;
-    while world.outcome().is_none() {
-        for l in losses {
-            if world.time() + eps >= l.t {
-                world.set_lost(l.uav as usize, true);
-            }
-        }
-        world.prepare_tick();
-        for i in 0..world.n_uavs() {
-            if world.is_lost(i) {
-                continue;
-            }
-            world.fill_view(i, &mut view);
-            control(&view, &mut cmd);
-            world.apply_command(i, &cmd);
-        }
-        world.step();
-        on_tick(&world);
-    }
-    Ok(world.summary(t0.elapsed().as_secs_f64()))
+    sim::run(scn, seed, variant, 1, losses, on_tick)
 }
 
 /// Which rule set: the plain [SPEC] model or the defaults with every [SCALE] rule.
@@ -249,7 +187,7 @@ mod tests {
         s.mission.t_max = 12.0;
         // No loss: the same bits as sim::run.
         let a = run_one(&s, 1, Variant::Pigeon, &[], |_| {}).unwrap();
-        let b = sim::run(&s, 1, Variant::Pigeon, |_| {}).unwrap();
+        let b = sim::run(&s, 1, Variant::Pigeon, 1, &[], |_| {}).unwrap();
         assert_eq!(a.trajectory_hash, b.trajectory_hash);
         // A loss at t = 5 s: the lost UAV keeps its last heading setpoint; the run differs.
         let mut psi = Vec::new();

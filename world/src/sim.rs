@@ -1,87 +1,73 @@
 //! The in-process simulator (`columba sim`): the whole swarm in one process, deterministically,
-//! running exactly the host's world code and the agents' controller code.
+//! running exactly the host's world code and the agents' controller code ([`crate::tick`]).
 use crate::scenario::{Scenario, ScenarioError};
+use crate::tick::Ticker;
 use crate::world::{Summary, Variant, World};
-use columba_model::control;
-use columba_model::controller::control_on_state;
-use columba_model::wire::{Command, View};
+use serde::Serialize;
 use std::io::Write;
 use std::time::Instant;
 
-/// Runs a scenario to arrival or t_max; `on_tick` sees the world after every control tick.
+/// `--lose UAV@T`: UAV `uav` is lost at simulated time `t` (its agent gone: the UAV holds its last
+/// command, its neighbours see it flagged lost), in process, for the robustness comparison.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Loss {
+    pub uav: u32,
+    pub t: f64,
+}
+
+impl std::str::FromStr for Loss {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Loss, String> {
+        let (u, t) = s.split_once('@').ok_or_else(|| format!("`{s}`: expected UAV@T, e.g. 0@30"))?;
+        let uav = u.trim().parse().map_err(|_| format!("`{s}`: UAV must be an id"))?;
+        let t: f64 = t.trim().parse().map_err(|_| format!("`{s}`: T must be a time in seconds"))?;
+        if !(t.is_finite() && t >= 0.0) {
+            return Err(format!("`{s}`: T must be a finite time >= 0"));
+        }
+        Ok(Loss { uav, t })
+    }
+}
+
+/// Checks the losses against the scenario (UAV ids in range).
+pub fn check_losses(scn: &Scenario, losses: &[Loss]) -> Result<(), ScenarioError> {
+    let n = scn.n_uavs();
+    match losses.iter().find(|l| l.uav as usize >= n) {
+        Some(l) => Err(ScenarioError::invalid(
+            &scn.name,
+            "--lose",
+            format!("UAV {} out of range (the swarm has {n} UAVs, ids 0..{n})", l.uav),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Runs a scenario to arrival or t_max on `threads` threads (the same bits for any number), with
+/// `losses` applied: at the first tick at or after each loss time the UAV is marked lost
+/// ([`World::set_lost`]); from then on its controller no longer runs and it holds its last
+/// command. `on_tick` sees the world after every control tick.
 pub fn run(
     scn: &Scenario,
     seed: u64,
     variant: Variant,
+    threads: usize,
+    losses: &[Loss],
     mut on_tick: impl FnMut(&World),
 ) -> Result<Summary, ScenarioError> {
+    check_losses(scn, losses)?;
     let t0 = Instant::now();
     let mut world = World::new(scn, seed, variant)?;
-    let mut view = View::boxed();
-    let mut cmd = Box::new(Command::zeroed());
+    let mut ticker = Ticker::new(&world, threads);
+    let eps = 1e-9 * scn.params.dt_ctrl;
     while world.outcome().is_none() {
-        tick(&mut world, &mut view, &mut cmd);
+        for l in losses {
+            if world.time() + eps >= l.t {
+                world.set_lost(l.uav as usize, true);
+            }
+        }
+        ticker.tick(&mut world);
         on_tick(&world);
     }
     Ok(world.summary(t0.elapsed().as_secs_f64()))
-}
-
-/// One control tick in process: every view, every controller, every command, then dynamics.
-///
-/// The same arithmetic as [`World::fill_view`] → [`control`] → [`World::apply_command`] per UAV
-/// ([`tick_reference`]), with the buffers reused: after the first UAV, only what differs from the
-/// previous UAV's view is written. The long part of the controller state (`stall_hist`,
-/// `sensed_prev`) is touched only by informed UAVs' controllers, so it stays as initialised
-/// (zero) for the others and is copied only around informed UAVs.
-pub fn tick(world: &mut World, view: &mut View, cmd: &mut Command) {
-    world.prepare_tick();
-    control_all(world, view, cmd);
-    world.step();
-}
-
-/// [`tick`] with the wall time (s) of its three phases: prepare (neighbours, leaders and sensed
-/// obstacles of every UAV), controllers (every view, controller and command), dynamics (the
-/// substeps with their checks, the metrics and the hash).
-pub fn tick_phases(world: &mut World, view: &mut View, cmd: &mut Command) -> [f64; 3] {
-    let t0 = Instant::now();
-    world.prepare_tick();
-    let t1 = Instant::now();
-    control_all(world, view, cmd);
-    let t2 = Instant::now();
-    world.step();
-    let t3 = Instant::now();
-    [(t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64(), (t3 - t2).as_secs_f64()]
-}
-
-/// The middle of [`tick`]: every UAV's view, controller and command, after `prepare_tick`.
-fn control_all(world: &mut World, view: &mut View, cmd: &mut Command) {
-    // Whether the view's and the command's states hold the untouched (initial) tail.
-    let mut tails_initial = false;
-    for i in 0..world.n_uavs() {
-        let informed = world.is_informed(i);
-        if i == 0 {
-            world.fill_view(i, view);
-            cmd.state = view.state;
-        } else {
-            let tail = informed || !tails_initial;
-            world.refill_view(i, view, tail);
-            cmd.state.copy_from(&view.state, tail);
-        }
-        control_on_state(view, cmd);
-        world.apply_command_head(i, cmd, informed);
-        tails_initial = !informed;
-    }
-}
-
-/// [`tick`] the plain way: a full view, the controller and the command for every UAV.
-pub fn tick_reference(world: &mut World, view: &mut View, cmd: &mut Command) {
-    world.prepare_tick();
-    for i in 0..world.n_uavs() {
-        world.fill_view(i, view);
-        control(view, cmd);
-        world.apply_command(i, cmd);
-    }
-    world.step();
 }
 
 /// Per-tick CSV of every UAV's state, mode and target (`--out DIR` writes `trajectory.csv`).
@@ -139,48 +125,11 @@ mod tests {
     fn same_seed_same_hash_and_different_seed_differs() {
         let mut s = crate::scenario::load("paper").unwrap();
         s.mission.t_max = 20.0;
-        let a = run(&s, 3, Variant::Pigeon, |_| {}).unwrap();
-        let b = run(&s, 3, Variant::Pigeon, |_| {}).unwrap();
-        let c = run(&s, 4, Variant::Pigeon, |_| {}).unwrap();
+        let a = run(&s, 3, Variant::Pigeon, 1, &[], |_| {}).unwrap();
+        let b = run(&s, 3, Variant::Pigeon, 2, &[], |_| {}).unwrap();
+        let c = run(&s, 4, Variant::Pigeon, 1, &[], |_| {}).unwrap();
         assert_eq!(a.trajectory_hash, b.trajectory_hash);
         assert_ne!(a.trajectory_hash, c.trajectory_hash);
         assert_eq!(a.ticks, 200);
-    }
-
-    #[test]
-    fn timed_phases_are_the_same_tick() {
-        let s = crate::scenario::load("swarm30").unwrap();
-        let mut a = World::new(&s, 5, Variant::Pigeon).unwrap();
-        let mut b = World::new(&s, 5, Variant::Pigeon).unwrap();
-        let (mut va, mut ca) = (View::boxed(), Box::new(Command::zeroed()));
-        let (mut vb, mut cb) = (View::boxed(), Box::new(Command::zeroed()));
-        for _ in 0..200 {
-            tick(&mut a, &mut va, &mut ca);
-            let ph = tick_phases(&mut b, &mut vb, &mut cb);
-            assert!(ph.iter().all(|t| *t >= 0.0 && t.is_finite()));
-        }
-        assert_eq!(a.trajectory_hash(), b.trajectory_hash());
-        assert_eq!(a.tick(), 200);
-    }
-
-    #[test]
-    fn reused_buffers_give_the_plain_ticks_bits() {
-        for (name, variant) in
-            [("paper", Variant::Pigeon), ("forest", Variant::NoTempTargets), ("swarm30", Variant::Pigeon)]
-        {
-            let s = crate::scenario::load(name).unwrap();
-            let mut a = World::new(&s, 2, variant).unwrap();
-            let mut b = World::new(&s, 2, variant).unwrap();
-            let (mut va, mut ca) = (View::boxed(), Box::new(Command::zeroed()));
-            let (mut vb, mut cb) = (View::boxed(), Box::new(Command::zeroed()));
-            for _ in 0..400 {
-                tick(&mut a, &mut va, &mut ca);
-                tick_reference(&mut b, &mut vb, &mut cb);
-                for i in 0..a.n_uavs() {
-                    assert_eq!(a.controller_state(i), b.controller_state(i), "{name}: UAV {i} at tick {}", a.tick());
-                }
-                assert_eq!(a.trajectory_hash(), b.trajectory_hash(), "{name}");
-            }
-        }
     }
 }

@@ -351,7 +351,7 @@ impl World {
 
     /// Writes UAV `i`'s view of this tick into `v` (every field the controller reads).
     pub fn fill_view(&self, i: usize, v: &mut View) {
-        self.fill_view_with(i, v, true);
+        self.fill_view_with(i, v, true, true);
     }
 
     /// [`World::fill_view`] into a buffer that holds only UAV `i`'s views, all written by this
@@ -360,41 +360,7 @@ impl World {
     /// is zero the whole run (see [`ControllerState::copy_head_from`]) and the buffer's already
     /// is. 1,280 of a view's bytes fewer to write per uninformed UAV, and for its agent to read.
     pub fn fill_own_view(&self, i: usize, v: &mut View) {
-        self.fill_view_with(i, v, self.informed[i]);
-    }
-
-    /// [`World::fill_view`] into a buffer that already holds the view of another UAV of this
-    /// tick (written by `fill_view` or this method after this tick's `prepare_tick`): the fields
-    /// that are the same for every UAV of a tick are left as they are, and of the controller state
-    /// only the head is written unless `tail` (then also `stall_hist` and `sensed_prev`).
-    pub(crate) fn refill_view(&self, i: usize, v: &mut View, tail: bool) {
-        let delay = self.scenario.comm.delay_ticks as usize;
-        let seen: &[Body] = if delay > 0 { &self.history[0] } else { &self.current };
-        v.uav = i as u32;
-        v.own = self.current[i];
-        v.own_params = self.own[i];
-        v.state.copy_from(&self.ctrl[i], tail);
-        let nb = self.n_nbr[i] as usize;
-        for (slot, &e) in v.neighbours[..nb].iter_mut().zip(&self.nbr[i * MAX_NEIGHBOURS..]) {
-            let mut b = seen[(e & !(1 << 31)) as usize];
-            if e & (1 << 31) != 0 {
-                b.flags |= FLAG_LEADER;
-            }
-            *slot = b;
-        }
-        v.n_neighbours = nb as u32;
-        let ne = self.n_extra[i] as usize;
-        for (slot, &j) in v.extra_leaders[..ne].iter_mut().zip(&self.extra[i * MAX_LEADERS..]) {
-            let mut b = seen[j as usize];
-            b.flags |= FLAG_LEADER;
-            *slot = b;
-        }
-        v.n_extra_leaders = ne as u32;
-        let ns = self.n_sensed[i] as usize;
-        for k in 0..ns {
-            v.obstacles[k] = self.obstacle_wire[self.sensed[i * MAX_OBSTACLES + k].1 as usize];
-        }
-        v.n_obstacles = ns as u32;
+        self.fill_view_with(i, v, self.informed[i], true);
     }
 
     /// [`World::apply_command`] that stores only the head of the controller state unless `tail`
@@ -424,6 +390,13 @@ impl World {
     /// Records the tick, integrates dt_ctrl in dt_sim steps, checks penetrations and collisions
     /// at every step, and ends the run on arrival or at t_max.
     pub fn step(&mut self) {
+        self.step_split(&[], &mut crate::pool::Serial);
+    }
+
+    /// [`World::step`] with the UAVs' integration split at `cuts` (increasing UAV indices, as
+    /// [`World::split`]), the ranges run side by side by `exec` (at most `exec.width()` of them).
+    /// UAVs do not interact within a control period, so the result does not depend on the cuts.
+    pub fn step_split(&mut self, cuts: &[usize], exec: &mut dyn crate::pool::Exec) {
         let p = self.scenario.params.clone();
         let p = &p;
         let target = Vec3::from(self.scenario.mission.target);
@@ -495,52 +468,71 @@ impl World {
             }
         }
         // Dynamics: each UAV through all substeps in turn (UAVs do not interact within a control
-        // period), keeping the substep positions of the UAVs a check needs.
-        let dt = self.dt_sim;
+        // period), keeping the substep positions of the UAVs a check needs, in slots numbered in
+        // UAV order (so each range of UAVs has a contiguous run of slots).
         let nsub = self.nsub;
-        let land = self.scenario.faults.loss_policy == LossPolicy::Land;
         self.check_slot.clear();
         self.check_slot.resize(self.n, u32::MAX);
-        let mut n_checked = 0u32;
         for &(i, j) in &self.scratch_pairs {
-            for u in [i, j] {
-                if self.check_slot[u as usize] == u32::MAX {
-                    self.check_slot[u as usize] = n_checked;
-                    n_checked += 1;
-                }
-            }
+            self.check_slot[i as usize] = 0;
+            self.check_slot[j as usize] = 0;
         }
         for &(i, _) in &self.scratch_obs {
-            if self.check_slot[i as usize] == u32::MAX {
-                self.check_slot[i as usize] = n_checked;
+            self.check_slot[i as usize] = 0;
+        }
+        let mut n_checked = 0u32;
+        let mut slot_cuts = Vec::with_capacity(cuts.len());
+        let mut next_cut = cuts.iter().peekable();
+        for (u, slot) in self.check_slot.iter_mut().enumerate() {
+            while next_cut.next_if(|&&c| c <= u).is_some() {
+                slot_cuts.push(n_checked as usize);
+            }
+            if *slot != u32::MAX {
+                *slot = n_checked;
                 n_checked += 1;
             }
         }
+        slot_cuts.extend(next_cut.map(|_| n_checked as usize));
         self.sub_pos.clear();
         self.sub_pos.resize(n_checked as usize * nsub, [0.0; 3]);
-        for i in 0..self.n {
-            let slot = self.check_slot[i];
-            let h = self.held[i];
-            let lim = &self.limits[i];
-            let s = &mut self.state[i];
-            let lost = self.lost[i];
-            for k in 0..nsub {
-                if lost && land && s.pos[2] <= 0.0 {
-                    // Landed: it stays where it touched down.
-                    s.pos[2] = 0.0;
-                    s.zdot = 0.0;
-                    s.speed = 0.0;
-                    s.vel_pm = [0.0; 3];
-                } else if self.point_mass {
-                    point_mass_step(s, h.u, p.mass, p.damping, dt);
-                } else {
-                    fixed_wing_step(s, h.v_c, h.psi_c, h.h_c, lim, &self.autopilot, dt);
-                }
-                if slot != u32::MAX {
-                    self.sub_pos[slot as usize * nsub + k] = s.pos;
-                }
-            }
+        let dyn_ = Integrator {
+            held: &self.held,
+            limits: &self.limits,
+            lost: &self.lost,
+            check_slot: &self.check_slot,
+            autopilot: &self.autopilot,
+            point_mass: self.point_mass,
+            land: self.scenario.faults.loss_policy == LossPolicy::Land,
+            nsub,
+            dt: self.dt_sim,
+            mass: p.mass,
+            damping: p.damping,
+        };
+        let mut state = &mut self.state[..];
+        let mut sub_pos = &mut self.sub_pos[..];
+        let (mut lo, mut slot_lo) = (0, 0);
+        let mut ranges = Vec::with_capacity(cuts.len() + 1);
+        for (&hi, &slot_hi) in cuts.iter().chain([&self.n]).zip(slot_cuts.iter().chain([&(n_checked as usize)])) {
+            let st = shard::take(&mut state, hi - lo);
+            let sp = shard::take(&mut sub_pos, (slot_hi - slot_lo) * nsub);
+            ranges.push((lo, st, sp, slot_lo));
+            (lo, slot_lo) = (hi, slot_hi);
         }
+        let dyn_ = &dyn_;
+        let mut jobs: Vec<_> = ranges
+            .into_iter()
+            .map(|(lo, st, sp, base)| {
+                let mut job = Some((st, sp));
+                move || {
+                    if let Some((st, sp)) = job.take() {
+                        dyn_.integrate(lo, st, sp, base)
+                    }
+                }
+            })
+            .collect();
+        let mut refs: Vec<&mut (dyn FnMut() + Send)> = jobs.iter_mut().map(|j| j as _).collect();
+        exec.run(&mut refs);
+        let dt = self.dt_sim;
         // The checks at every substep, from the kept positions.
         let at = |u: u32, k: usize| Vec3::from(self.sub_pos[self.check_slot[u as usize] as usize * nsub + k]);
         for k in 0..nsub {
@@ -648,6 +640,53 @@ fn loiter_force(s: &UavState, damping: f64) -> [f64; 3] {
     let v = s.vel_pm;
     let omega = 0.2;
     [damping * v[0] - omega * v[1], damping * v[1] + omega * v[0], damping * v[2] - v[2]]
+}
+
+/// What the integration of one control period reads (see [`World::step_split`]).
+struct Integrator<'a> {
+    held: &'a [Held],
+    limits: &'a [Limits],
+    lost: &'a [bool],
+    /// Per UAV: its row of substep positions, or u32::MAX.
+    check_slot: &'a [u32],
+    autopilot: &'a Autopilot,
+    point_mass: bool,
+    land: bool,
+    nsub: usize,
+    dt: f64,
+    mass: f64,
+    damping: f64,
+}
+
+impl Integrator<'_> {
+    /// Integrates the UAVs `lo..lo + state.len()` through every substep; `sub_pos` holds the
+    /// substep rows from slot `slot_base` on.
+    fn integrate(&self, lo: usize, state: &mut [UavState], sub_pos: &mut [[f64; 3]], slot_base: usize) {
+        let nsub = self.nsub;
+        for (k, s) in state.iter_mut().enumerate() {
+            let i = lo + k;
+            let slot = self.check_slot[i];
+            let h = self.held[i];
+            let lim = &self.limits[i];
+            let lost = self.lost[i];
+            for q in 0..nsub {
+                if lost && self.land && s.pos[2] <= 0.0 {
+                    // Landed: it stays where it touched down.
+                    s.pos[2] = 0.0;
+                    s.zdot = 0.0;
+                    s.speed = 0.0;
+                    s.vel_pm = [0.0; 3];
+                } else if self.point_mass {
+                    point_mass_step(s, h.u, self.mass, self.damping, self.dt);
+                } else {
+                    fixed_wing_step(s, h.v_c, h.psi_c, h.h_c, lim, self.autopilot, self.dt);
+                }
+                if slot != u32::MAX {
+                    sub_pos[(slot as usize - slot_base) * nsub + q] = s.pos;
+                }
+            }
+        }
+    }
 }
 
 fn finite_or(v: f64, d: f64) -> f64 {
@@ -887,13 +926,12 @@ mod loss_policy_tests {
         let mut s = crate::scenario::load("paper").unwrap();
         s.faults.loss_policy = policy;
         let mut w = World::new(&s, 1, Variant::Pigeon).unwrap();
-        let mut v = View::boxed();
-        let mut c = Box::new(Command::zeroed());
-        crate::sim::tick(&mut w, &mut v, &mut c);
+        let mut tk = crate::tick::Ticker::new(&w, 1);
+        tk.tick(&mut w);
         w.set_lost(4, true);
         let start = w.uav_state(4).pos;
         for _ in 0..ticks {
-            crate::sim::tick(&mut w, &mut v, &mut c);
+            tk.tick(&mut w);
         }
         (w, start)
     }

@@ -58,6 +58,11 @@ impl Frozen<'_> {
     pub fn is_informed(&self, i: usize) -> bool {
         self.informed[i]
     }
+
+    /// Whether UAV `i` is lost at this tick (its controller does not run).
+    pub fn is_lost(&self, i: usize) -> bool {
+        self.current[i].flags & FLAG_LOST != 0
+    }
 }
 
 /// The lists of the UAVs of one range, for one thread to prepare and read.
@@ -110,7 +115,7 @@ macro_rules! frozen {
 }
 
 /// The first `len` items of `s`, leaving the rest in `s`.
-fn take<'a, T>(s: &mut &'a mut [T], len: usize) -> &'a mut [T] {
+pub(super) fn take<'a, T>(s: &mut &'a mut [T], len: usize) -> &'a mut [T] {
     let (a, b) = std::mem::take(s).split_at_mut(len);
     *s = b;
     a
@@ -177,14 +182,16 @@ impl World {
         lists.prepare_uav(&f, i);
     }
 
-    pub(super) fn fill_view_with(&self, i: usize, v: &mut View, tail: bool) {
+    /// UAV `i`'s view into `v`; of the controller state only the head unless `tail`; the fields
+    /// the same for every UAV of the tick only when `whole`.
+    pub(super) fn fill_view_with(&self, i: usize, v: &mut View, tail: bool, whole: bool) {
         let f = frozen!(self);
         let nb = Nbhd {
             nbr: &self.nbr[i * MAX_NEIGHBOURS..][..self.n_nbr[i] as usize],
             extra: &self.extra[i * MAX_LEADERS..][..self.n_extra[i] as usize],
             sensed: &self.sensed[i * MAX_OBSTACLES..][..self.n_sensed[i] as usize],
         };
-        fill(&f, &nb, i, v, tail);
+        fill(&f, &nb, i, v, tail, whole);
     }
 }
 
@@ -326,6 +333,13 @@ impl Lists<'_> {
 
     /// [`World::fill_own_view`] for UAV `i` of this range (after its [`Lists::prepare_uav`]).
     pub fn fill_own_view(&self, f: &Frozen, i: usize, v: &mut View) {
+        self.fill_with(f, i, v, f.informed[i], true);
+    }
+
+    /// UAV `i`'s view into `v` (after its [`Lists::prepare_uav`]); of the controller state only
+    /// the head unless `tail`. With `whole` false, `v` must already hold a view of this tick:
+    /// the fields that are the same for every UAV of a tick are left as they are.
+    pub fn fill_with(&self, f: &Frozen, i: usize, v: &mut View, tail: bool, whole: bool) {
         assert!(self.range.contains(&i), "UAV {i} is not in {:?}", self.range);
         let li = i - self.range.start;
         let nb = Nbhd {
@@ -333,20 +347,23 @@ impl Lists<'_> {
             extra: &self.extra[li * MAX_LEADERS..][..self.n_extra[li] as usize],
             sensed: &self.sensed[li * MAX_OBSTACLES..][..self.n_sensed[li] as usize],
         };
-        fill(f, &nb, i, v, f.informed[i]);
+        fill(f, &nb, i, v, tail, whole);
     }
 }
 
 /// Writes UAV `i`'s view of this tick into `v` from its lists (see [`World::fill_view`]); of the
-/// controller state only the head unless `tail`.
-fn fill(f: &Frozen, nb: &Nbhd, i: usize, v: &mut View, tail: bool) {
-    v.version = WIRE_VERSION;
+/// controller state only the head unless `tail`; the fields that are the same for every UAV of
+/// the tick (version, tick, time, parameters) only when `whole`.
+fn fill(f: &Frozen, nb: &Nbhd, i: usize, v: &mut View, tail: bool, whole: bool) {
+    if whole {
+        v.version = WIRE_VERSION;
+        v.tick = f.tick;
+        v.t = f.tick as f64 * f.scenario.params.dt_ctrl;
+        v.params = *f.params;
+    }
     v.uav = i as u32;
-    v.tick = f.tick;
-    v.t = f.tick as f64 * f.scenario.params.dt_ctrl;
     v.own = f.current[i];
     v.own_params = f.own[i];
-    v.params = *f.params;
     v.state.copy_from(&f.ctrl[i], tail);
     for (slot, &e) in v.neighbours.iter_mut().zip(nb.nbr) {
         let mut b = f.seen[(e & !(1 << 31)) as usize];
