@@ -96,7 +96,7 @@ impl AgentLink for InprocAgent {
                     let recv = mono_ns();
                     let mut cmd = self.command_box();
                     stamped(recv, &mut cmd, &view, f);
-                    let forged = (self.misbehave == Some(Misbehave::OtherUavService)).then(|| {
+                    let forged = (crate::misbehave::is(self.misbehave, Misbehave::OtherUavService)).then(|| {
                         // Misbehaviour: also command the next UAV (the host knows who sent it).
                         let mut c = self.command_box();
                         *c = *cmd;
@@ -146,7 +146,7 @@ impl AgentLink for InprocAgent {
 /// ends the thread before its hello; `ignore-sigterm` (no signal reaches a thread) ignores the
 /// host's stop, so only the kill switch ends it.
 pub fn run(mut link: InprocAgent, cfg: &AgentConfig) -> Result<AgentExit> {
-    if cfg.misbehave == Some(Misbehave::CrashAtStart) {
+    if crate::misbehave::is(cfg.misbehave, Misbehave::CrashAtStart) {
         anyhow::bail!("crashed at start (test double)");
     }
     link.misbehave = cfg.misbehave;

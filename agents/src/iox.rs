@@ -61,10 +61,10 @@ impl IoxAgent {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .context("creating the agent node")?;
-        if cfg.misbehave == Some(Misbehave::CrashAtStart) {
+        if crate::misbehave::is(cfg.misbehave, Misbehave::CrashAtStart) {
             std::process::exit(1);
         }
-        if cfg.misbehave == Some(Misbehave::IgnoreSigterm) {
+        if crate::misbehave::is(cfg.misbehave, Misbehave::IgnoreSigterm) {
             // SAFETY: setting a signal disposition to SIG_IGN.
             unsafe { libc::signal(libc::SIGTERM, libc::SIG_IGN) };
         }
@@ -155,7 +155,7 @@ impl AgentLink for IoxAgent {
                 }
                 // Misbehaviour: grab the next UAV's command service too (after the first view, when
                 // every agent of the run is up), if it lets us.
-                if self.misbehave == Some(Misbehave::OtherUavService) && !self.tried_foreign {
+                if crate::misbehave::is(self.misbehave, Misbehave::OtherUavService) && !self.tried_foreign {
                     self.tried_foreign = true;
                     self.foreign = grab_command_service(&self.node, &self.space, self.ports[k].uav + 1);
                 }

@@ -88,10 +88,10 @@ pub fn serve(link: &mut dyn AgentLink, cfg: &AgentConfig) -> Result<AgentExit> {
     let mut last_activity = Instant::now();
     let own_buffers = link.own_command_buffers();
     let mut answer = |view: &View, c: &mut Command| {
-        if bad == Some(Misbehave::HangAfterFirstTick) && served_ticks >= 1 {
+        if crate::misbehave::is(bad, Misbehave::HangAfterFirstTick) && served_ticks >= 1 {
             hang();
         }
-        if bad == Some(Misbehave::Late) {
+        if crate::misbehave::is(bad, Misbehave::Late) {
             std::thread::sleep(Duration::from_millis(2500));
         }
         if own_buffers {
@@ -100,18 +100,20 @@ pub fn serve(link: &mut dyn AgentLink, cfg: &AgentConfig) -> Result<AgentExit> {
             control(view, c);
         }
         c.incarnation = cfg.incarnation;
-        match bad {
-            Some(Misbehave::Nan) => c.v_c = f64::NAN,
-            Some(Misbehave::OutOfLimits) => c.v_c = 2.0 * view.own_params.v_max,
-            Some(Misbehave::WrongTick) => c.tick = view.tick + 5,
-            _ => {}
+        if misbehave::BUILT_IN {
+            match bad {
+                Some(Misbehave::Nan) => c.v_c = f64::NAN,
+                Some(Misbehave::OutOfLimits) => c.v_c = 2.0 * view.own_params.v_max,
+                Some(Misbehave::WrongTick) => c.tick = view.tick + 5,
+                _ => {}
+            }
         }
         served_ticks += 1;
     };
     loop {
         match link.serve_ready(&mut answer)? {
             Served::Stop => {
-                if bad == Some(Misbehave::IgnoreSigterm) {
+                if crate::misbehave::is(bad, Misbehave::IgnoreSigterm) {
                     hang();
                 }
                 return Ok(AgentExit::Stopped);

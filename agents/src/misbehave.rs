@@ -1,7 +1,18 @@
 //! Misbehaving agents: test doubles, one per failure mode, that prove the host detects, reports
 //! and survives it (`columba agent --misbehave KIND`, hidden; the host passes it with
-//! `--misbehave AGENT:KIND`). Each variant says what it proves.
+//! `--misbehave AGENT:KIND`). Each variant says what it proves. They exist only in a build with
+//! the `test-doubles` feature (the tests turn it on): elsewhere no kind parses and every check
+//! of [`is`] is a constant `false`, so the production agent carries none of them.
 use std::str::FromStr;
+
+/// Whether this build has the test doubles.
+pub const BUILT_IN: bool = cfg!(feature = "test-doubles");
+
+/// Whether `m` is the misbehaviour `kind` (always false without the `test-doubles` feature).
+#[inline(always)]
+pub fn is(m: Option<Misbehave>, kind: Misbehave) -> bool {
+    BUILT_IN && m == Some(kind)
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Misbehave {
@@ -33,6 +44,11 @@ pub enum Misbehave {
 impl FromStr for Misbehave {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
+        if !BUILT_IN {
+            return Err(format!(
+                "misbehaviour `{s}`: the test doubles are not built into this binary (build it with `--features test-doubles`)"
+            ));
+        }
         Ok(match s {
             "crash-at-start" => Misbehave::CrashAtStart,
             "hang-after-first-tick" => Misbehave::HangAfterFirstTick,
@@ -95,10 +111,10 @@ pub fn hang() -> ! {
 /// The misbehaviours that act before the agent's hello, for the transports whose agents are
 /// processes: `crash-at-start` exits with status 1, `ignore-sigterm` ignores SIGTERM.
 pub fn at_process_start(m: Option<Misbehave>) {
-    if m == Some(Misbehave::CrashAtStart) {
+    if is(m, Misbehave::CrashAtStart) {
         std::process::exit(1);
     }
-    if m == Some(Misbehave::IgnoreSigterm) {
+    if is(m, Misbehave::IgnoreSigterm) {
         // SAFETY: setting a signal disposition to SIG_IGN.
         unsafe { libc::signal(libc::SIGTERM, libc::SIG_IGN) };
     }

@@ -118,7 +118,7 @@ impl AgentLink for UdsAgent {
             stamped(recv, &mut self.cmd, &self.view, f);
             write_frame(&Frame::Command(encode_command(&self.cmd)), &mut self.outbuf);
             n += 1;
-            if self.misbehave == Some(Misbehave::OtherUavService) {
+            if crate::misbehave::is(self.misbehave, Misbehave::OtherUavService) {
                 // Misbehaviour: also command the next UAV, on our own stream (the only one we
                 // have); the host knows which agent each stream belongs to.
                 let (own, mut forged) = (self.cmd.uav, *self.cmd);
