@@ -88,7 +88,7 @@ fn answers_collected_while_agents_compute_keep_the_trajectory() {
     let dir = tempfile::tempdir().unwrap();
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm30.toml")).unwrap();
     let scn = dir.path().join("swarm40.toml");
-    let text = text.replacen("t_max = 300.0", "t_max = 8.0", 1).replacen("count = 27,", "count = 37,", 1);
+    let text = edit(&edit(&text, "t_max = 300.0", "t_max = 8.0"), "count = 27,", "count = 37,");
     std::fs::write(&scn, text).unwrap();
     let sim = json(&columba().args(["sim", "--json", "--scenario"]).arg(&scn).output().unwrap());
     let mut spread_as = String::new();

@@ -1,7 +1,9 @@
-//! The arrival and trap rules at scale, end to end: a distributed lockstep run of `swarm-200` with its 200 UAVs
-//! packed 20 to an agent process gives the same trajectory, bit for bit, as `columba sim`; the run
+//! The arrival and trap rules at scale, end to end: a distributed lockstep run of `swarm-200`
+//! with its 200 UAVs packed 20 to an agent process gives the same trajectory, bit for bit, as `columba sim`; the run
 //! leaves no shared memory and no agent process behind. The time limit is cut to 20 s (a temp
 //! scenario file) to keep the test quick; the trajectory hash covers every UAV at every tick.
+mod common;
+use common::edit;
 use std::process::{Command, Output};
 
 fn columba() -> Command {
@@ -37,7 +39,7 @@ fn lockstep_run_of_swarm_200_packed_20_per_agent_matches_sim() {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm-200.toml")).unwrap();
     assert!(text.contains("t_max = 300.0"));
     let scn = dir.path().join("swarm-200-short.toml");
-    std::fs::write(&scn, text.replacen("t_max = 300.0", "t_max = 20.0", 1)).unwrap();
+    std::fs::write(&scn, edit(&text, "t_max = 300.0", "t_max = 20.0")).unwrap();
 
     let sim = json(&columba().args(["sim", "--json", "--scenario"]).arg(&scn).output().unwrap());
     assert_eq!(sim["n_uavs"], 200);

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 /// swarm30 (30 UAVs, an agent each: `--placement auto` spreads them) flying for at most `t_max` s.
 fn swarm30(dir: &Path, t_max: f64) -> PathBuf {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm30.toml")).unwrap();
-    let text = text.replacen("t_max = 300.0", &format!("t_max = {t_max:.1}"), 1);
+    let text = edit(&text, "t_max = 300.0", &format!("t_max = {t_max:.1}"));
     let p = dir.join("swarm30.toml");
     std::fs::write(&p, text).unwrap();
     p

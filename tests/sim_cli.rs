@@ -1,4 +1,6 @@
 //! End-to-end tests of `columba sim`: the real binary, real files, real exit codes.
+mod common;
+use common::edit;
 use std::process::Command;
 
 fn columba() -> Command {
@@ -47,7 +49,7 @@ fn paper_json_has_every_key_and_is_deterministic() {
 fn the_trajectory_hash_does_not_depend_on_the_cpus_math_code_paths() {
     let dir = tempfile::tempdir().unwrap();
     let point_mass = dir.path().join("point-mass.toml");
-    let paper = columba_paper().replace("dynamics = \"fixed-wing\"", "dynamics = \"point-mass\"");
+    let paper = edit(&columba_paper(), "dynamics = \"fixed-wing\"", "dynamics = \"point-mass\"");
     assert!(paper.contains("point-mass"), "the paper scenario names its dynamics");
     std::fs::write(&point_mass, paper).unwrap();
     let runs: [&[&str]; 4] = [
@@ -129,7 +131,7 @@ fn a_broken_scenario_exits_2_with_one_line_naming_file_and_position() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.toml");
     let paper = columba_paper();
-    std::fs::write(&path, paper.replacen("r_comm = 250.0", "r_comm = = 250.0", 1)).unwrap();
+    std::fs::write(&path, edit(&paper, "r_comm = 250.0", "r_comm = = 250.0")).unwrap();
     let out = columba().args(["sim", "--scenario"]).arg(&path).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8(out.stderr).unwrap();
@@ -137,7 +139,7 @@ fn a_broken_scenario_exits_2_with_one_line_naming_file_and_position() {
     let line = paper.lines().position(|l| l.starts_with("r_comm")).unwrap() + 1;
     assert!(err.contains(&format!("bad.toml:{line}:")), "{err}");
 
-    std::fs::write(&path, paper.replacen("radius = 60.0", "radius = -60.0", 1)).unwrap();
+    std::fs::write(&path, edit(&paper, "radius = 60.0", "radius = -60.0")).unwrap();
     let out = columba().args(["sim", "--scenario"]).arg(&path).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8(out.stderr).unwrap();

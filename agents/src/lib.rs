@@ -1,41 +1,16 @@
 //! The agent (`columba agent`): runs the pigeon controller of its own UAVs. It reads each view,
 //! runs the controller and writes the command back; it knows nothing global, everything it needs
-//! is in its views. The loop is the same over every transport ([`AgentLink`]): iceoryx2 shared
-//! memory ([`iox`]), Unix domain sockets ([`uds`]) or in-process channels ([`inproc`]).
-pub mod inproc;
-pub mod iox;
-pub mod misbehave;
-pub mod uds;
-
+//! is in its views. The loop ([`serve`]) is the same over every transport
+//! ([`columba_transport::link::AgentLink`]): iceoryx2 shared memory, Unix domain sockets or
+//! in-process channels.
 use anyhow::Result;
 use columba_model::wire::{Command, View};
 use columba_model::{control, control_own};
-use columba_os::mono_ns;
 use columba_transport::Wait;
-use columba_transport::ipc::RunSpace;
-pub use misbehave::Misbehave;
+use columba_transport::doubles::{self as misbehave, Misbehave};
+use columba_transport::inproc::agent::{InprocAgent, Killed};
+pub use columba_transport::link::{AgentConfig, AgentLink, Served, ThreadEnd};
 use std::time::{Duration, Instant};
-
-/// What an agent runs.
-#[derive(Debug, Clone)]
-pub struct AgentConfig {
-    pub space: RunSpace,
-    /// Agent index (its wake-up services).
-    pub agent: usize,
-    /// The UAV ids whose controllers this agent runs.
-    pub uavs: Vec<usize>,
-    pub wait: Wait,
-    pub incarnation: u32,
-    /// How long to wait for the host's services to appear at start.
-    pub open_timeout: Duration,
-    /// Idle time after which the agent checks that its host is still alive.
-    pub watchdog: Duration,
-    /// A test double's failure mode (never set in real runs).
-    pub misbehave: Option<Misbehave>,
-    /// Started by the host (`--spawned`): the host is our parent, so its death is seen by the
-    /// parent-death signal and the parent id, without listing the run's nodes.
-    pub spawned: bool,
-}
 
 /// Why the agent stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -46,41 +21,6 @@ pub enum AgentExit {
     HostGone,
 }
 
-/// What [`AgentLink::serve_ready`] found.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Served {
-    /// This many views were answered.
-    Views(usize),
-    /// The host said stop.
-    Stop,
-}
-
-/// One transport as the agent sees it.
-pub trait AgentLink {
-    /// For every view available now: `f(view, command)` fills the command, which the link stamps
-    /// (receive and send times) and sends.
-    fn serve_ready(&mut self, f: &mut dyn FnMut(&View, &mut Command)) -> Result<Served>;
-    /// Tells the host this agent's commands are out (a wake-up; skipped when spinning).
-    fn notify_done(&mut self) -> Result<()>;
-    /// Whether a view is waiting (for spinning).
-    fn has_views(&mut self) -> bool;
-    /// Blocks until a view may be waiting or `timeout` passed.
-    fn block(&mut self, timeout: Duration) -> Result<()>;
-    /// Whether the host is gone.
-    fn host_gone(&mut self) -> bool;
-    /// Whether [`AgentLink::block`] right after a pass that served views cannot miss a view
-    /// that came during the pass (so the agent need not look again before blocking).
-    fn block_covers_last_pass(&self) -> bool {
-        false
-    }
-    /// Whether each command buffer handed to `serve_ready`'s callback holds only its UAV's
-    /// commands, all written by that callback, starting from zeros (then the controller skips
-    /// the state tail that uninformed UAVs never use: `model::control_own`).
-    fn own_command_buffers(&self) -> bool {
-        false
-    }
-}
-
 /// The agent loop: serve views as they come, wait as configured, watch the host.
 pub fn serve(link: &mut dyn AgentLink, cfg: &AgentConfig) -> Result<AgentExit> {
     let bad = cfg.misbehave;
@@ -88,10 +28,10 @@ pub fn serve(link: &mut dyn AgentLink, cfg: &AgentConfig) -> Result<AgentExit> {
     let mut last_activity = Instant::now();
     let own_buffers = link.own_command_buffers();
     let mut answer = |view: &View, c: &mut Command| {
-        if crate::misbehave::is(bad, Misbehave::HangAfterFirstTick) && served_ticks >= 1 {
+        if misbehave::is(bad, Misbehave::HangAfterFirstTick) && served_ticks >= 1 {
             hang();
         }
-        if crate::misbehave::is(bad, Misbehave::Late) {
+        if misbehave::is(bad, Misbehave::Late) {
             std::thread::sleep(Duration::from_millis(2500));
         }
         if own_buffers {
@@ -113,7 +53,7 @@ pub fn serve(link: &mut dyn AgentLink, cfg: &AgentConfig) -> Result<AgentExit> {
     loop {
         match link.serve_ready(&mut answer)? {
             Served::Stop => {
-                if crate::misbehave::is(bad, Misbehave::IgnoreSigterm) {
+                if misbehave::is(bad, Misbehave::IgnoreSigterm) {
                     hang();
                 }
                 return Ok(AgentExit::Stopped);
@@ -165,15 +105,46 @@ fn hang() -> ! {
     misbehave::hang()
 }
 
-/// Stamps a command around `fill`: receive time (when the view was read) and send time.
-pub(crate) fn stamped(recv_ns: u64, c: &mut Command, view: &View, f: &mut dyn FnMut(&View, &mut Command)) {
-    f(view, c);
-    c.recv_stamp_ns = recv_ns;
-    c.send_stamp_ns = mono_ns();
-}
-
 /// Runs the agent over iceoryx2 until the host says stop or disappears.
 pub fn run(cfg: &AgentConfig) -> Result<AgentExit> {
-    let mut link = iox::IoxAgent::open(cfg)?;
+    let mut link = columba_transport::iox::agent::IoxAgent::open(cfg)?;
     serve(&mut link, cfg)
+}
+
+/// Runs the agent over the Unix-socket baseline until the host says stop or disappears.
+pub fn run_uds(cfg: &AgentConfig) -> Result<AgentExit> {
+    let mut link = columba_transport::uds::agent::UdsAgent::connect(cfg)?;
+    serve(&mut link, cfg)
+}
+
+/// Runs an in-process agent's thread: hello, then serve until stopped or killed. `crash-at-start`
+/// ends the thread before its hello; `ignore-sigterm` (no signal reaches a thread) ignores the
+/// host's stop, so only the kill switch ends it.
+fn run_inproc(mut link: InprocAgent, cfg: &AgentConfig) -> Result<AgentExit> {
+    if misbehave::is(cfg.misbehave, Misbehave::CrashAtStart) {
+        anyhow::bail!("crashed at start (test double)");
+    }
+    link.hello(cfg);
+    serve(&mut link, cfg)
+}
+
+/// The body of an in-process agent's thread ([`columba_transport::inproc::host::AgentThreadFn`]):
+/// how it ended, as the host reports it (`agents[].exit`).
+pub fn inproc_thread(
+    link: InprocAgent,
+    cfg: &AgentConfig,
+    kill: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> ThreadEnd {
+    columba_transport::inproc::agent::set_kill_switch(kill);
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run_inproc(link, cfg)));
+    match r {
+        Ok(Ok(_)) => ThreadEnd::Returned,
+        Ok(Err(e)) if e.is::<Killed>() => ThreadEnd::Killed,
+        Ok(Err(e)) => {
+            eprintln!("columba agent {} (in process): {e:#}", cfg.agent);
+            ThreadEnd::Failed
+        }
+        Err(p) if p.is::<Killed>() => ThreadEnd::Killed,
+        Err(_) => ThreadEnd::Panicked,
+    }
 }

@@ -6,7 +6,6 @@ use columba_os::mono_ns;
 use columba_transport::ipc::{RunSpace, Svc};
 use iceoryx2::prelude::*;
 use serde::Serialize;
-use std::os::unix::process::CommandExt;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -165,18 +164,8 @@ pub fn iceoryx2_pingpong_until(
         if spin {
             cmd.arg("--spin");
         }
-        let peer_cpu = cpus.map(|c| c.1);
-        // SAFETY: async-signal-safe calls only.
-        unsafe {
-            cmd.pre_exec(move || {
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
-                libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, libc::CLOSE_RANGE_CLOEXEC);
-                if let Some(c) = peer_cpu {
-                    pin_current(c);
-                }
-                Ok(())
-            });
-        }
+        let placement = cpus.map(|c| columba_os::cpu::Placement::core(c.1));
+        columba_os::ChildSetup { own_group: false, placement }.install(&mut cmd);
         let mut child = cmd.spawn().context("spawning the ping-pong peer")?;
         let _pin = cpus.map(|(h, _)| Pinned::to(h));
         let hello = recv(&sub, &listener, false)?;
@@ -213,29 +202,20 @@ pub fn iceoryx2_pingpong_until(
     result
 }
 
-/// Pins the calling thread to one CPU.
+/// Pins the calling thread to one CPU (best effort).
 pub fn pin_current(cpu: usize) {
-    // SAFETY: a zeroed cpu_set_t filled with CPU_SET, passed to sched_setaffinity for this thread.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-    }
+    let _ = columba_os::cpu::pin_self(&[cpu]);
 }
 
 /// The calling thread pinned to one CPU until dropped, then back on the CPUs it had before
 /// (those `taskset` or a cpuset gave it, not every CPU of the machine).
 pub struct Pinned {
-    previous: Option<libc::cpu_set_t>,
+    previous: Option<Vec<usize>>,
 }
 
 impl Pinned {
     pub fn to(cpu: usize) -> Pinned {
-        // SAFETY: sched_getaffinity fills a zeroed cpu_set_t of the size given.
-        let previous = unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            (libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) == 0).then_some(set)
-        };
+        let previous = columba_os::cpu::cpus_of(0).ok();
         pin_current(cpu);
         Pinned { previous }
     }
@@ -244,8 +224,7 @@ impl Pinned {
 impl Drop for Pinned {
     fn drop(&mut self) {
         if let Some(set) = &self.previous {
-            // SAFETY: a cpu_set_t the kernel filled for this thread.
-            unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set) };
+            let _ = columba_os::cpu::pin_self(set);
         }
     }
 }

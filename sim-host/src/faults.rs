@@ -1,7 +1,5 @@
 //! Fault injection and the policies that answer faults: kill schedules (`--kill UAV@T`), seeded
-//! chaos (`--chaos rate=R,seed=S,max=M`), restart policies, and command validation.
-use columba_model::wire::READY_TICK;
-use columba_model::wire::{Command, DYNAMICS_POINT_MASS, OwnParams, WIRE_VERSION};
+//! chaos (`--chaos rate=R,seed=S,max=M`) and restart policies.
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -110,90 +108,9 @@ impl Default for Restart {
     }
 }
 
-/// Rejections that come from the UAV's own agent sending garbage: they count as its answer of the
-/// tick (it answered, badly) and against the agent.
-pub const GARBAGE: [&str; 5] = ["not-finite", "out-of-limits", "wrong-tick", "wrong-uav", "version"];
-
-/// Whether a command of a live UAV that is not a hello answers `tick`: a valid one, or garbage of
-/// this tick or a later one (a late command, of an earlier tick, does not).
-pub fn counts_as_answer(c: &Command, reason: Option<&str>, tick: u64) -> bool {
-    let late = c.tick < tick && reason == Some("wrong-tick");
-    match reason {
-        None => true,
-        Some(r) => !late && GARBAGE.contains(&r) && c.tick != READY_TICK,
-    }
-}
-
-/// Why a command is rejected, if it is.
-#[allow(clippy::too_many_arguments)]
-pub fn reject_reason(
-    c: &Command,
-    uav: usize,
-    tick: u64,
-    incarnation: u32,
-    publisher: u128,
-    expected_publisher: Option<u128>,
-    own: &OwnParams,
-    z: f64,
-    t_h: f64,
-) -> Option<&'static str> {
-    if c.version != WIRE_VERSION {
-        return Some("version");
-    }
-    if expected_publisher.is_some_and(|p| p != publisher) {
-        return Some("wrong-publisher");
-    }
-    if c.uav as usize != uav {
-        return Some("wrong-uav");
-    }
-    if c.incarnation != incarnation {
-        return Some("old-incarnation");
-    }
-    if c.tick == READY_TICK {
-        return Some("duplicate-hello");
-    }
-    if c.tick != tick {
-        return Some("wrong-tick");
-    }
-    let vals = [c.v_c, c.psi_c, c.h_c, c.u[0], c.u[1], c.u[2]];
-    if !vals.iter().all(|v| v.is_finite()) {
-        return Some("not-finite");
-    }
-    if c.kind != DYNAMICS_POINT_MASS {
-        let eps = 1e-9;
-        let pi = std::f64::consts::PI;
-        let in_speed = c.v_c >= own.v_min - eps && c.v_c <= own.v_max + eps;
-        let in_heading = c.psi_c.abs() <= pi + eps;
-        let in_climb = (c.h_c - z).abs() <= own.climb_max * t_h + 1e-6;
-        if !(in_speed && in_heading && in_climb) {
-            return Some("out-of-limits");
-        }
-    }
-    None
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn garbage_of_this_tick_or_later_answers_and_late_or_foreign_commands_do_not() {
-        let mut c = Command::zeroed();
-        c.tick = 10;
-        assert!(counts_as_answer(&c, None, 10));
-        for r in GARBAGE {
-            assert!(counts_as_answer(&c, Some(r), 10), "{r}");
-        }
-        // An earlier tick's command is late, not garbage.
-        assert!(!counts_as_answer(&c, Some("wrong-tick"), 11));
-        // A later tick's is garbage.
-        assert!(counts_as_answer(&c, Some("wrong-tick"), 9));
-        for r in ["wrong-publisher", "old-incarnation", "duplicate-hello"] {
-            assert!(!counts_as_answer(&c, Some(r), 10), "{r}");
-        }
-        c.tick = READY_TICK;
-        assert!(!counts_as_answer(&c, Some("version"), 10), "a hello never answers");
-    }
 
     #[test]
     fn kill_and_chaos_specs_parse_and_refuse_nonsense() {
@@ -218,47 +135,5 @@ mod tests {
         let a = run();
         assert_eq!(a, run());
         assert_eq!(a.iter().filter(|x| x.is_some()).count(), 4);
-    }
-
-    #[test]
-    fn validation_reasons() {
-        let own = OwnParams {
-            v_min: 12.0,
-            v_max: 25.0,
-            turn_rate: 0.3,
-            climb_max: 5.0,
-            r_sense: 150.0,
-            target: [0.0; 3],
-            informed: 0,
-            rank: 3,
-        };
-        let mut c = Command::zeroed();
-        c.version = WIRE_VERSION;
-        c.uav = 2;
-        c.tick = 7;
-        c.incarnation = 1;
-        c.v_c = 20.0;
-        c.h_c = 105.0;
-        let r = |c: &Command, p: u128| reject_reason(c, 2, 7, 1, p, Some(9), &own, 100.0, 2.0);
-        assert_eq!(r(&c, 9), None);
-        assert_eq!(r(&c, 8), Some("wrong-publisher"));
-        let mut d = c;
-        d.v_c = f64::NAN;
-        assert_eq!(r(&d, 9), Some("not-finite"));
-        d = c;
-        d.v_c = 40.0;
-        assert_eq!(r(&d, 9), Some("out-of-limits"));
-        d = c;
-        d.h_c = 200.0;
-        assert_eq!(r(&d, 9), Some("out-of-limits"));
-        d = c;
-        d.tick = 8;
-        assert_eq!(r(&d, 9), Some("wrong-tick"));
-        d = c;
-        d.incarnation = 0;
-        assert_eq!(r(&d, 9), Some("old-incarnation"));
-        d = c;
-        d.uav = 3;
-        assert_eq!(r(&d, 9), Some("wrong-uav"));
     }
 }

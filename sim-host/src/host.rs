@@ -1,15 +1,14 @@
 //! The host's control loop and its supervision of agents: spawn, hello, ticks, detection of lost
 //! agents on three paths (deadline, process exit, dead iceoryx2 node), loss policy, restarts,
 //! command validation, fault injection, and a stop that leaves nothing behind.
-use crate::faults::{ChaosProcess, RestartPolicy, reject_reason};
-use crate::iox::{DoneWaiter, IoxHost, IoxLink, PortSet};
+use crate::faults::{ChaosProcess, RestartPolicy};
 use crate::latency::Latencies;
-use crate::link::HostLink;
 use crate::shard::{AgentTick, Pass, ShardPass, UavTick, Worker};
 use crate::supervisor::Supervisor;
+use crate::validate::{Reject, counts_as_answer, reject};
 use crate::{
-    AgentInfo, Agents, Faults, HostConfig, HostPhases, HostReport, Loss, Mode, Outcome, Realtime, RestartEvent,
-    Transport, Wake,
+    AgentEnd, AgentInfo, Agents, Faults, HostConfig, HostPhases, HostReport, Loss, LossPath, Mode, Outcome, Realtime,
+    RestartEvent, Transport, UavFate, Wake,
 };
 use anyhow::{Context, Result, anyhow};
 use columba_model::wire::Command;
@@ -17,7 +16,9 @@ use columba_model::wire::READY_TICK;
 use columba_os::mono_ns;
 use columba_transport::Wait;
 use columba_transport::gate::Gate;
+use columba_transport::iox::host::{DoneWaiter, IoxHost, IoxLink, PortSet};
 use columba_transport::ipc::{RunSpace, Svc, cleanup_dead_nodes};
+use columba_transport::link::{AgentConfig, HostLink};
 use columba_world::World;
 use iceoryx2::prelude::*;
 use std::sync::Arc;
@@ -192,15 +193,9 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
     let n = cfg.scenario.n_uavs();
     let k = cfg.uavs_per_agent.clamp(1, n);
     let n_agents = n.div_ceil(k);
-    raise_fd_limit();
+    columba_os::raise_fd_limit();
     let world = World::new(&cfg.scenario, cfg.seed, cfg.variant).map_err(|e| anyhow!("{e}"))?;
-    let mut scratch = columba_model::wire::View::boxed();
-    let own = (0..n)
-        .map(|i| {
-            world.fill_view(i, &mut scratch);
-            scratch.own_params
-        })
-        .collect();
+    let own = (0..n).map(|i| *world.own_params(i)).collect();
     // Stale resources of dead nodes of this namespace (a previous crashed run with this id).
     cleanup_dead_nodes(&cfg.space.config());
     let _files = FilesGuard(cfg.space.clone());
@@ -264,14 +259,38 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
             fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick, shard)
         }
         Transport::Uds => {
-            let mut link = crate::uds::UdsHost::create(&cfg.space, n, n_agents, uav_agent)?;
+            let mut link = columba_transport::uds::host::UdsHost::create(&cfg.space, n, n_agents, uav_agent)?;
             fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick, None)
         }
         Transport::Inproc => {
-            let mut link = crate::inproc::InprocHost::new(cfg, n, k)?;
+            let agents = inproc_agents(cfg, n, k)?;
+            let mut link = columba_transport::inproc::host::InprocHost::new(agents, n, columba_agent::inproc_thread);
             fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick, None)
         }
     }
+}
+
+/// The configurations of the in-process agents (threads) of `cfg`: `k` UAVs each.
+fn inproc_agents(cfg: &HostConfig, n: usize, k: usize) -> Result<Vec<AgentConfig>> {
+    (0..n.div_ceil(k))
+        .map(|a| {
+            let misbehave = match cfg.misbehave.iter().find(|(ma, _)| *ma == a) {
+                Some((_, kind)) => Some(kind.parse().map_err(anyhow::Error::msg)?),
+                None => None,
+            };
+            Ok(AgentConfig {
+                space: cfg.space.clone(),
+                agent: a,
+                uavs: (a * k..((a + 1) * k).min(n)).collect(),
+                wait: cfg.wait,
+                incarnation: 0,
+                open_timeout: Duration::from_secs(10),
+                watchdog: Duration::from_millis(250),
+                misbehave,
+                spawned: true,
+            })
+        })
+        .collect()
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -625,7 +644,7 @@ impl Host<'_> {
                     }
             });
             if silent {
-                self.lose(a, "deadline");
+                self.lose(a, LossPath::Deadline);
             }
         }
         self.lat.tick.record_ns(self.last_cmd_ns.saturating_sub(first_pub));
@@ -846,17 +865,17 @@ impl Host<'_> {
                     self.agent_ready(a);
                 }
             } else {
-                *self.faults.rejected.entry("stray-hello".into()).or_default() += 1;
+                self.faults.count_rejected(Reject::StrayHello);
             }
             return;
         }
         if !self.uavs[i].live {
-            *self.faults.rejected.entry("not-live".into()).or_default() += 1;
+            self.faults.count_rejected(Reject::NotLive);
             return;
         }
         let own = self.own[i];
         let z = self.world.uav_state(i).pos[2];
-        let reason = reject_reason(
+        let reason = reject(
             c,
             i,
             tick,
@@ -867,7 +886,7 @@ impl Host<'_> {
             z,
             self.cfg.scenario.params.t_h,
         );
-        let late = c.tick < tick && reason == Some("wrong-tick");
+        let late = c.tick < tick && reason == Some(Reject::WrongTick);
         let newer = self.uavs[i].last_tick.is_none_or(|t| c.tick > t);
         match reason {
             None => {
@@ -889,17 +908,16 @@ impl Host<'_> {
                 self.cmds[i].copy_from(c, tail);
             }
             Some(r) => {
-                let r = if late { "late" } else { r };
-                *self.faults.rejected.entry(r.into()).or_default() += 1;
-                // Garbage from the UAV's own agent counts as its answer and against it.
-                if crate::faults::GARBAGE.contains(&r) {
+                self.faults.count_rejected(if late { Reject::Late } else { r });
+                if !self.uavs[i].answered && counts_as_answer(c, reason, tick) {
+                    self.uavs[i].answered = true;
+                    self.pending = self.pending.saturating_sub(1);
+                }
+                // Garbage from the UAV's own agent counts against it.
+                if !late && r.is_garbage() {
                     agent.invalid_streak += 1;
-                    if !self.uavs[i].answered && c.tick != READY_TICK {
-                        self.uavs[i].answered = true;
-                        self.pending = self.pending.saturating_sub(1);
-                    }
                     if agent.invalid_streak >= FAULTY_STREAK {
-                        self.lose(a, "faulty");
+                        self.lose(a, LossPath::Faulty);
                     }
                 }
             }
@@ -927,7 +945,7 @@ impl Host<'_> {
     }
 
     /// The agent is lost: its UAVs follow the loss policy; restart it if the policy says so.
-    fn lose(&mut self, a: usize, path: &str) {
+    fn lose(&mut self, a: usize, path: LossPath) {
         let now = Instant::now();
         let agent = &mut self.agents[a];
         if matches!(agent.status, Status::Lost | Status::Restarting(_)) {
@@ -951,14 +969,14 @@ impl Host<'_> {
                 agent: a,
                 incarnation: agent.incarnation,
                 t_s: self.world.time(),
-                path: path.into(),
+                path,
                 detection_ms,
                 injected,
             });
         }
         // Make sure the process is gone (a hung or faulty agent is still running).
         if let Some(k) = self.sup.agents.iter().position(|p| p.agent == a) {
-            self.sup.signal(k, libc::SIGKILL);
+            self.sup.signal(k, columba_os::SIGKILL);
         }
         self.link.kill(a);
         let r = self.cfg.restart;
@@ -982,7 +1000,7 @@ impl Host<'_> {
             for k in self.sup.reap() {
                 let a = self.sup.agents[k].agent;
                 if matches!(self.agents[a].status, Status::Live | Status::Starting) {
-                    self.lose(a, "exit");
+                    self.lose(a, LossPath::Exit);
                 }
             }
         }
@@ -1015,7 +1033,7 @@ impl Host<'_> {
             {
                 // The old process must be gone and its stale ports freed before the new one opens them.
                 if let Some(k) = self.sup.agents.iter().position(|p| p.agent == a) {
-                    self.sup.signal(k, libc::SIGKILL);
+                    self.sup.signal(k, columba_os::SIGKILL);
                     self.sup.wait_exit(k);
                 }
                 self.link.cleanup_dead();
@@ -1048,7 +1066,7 @@ impl Host<'_> {
     fn kill_agent(&mut self, a: usize) {
         let killed = match self.sup.agents.iter().position(|p| p.agent == a && p.running()) {
             Some(k) => {
-                self.sup.signal(k, libc::SIGKILL);
+                self.sup.signal(k, columba_os::SIGKILL);
                 true
             }
             // In-process agents: the transport ends the thread.
@@ -1101,7 +1119,7 @@ impl Host<'_> {
                 pid: p.pid,
                 uavs: p.uavs.clone().collect(),
                 incarnation: p.incarnation,
-                exit: p.exit.map_or("running".into(), describe_exit),
+                exit: p.exit.map_or(AgentEnd::Running, AgentEnd::of),
                 cpus: p.cpus.clone(),
             })
             .chain(threads)
@@ -1117,7 +1135,7 @@ impl Host<'_> {
             self.faults.outcomes.push(Outcome {
                 uav: i,
                 losses: u.lost_count,
-                state: if u.live { "restarted".into() } else { "lost".into() },
+                state: if u.live { UavFate::Restarted } else { UavFate::Lost },
                 final_incarnation: self.agents[u.agent].incarnation,
                 within_arrival: (pos - target).norm() < self.cfg.scenario.mission.r_arrive,
             });
@@ -1171,26 +1189,5 @@ fn run_lanes(workers: &mut [Worker], passes: &mut [ShardPass], ports: &PortSet) 
             Ok(())
         }
         _ => Ok(()),
-    }
-}
-
-fn describe_exit(e: std::process::ExitStatus) -> String {
-    use std::os::unix::process::ExitStatusExt;
-    match (e.code(), e.signal()) {
-        (Some(c), _) => format!("exit {c}"),
-        (None, Some(s)) => format!("signal {s}"),
-        _ => "unknown".into(),
-    }
-}
-
-/// Raises the soft limit on open files to the hard limit: the host holds ~10 descriptors per UAV.
-fn raise_fd_limit() {
-    let mut rl = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
-    // SAFETY: getrlimit/setrlimit with a valid struct.
-    unsafe {
-        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut rl) == 0 && rl.rlim_cur < rl.rlim_max {
-            rl.rlim_cur = rl.rlim_max;
-            libc::setrlimit(libc::RLIMIT_NOFILE, &rl);
-        }
     }
 }

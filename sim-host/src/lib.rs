@@ -4,18 +4,16 @@
 //! iceoryx2 shared memory.
 pub mod faults;
 mod host;
-pub mod inproc;
-pub mod iox;
 pub mod latency;
-pub mod link;
 pub mod placement;
 pub mod shard;
 pub mod supervisor;
-pub mod uds;
+pub mod validate;
 
 use anyhow::Result;
 use columba_transport::Wait;
 use columba_transport::ipc::RunSpace;
+pub use columba_transport::link::{AgentEnd, LossPath};
 use columba_world::Scenario;
 use columba_world::{Summary, Variant, World};
 pub use faults::{Chaos, Kill, Restart, RestartPolicy};
@@ -134,7 +132,7 @@ pub struct AgentInfo {
     pub uavs: Vec<usize>,
     pub incarnation: u32,
     /// How the process ended (`exit 0`, `signal 9`, …).
-    pub exit: String,
+    pub exit: AgentEnd,
     /// The cores it was allowed to run on (read back from the kernel after the spawn).
     pub cpus: Vec<usize>,
 }
@@ -146,10 +144,8 @@ pub struct Loss {
     pub agent: usize,
     pub incarnation: u32,
     pub t_s: f64,
-    /// Which detection fired: `deadline`, `exit` (the process was reaped), `node-dead` (iceoryx2
-    /// reported its node dead), `disconnected` (uds: its stream closed), `thread-exit` (inproc:
-    /// its thread ended) or `faulty` (repeated invalid commands).
-    pub path: String,
+    /// Which detection fired.
+    pub path: LossPath,
     /// From the injected kill (or, for faults not injected, from the last valid command) to
     /// detection.
     pub detection_ms: f64,
@@ -167,13 +163,22 @@ pub struct RestartEvent {
     pub t_s: f64,
 }
 
+/// Where a UAV whose agent was lost ended up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum UavFate {
+    /// Flying under a new incarnation of its agent at the end.
+    Restarted,
+    /// Under the loss policy at the end.
+    Lost,
+}
+
 /// What became of a UAV whose agent was lost.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Outcome {
     pub uav: usize,
     pub losses: usize,
-    /// `restarted` (flying under a new incarnation at the end) or `lost` (under the loss policy).
-    pub state: String,
+    pub state: UavFate,
     pub final_incarnation: u32,
     /// Within R_arrive of the target at the end.
     pub within_arrival: bool,
@@ -184,9 +189,16 @@ pub struct Faults {
     pub injected_kills: u32,
     pub losses: Vec<Loss>,
     pub restarts: Vec<RestartEvent>,
-    /// Rejected commands by reason.
+    /// Rejected commands by reason ([`validate::Reject::name`]).
     pub rejected: std::collections::BTreeMap<String, u64>,
     pub outcomes: Vec<Outcome>,
+}
+
+impl Faults {
+    /// Counts one rejected command.
+    pub fn count_rejected(&mut self, r: validate::Reject) {
+        *self.rejected.entry(r.name().to_string()).or_default() += 1;
+    }
 }
 
 /// Realtime statistics.

@@ -99,62 +99,7 @@ pub fn allowed_cpus() -> Vec<usize> {
     cpus_of(0).unwrap_or_default()
 }
 
-/// The cores process (or thread) `pid` may run on (0: the caller), as the kernel has them.
-pub fn cpus_of(pid: libc::pid_t) -> std::io::Result<Vec<usize>> {
-    // SAFETY: a zeroed cpu_set_t filled by sched_getaffinity.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        if libc::sched_getaffinity(pid, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-        Ok((0..libc::CPU_SETSIZE as usize).filter(|&c| libc::CPU_ISSET(c, &set)).collect())
-    }
-}
-
-fn set_of(cpus: &[usize]) -> libc::cpu_set_t {
-    // SAFETY: a zeroed cpu_set_t is an empty set; CPU_SET only writes bits below CPU_SETSIZE.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        for &c in cpus.iter().filter(|&&c| c < libc::CPU_SETSIZE as usize) {
-            libc::CPU_SET(c, &mut set);
-        }
-        set
-    }
-}
-
-/// Pins the calling thread to `cpus`.
-pub fn pin_self(cpus: &[usize]) -> std::io::Result<()> {
-    let set = set_of(cpus);
-    // SAFETY: a valid cpu_set_t for this thread.
-    if unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) } != 0 {
-        return Err(std::io::Error::last_os_error());
-    }
-    Ok(())
-}
-
-/// What a spawned agent applies to itself between fork and exec: its core and SCHED_BATCH.
-/// Only async-signal-safe system calls; failures are ignored (the run works unpinned).
-#[derive(Clone, Copy)]
-pub struct ChildPlacement {
-    set: libc::cpu_set_t,
-}
-
-impl ChildPlacement {
-    pub fn new(cpu: usize) -> ChildPlacement {
-        ChildPlacement { set: set_of(&[cpu]) }
-    }
-
-    /// Call in `pre_exec` only.
-    pub fn apply(&self) {
-        // SAFETY: sched_setaffinity and sched_setscheduler are system calls on this process
-        // with valid arguments; SCHED_BATCH at priority 0 needs no privilege.
-        unsafe {
-            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &self.set);
-            let param = libc::sched_param { sched_priority: 0 };
-            libc::sched_setscheduler(0, libc::SCHED_BATCH, &param);
-        }
-    }
-}
+pub use columba_os::cpu::{Placement as ChildPlacement, cpus_of, pin_self};
 
 /// Pins the host thread for a run and gives it back its previous cores when dropped (`columba
 /// bench` runs several configurations and forks other benchmarks from the same thread).

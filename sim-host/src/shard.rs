@@ -8,18 +8,18 @@
 //! (`World::split`), writes and publishes their views through iceoryx2 ports of its own node (no
 //! port is shared between threads), wakes them through its own lane of the tick gate, and
 //! collects their commands. Each thread checks every command it collects with the same rules as
-//! the host (`faults::reject_reason`) to know when its agents have answered; the main thread then
+//! the host (`validate::reject`) to know when its agents have answered; the main thread then
 //! takes every collected command through its usual bookkeeping (validation, latency, faults,
 //! losses, hellos), in UAV order, and does the tick's serial part (apply, step, snapshot) alone.
 //! The threads meet twice a tick and wait for each other by spinning at most [`SPIN`] before
 //! they sleep: at those moments their cores have nothing else to run.
-use crate::faults::{counts_as_answer, reject_reason};
-use crate::iox::PortSet;
+use crate::validate::{counts_as_answer, reject};
 use anyhow::{Result, anyhow};
 use columba_model::wire::READY_TICK;
 use columba_model::wire::{Command, OwnParams};
 use columba_os::mono_ns;
 use columba_transport::gate::Gate;
+use columba_transport::iox::host::PortSet;
 use columba_transport::ipc::RunSpace;
 use columba_world::{Frozen, Lists};
 use std::ops::Range;
@@ -122,7 +122,7 @@ impl ShardPass<'_> {
         let a = self.agents[u.agent - first_agent];
         ports.drain(i, &mut |c, publisher| {
             if judge && c.tick != READY_TICK && u.live && !u.answered {
-                let reason = reject_reason(c, i, tick, a.incarnation, publisher, u.publisher, &own, u.z, t_h);
+                let reason = reject(c, i, tick, a.incarnation, publisher, u.publisher, &own, u.z, t_h);
                 u.answered = counts_as_answer(c, reason, tick);
             }
             if u.n_inbox == u.inbox.len() {
@@ -295,26 +295,11 @@ pub struct Worker {
 }
 
 fn futex_wait(word: &AtomicU32, val: u32, timeout: Duration) {
-    let ts = libc::timespec { tv_sec: timeout.as_secs() as libc::time_t, tv_nsec: timeout.subsec_nanos() as _ };
-    // SAFETY: a futex wait on a live, aligned word of this process; the kernel only reads it.
-    unsafe {
-        libc::syscall(
-            libc::SYS_futex,
-            word.as_ptr(),
-            libc::FUTEX_WAIT | libc::FUTEX_PRIVATE_FLAG,
-            val,
-            &ts as *const libc::timespec,
-            std::ptr::null::<u32>(),
-            0,
-        );
-    }
+    columba_os::futex::wait(word, val, Some(timeout), false);
 }
 
 fn futex_wake(word: &AtomicU32) {
-    // SAFETY: a futex wake on a live, aligned word of this process.
-    unsafe {
-        libc::syscall(libc::SYS_futex, word.as_ptr(), libc::FUTEX_WAKE | libc::FUTEX_PRIVATE_FLAG, i32::MAX, 0, 0, 0);
-    }
+    columba_os::futex::wake(word, u32::MAX, false);
 }
 
 /// Waits until `word` holds one of `want`: spins for at most `spin`, then sleeps.

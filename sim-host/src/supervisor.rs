@@ -2,7 +2,6 @@
 //! a terminal's Ctrl-C reaches only the host, with a parent-death signal so they never outlive
 //! it, and with every inherited descriptor closed at exec. Reaped when they exit; stopped with
 //! SIGTERM then SIGKILL; never left behind (Drop kills what is still running).
-use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
@@ -42,25 +41,11 @@ impl Supervisor {
     ) -> std::io::Result<u32> {
         let mut cmd = Command::new(exe);
         cmd.args(args).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit());
-        // SAFETY: only async-signal-safe calls between fork and exec.
-        unsafe {
-            cmd.pre_exec(move || {
-                // Own process group: the terminal's Ctrl-C goes to the host, which stops us.
-                libc::setpgid(0, 0);
-                if let Some(p) = &placement {
-                    p.apply();
-                }
-                // Die with the host, even when it is SIGKILLed.
-                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
-                // iceoryx2 opens files and sockets without O_CLOEXEC: do not inherit them.
-                libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, libc::CLOSE_RANGE_CLOEXEC);
-                Ok(())
-            });
-        }
+        columba_os::ChildSetup { own_group: true, placement }.install(&mut cmd);
         let child = cmd.spawn()?;
         let pid = child.id();
         // The exec has happened (spawn waits for it), so pre_exec's placement is in force.
-        let cpus = crate::placement::cpus_of(pid as libc::pid_t).unwrap_or_default();
+        let cpus = crate::placement::cpus_of(pid).unwrap_or_default();
         let proc = AgentProc { agent, uavs, incarnation, pid, cpus, child: Some(child), exit: None };
         if let Some(slot) = self.agents.iter_mut().find(|a| a.agent == agent) {
             *slot = proc;
@@ -89,8 +74,8 @@ impl Supervisor {
     pub fn signal(&self, k: usize, sig: i32) {
         let a = &self.agents[k];
         if a.running() {
-            // SAFETY: kill(2) on a pid we spawned and have not reaped.
-            unsafe { libc::kill(a.pid as i32, sig) };
+            // A pid we spawned and have not reaped: our child.
+            columba_os::kill(a.pid, sig);
         }
     }
 
@@ -116,11 +101,11 @@ impl Supervisor {
         };
         wait_all(self, grace);
         for k in 0..self.agents.len() {
-            self.signal(k, libc::SIGTERM);
+            self.signal(k, columba_os::SIGTERM);
         }
         wait_all(self, Duration::from_millis(500));
         for k in 0..self.agents.len() {
-            self.signal(k, libc::SIGKILL);
+            self.signal(k, columba_os::SIGKILL);
         }
         for a in &mut self.agents {
             if let Some(c) = a.child.as_mut()

@@ -69,7 +69,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         return Err(bad("--open-timeout-s must be positive".into()));
     }
     let misbehave = match &a.misbehave {
-        Some(m) => Some(m.parse::<columba_agent::Misbehave>().map_err(bad)?),
+        Some(m) => Some(m.parse::<columba_transport::doubles::Misbehave>().map_err(bad)?),
         None => None,
     };
     let cfg = AgentConfig {
@@ -85,7 +85,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
     };
     let result = match a.transport.as_str() {
         "iceoryx2" => columba_agent::run(&cfg),
-        "uds" => columba_agent::uds::run(&cfg),
+        "uds" => columba_agent::run_uds(&cfg),
         t => return Err(bad(format!("--transport {t}: expected iceoryx2 or uds"))),
     };
     match result {

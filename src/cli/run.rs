@@ -213,7 +213,7 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
     for m in &a.misbehave {
         let (ag, kind) = m.split_once(':').ok_or_else(|| bad(format!("--misbehave {m}: expected AGENT:KIND")))?;
         let ag: usize = ag.parse().map_err(|_| bad(format!("--misbehave {m}: bad agent index")))?;
-        kind.parse::<columba_agent::Misbehave>().map_err(bad)?;
+        kind.parse::<columba_transport::doubles::Misbehave>().map_err(bad)?;
         misbehave.push((ag, kind.to_string()));
     }
     let restart = columba_host::Restart {

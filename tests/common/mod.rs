@@ -26,9 +26,16 @@ pub fn run_id(name: &str) -> String {
 }
 
 /// `paper` with a shorter time limit, as a file in `dir`.
+/// `text` with the first `from` replaced by `to`; panics when `from` is not in it (a scenario
+/// edit that silently matched nothing would test the unedited file).
+pub fn edit(text: &str, from: &str, to: &str) -> String {
+    assert!(text.contains(from), "the scenario text has no `{from}` to replace");
+    text.replacen(from, to, 1)
+}
+
 pub fn short_paper(dir: &Path, t_max: f64) -> PathBuf {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml")).unwrap();
-    let text = text.replacen("t_max = 300.0", &format!("t_max = {t_max:.1}"), 1);
+    let text = edit(&text, "t_max = 300.0", &format!("t_max = {t_max:.1}"));
     let p = dir.join("short.toml");
     std::fs::write(&p, text).unwrap();
     p

@@ -120,7 +120,9 @@ def main():
         sim = d / "boxes.mcap"
         r = record(["sim", "--scenario", "boxes"], sim)
         read(sim, r, "cubes", False)
-        text = (ROOT / "scenarios" / "paper.toml").read_text().replace("t_max = 300.0", "t_max = 20.0", 1)
+        text = (ROOT / "scenarios" / "paper.toml").read_text()
+        assert "t_max = 300.0" in text, "paper.toml has no `t_max = 300.0` to shorten"
+        text = text.replace("t_max = 300.0", "t_max = 20.0", 1)
         short = d / "short.toml"
         short.write_text(text)
         run = d / "run.mcap"

@@ -21,6 +21,8 @@
 //! A gate has one or more **lanes**: consecutive ranges of agents, each with its own countdown
 //! and host word, so that a host with a thread per core (each serving the agents on its core)
 //! arms, waits and is woken per lane. The answered bitmap and the agents' wake words are shared.
+use columba_os::SharedMap;
+use columba_os::futex;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -53,8 +55,7 @@ pub enum GateError {
 
 /// A mapping of the gate file; the host's (the creator's) removes the file when dropped.
 pub struct Gate {
-    ptr: *mut u8,
-    len: usize,
+    map: SharedMap,
     agents: usize,
     /// Agents per wake word (consecutive agents share a word and one `FUTEX_WAKE`).
     group: usize,
@@ -69,52 +70,15 @@ pub struct Gate {
     owner: bool,
 }
 
-// SAFETY: the mapping is shared memory accessed only through atomics, from any thread.
-unsafe impl Send for Gate {}
-// SAFETY: as above: every access to the mapping is atomic; the other fields are read-only.
-unsafe impl Sync for Gate {}
-
 fn path_of(space: &crate::ipc::RunSpace) -> PathBuf {
     PathBuf::from(format!("/dev/shm/{}gate", space.prefix))
 }
 
-fn futex(word: &AtomicU32, op: libc::c_int, val: u32, timeout: Option<Duration>) -> libc::c_long {
-    let ts = timeout.map(|t| libc::timespec { tv_sec: t.as_secs() as libc::time_t, tv_nsec: t.subsec_nanos() as _ });
-    let tsp = ts.as_ref().map_or(std::ptr::null(), |t| t as *const libc::timespec);
-    // SAFETY: a futex call on a 4-byte aligned word of a live shared mapping; the kernel only
-    // reads it (WAIT) or wakes its waiters (WAKE).
-    unsafe { libc::syscall(libc::SYS_futex, word.as_ptr(), op, val, tsp, std::ptr::null::<u32>(), 0) }
-}
-
 impl Gate {
     fn map(path: PathBuf, file: &std::fs::File, len: usize, agents: usize, owner: bool) -> Result<Gate, GateError> {
-        use std::os::fd::AsRawFd;
-        // SAFETY: mapping `len` bytes of a file we hold open, shared, read-write.
-        let ptr = unsafe {
-            libc::mmap(
-                std::ptr::null_mut(),
-                len,
-                libc::PROT_READ | libc::PROT_WRITE,
-                libc::MAP_SHARED,
-                file.as_raw_fd(),
-                0,
-            )
-        };
-        if ptr == libc::MAP_FAILED {
-            return Err(GateError::Io { path: path.display().to_string(), source: std::io::Error::last_os_error() });
-        }
-        Ok(Gate {
-            ptr: ptr.cast(),
-            len,
-            agents,
-            group: 1,
-            step: 1,
-            lane_start: vec![0, agents],
-            me: None,
-            my_lane: 0,
-            path,
-            owner,
-        })
+        let map =
+            SharedMap::map(file, len).map_err(|source| GateError::Io { path: path.display().to_string(), source })?;
+        Ok(Gate { map, agents, group: 1, step: 1, lane_start: vec![0, agents], me: None, my_lane: 0, path, owner })
     }
 
     fn bitmap_words(agents: usize) -> usize {
@@ -228,7 +192,7 @@ impl Gate {
         if g.lane_start[0] != 0 || g.lane_start.windows(2).any(|w| w[0] > w[1]) {
             return Err(invalid(format!("lanes {:?}", g.lane_start)));
         }
-        if Self::len_for(g.agents, lanes) > g.len || agent >= g.agents {
+        if Self::len_for(g.agents, lanes) > g.map.len() || agent >= g.agents {
             return Err(invalid(format!("agent {agent} is not among its {} agents", g.agents)));
         }
         g.me = Some(agent);
@@ -237,15 +201,12 @@ impl Gate {
     }
 
     fn u32_at(&self, off: usize) -> &AtomicU32 {
-        debug_assert!(off + 4 <= self.len && off.is_multiple_of(4));
-        // SAFETY: in bounds, aligned (the mapping is page aligned), and only ever accessed atomically.
-        unsafe { &*(self.ptr.add(off) as *const AtomicU32) }
+        self.map.u32_at(off)
     }
 
     fn countdown(&self, lane: usize) -> &AtomicU64 {
         assert!(lane < self.lanes(), "lane {lane} of {}", self.lanes());
-        // SAFETY: in bounds (len_for), 8-byte aligned, only ever accessed atomically.
-        unsafe { &*(self.ptr.add(OFF_COUNTDOWN + 2 * LINE * lane) as *const AtomicU64) }
+        self.map.u64_at(OFF_COUNTDOWN + 2 * LINE * lane)
     }
 
     fn host_at(&self, lane: usize) -> &AtomicU32 {
@@ -255,8 +216,7 @@ impl Gate {
 
     fn answered_word(&self, w: usize) -> &AtomicU64 {
         assert!(w < Self::bitmap_words(self.agents));
-        // SAFETY: in bounds (len_for), 8-byte aligned, only ever accessed atomically.
-        unsafe { &*(self.ptr.add(Self::off_answered(self.lanes()) + 8 * w) as *const AtomicU64) }
+        self.map.u64_at(Self::off_answered(self.lanes()) + 8 * w)
     }
 
     fn agent_word(&self, a: usize) -> &AtomicU32 {
@@ -303,7 +263,7 @@ impl Gate {
     pub fn wake(&self, a: usize) {
         let w = self.agent_word(a);
         w.fetch_add(1, Ordering::Release);
-        futex(w, libc::FUTEX_WAKE, i32::MAX as u32, None);
+        futex::wake(w, u32::MAX, true);
     }
 
     /// The group (wake word) of agent `a`.
@@ -337,7 +297,7 @@ impl Gate {
             if now >= deadline {
                 return false;
             }
-            futex(host, libc::FUTEX_WAIT, seen, Some(deadline - now));
+            futex::wait(host, seen, Some(deadline - now), true);
         }
     }
 
@@ -380,9 +340,7 @@ impl Gate {
         }
         // The common case, one wake-up per tick: one FUTEX_WAIT with the whole timeout (the
         // kernel takes it relative) and no clock read.
-        if futex(w, libc::FUTEX_WAIT, seen, Some(timeout)) == 0
-            || w.load(Ordering::Acquire) != seen
-            || std::io::Error::last_os_error().raw_os_error() == Some(libc::ETIMEDOUT)
+        if futex::wait(w, seen, Some(timeout), true) != futex::Waited::Interrupted || w.load(Ordering::Acquire) != seen
         {
             return;
         }
@@ -393,7 +351,7 @@ impl Gate {
             if now >= deadline {
                 return;
             }
-            futex(w, libc::FUTEX_WAIT, seen, Some(deadline - now));
+            futex::wait(w, seen, Some(deadline - now), true);
         }
     }
 
@@ -421,15 +379,13 @@ impl Gate {
         if ((v - 1) as u32).is_multiple_of(self.step) {
             let host = self.host_at(self.my_lane);
             host.fetch_add(1, Ordering::Release);
-            futex(host, libc::FUTEX_WAKE, 1, None);
+            futex::wake(host, 1, true);
         }
     }
 }
 
 impl Drop for Gate {
     fn drop(&mut self) {
-        // SAFETY: unmapping our own mapping; nothing borrows it past self.
-        unsafe { libc::munmap(self.ptr.cast(), self.len) };
         if self.owner {
             let _ = std::fs::remove_file(&self.path);
         }

@@ -1,13 +1,23 @@
-//! `columba-transport`: how views and commands travel between the host and its agents.
+//! `columba-transport`: how views and commands travel between the host and its agents. Each
+//! transport's two sides live together; the host's control loop and the agent's loop see only
+//! the traits of [`link`].
 //!
+//! - [`link`]: [`link::HostLink`] and [`link::AgentLink`], and what an agent connects with.
+//! - [`iox`]: iceoryx2 zero-copy shared memory (the default), woken through the futex tick gate
+//!   ([`gate`]) or iceoryx2 event services.
+//! - [`uds`]: Unix domain sockets with bincode frames, the copy-through-the-kernel baseline.
+//! - [`inproc`]: agents as threads of the host, crossbeam channels, the no-process lower bound.
 //! - [`ipc`]: one run's iceoryx2 namespace (prefix, root, service and node names), dead-node
 //!   cleanup and the removal of the run's files.
-//! - [`gate`]: the futex tick gate in the run's shared memory that wakes agents and host.
-//! - [`frame`]: the framed bincode messages of the Unix-socket baseline.
+//! - [`doubles`]: misbehaving agents for the fault tests (only with the `test-doubles` feature).
 //! - [`Wait`]: how a process waits for its next message, on every transport.
-pub mod frame;
+pub mod doubles;
 pub mod gate;
+pub mod inproc;
+pub mod iox;
 pub mod ipc;
+pub mod link;
+pub mod uds;
 
 /// How a process waits for its next message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -247,6 +247,10 @@ impl World {
     pub fn rank(&self, i: usize) -> u32 {
         self.rank[i]
     }
+    /// UAV `i`'s own parameters (its type's limits, sensing range, rank), as its view carries them.
+    pub fn own_params(&self, i: usize) -> &OwnParams {
+        &self.own[i]
+    }
     pub fn is_informed(&self, i: usize) -> bool {
         self.informed[i]
     }

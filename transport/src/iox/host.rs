@@ -1,10 +1,9 @@
-//! The host side of the iceoryx2 transport: per UAV a `view` (host → agent) and a `cmd`
-//! (agent → host) publish-subscribe service, per agent a `wake` and a `done` event service, all
-//! created by the host with limits sized for the run; views are written in place.
+//! The host side of the iceoryx2 transport: it creates every service with limits sized for the
+//! run; views are written in place in shared memory.
+use crate::gate::Gate;
+use crate::ipc::{RunSpace, Svc};
 use anyhow::{Context, Result};
 use columba_model::wire::{Command, View};
-use columba_transport::gate::Gate;
-use columba_transport::ipc::{RunSpace, Svc};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -50,7 +49,7 @@ impl PortSet {
     /// `columba-host-shard-K`, and creates their host-side ports.
     pub fn open(space: &RunSpace, uavs: std::ops::Range<usize>, shard: usize) -> Result<PortSet> {
         let node = NodeBuilder::new()
-            .name(&NodeName::new(&format!("{}-shard-{shard}", columba_transport::ipc::HOST_NODE))?)
+            .name(&NodeName::new(&format!("{}-shard-{shard}", crate::ipc::HOST_NODE))?)
             .config(&space.config())
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
@@ -144,7 +143,7 @@ impl IoxHost {
         iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
         let cfg = space.config();
         let node = NodeBuilder::new()
-            .name(&NodeName::new(columba_transport::ipc::HOST_NODE)?)
+            .name(&NodeName::new(crate::ipc::HOST_NODE)?)
             .config(&cfg)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
@@ -364,12 +363,7 @@ impl NodeWatch {
         let thread = std::thread::Builder::new()
             .name("node-watch".into())
             .spawn(move || {
-                // SAFETY: sched_setscheduler on this thread (0: the caller) with a valid
-                // parameter; SCHED_IDLE needs no privilege, and a failure only leaves it normal.
-                unsafe {
-                    let param = libc::sched_param { sched_priority: 0 };
-                    libc::sched_setscheduler(0, libc::SCHED_IDLE, &param);
-                }
+                columba_os::set_thread_idle();
                 let mut dead = Vec::new();
                 loop {
                     let t0 = Instant::now();
@@ -497,6 +491,6 @@ impl crate::link::HostLink for IoxLink<'_> {
         self.watch.take(dead);
     }
     fn cleanup_dead(&mut self) {
-        columba_transport::ipc::cleanup_dead_nodes(&self.config);
+        crate::ipc::cleanup_dead_nodes(&self.config);
     }
 }

@@ -1,11 +1,12 @@
 //! The host side of the Unix-domain-socket baseline transport: one listening socket, one stream
-//! per agent, bincode frames (`columba_transport::frame`); views and commands are copied into and out
+//! per agent, bincode frames (`crate::frame`); views and commands are copied into and out
 //! of the kernel. Agents are `columba agent --transport uds` processes.
+use super::frame::{Frame, decode_command, encode_view, read_frames, write_frame};
+use crate::ipc::RunSpace;
 use crate::link::HostLink;
 use anyhow::{Context, Result};
 use columba_model::wire::{Command, View};
-use columba_transport::frame::{Frame, decode_command, encode_view, read_frames, write_frame};
-use columba_transport::ipc::RunSpace;
+use columba_os::PollFd;
 use std::collections::VecDeque;
 use std::io::{Read, Write};
 use std::os::unix::io::AsRawFd;
@@ -214,25 +215,23 @@ impl HostLink for UdsHost {
         if !woken.is_empty() {
             return Ok(());
         }
-        let mut fds: Vec<libc::pollfd> =
-            vec![libc::pollfd { fd: self.listener.as_raw_fd(), events: libc::POLLIN, revents: 0 }];
+        let read = |fd| PollFd { fd, read: true, write: false, ready: false };
+        let mut fds = vec![read(self.listener.as_raw_fd())];
         let mut who = vec![usize::MAX];
         for c in &self.pending {
-            fds.push(libc::pollfd { fd: c.stream.as_raw_fd(), events: libc::POLLIN, revents: 0 });
+            fds.push(read(c.stream.as_raw_fd()));
             who.push(usize::MAX);
         }
         for (a, c) in self.conns.iter().enumerate() {
             if let Some(c) = c {
-                let events = if c.outbuf.is_empty() { libc::POLLIN } else { libc::POLLIN | libc::POLLOUT };
-                fds.push(libc::pollfd { fd: c.stream.as_raw_fd(), events, revents: 0 });
+                fds.push(PollFd { fd: c.stream.as_raw_fd(), read: true, write: !c.outbuf.is_empty(), ready: false });
                 who.push(a);
             }
         }
         let ms = timeout.as_micros().div_ceil(1000).min(i32::MAX as u128) as i32;
-        // SAFETY: poll over descriptors we own, array length passed.
-        unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, ms) };
+        columba_os::poll(&mut fds, ms);
         for (p, &a) in fds.iter().zip(&who) {
-            if p.revents != 0 && a != usize::MAX {
+            if p.ready && a != usize::MAX {
                 woken.push(a);
             }
         }
@@ -246,8 +245,8 @@ impl HostLink for UdsHost {
         }
         Ok(())
     }
-    fn dead_path(&self) -> &'static str {
-        "disconnected"
+    fn dead_path(&self) -> crate::link::LossPath {
+        crate::link::LossPath::Disconnected
     }
     fn dead_agents(&mut self, dead: &mut Vec<(usize, std::time::Instant)>) {
         let at = std::time::Instant::now();

@@ -5,8 +5,8 @@
 //! no signal for one thread that leaves the host intact), so a kill is cooperative: the host
 //! throws the agent's kill switch and sends [`ToAgent::Kill`]; the thread ends at its next poll
 //! (a hung test double unwinds out of its hang), and the host sees the thread finished.
-use crate::misbehave::{Killed, killed};
-use crate::{AgentConfig, AgentExit, AgentLink, Misbehave, Served, stamped};
+use crate::doubles::{self, Misbehave};
+use crate::link::{AgentConfig, AgentLink, Served, stamped};
 use anyhow::Result;
 use columba_model::wire::{Command, View};
 use columba_os::mono_ns;
@@ -54,8 +54,9 @@ impl InprocAgent {
         self.pool.pop().unwrap_or_else(|| Box::new(Command::zeroed()))
     }
 
-    /// One hello per UAV, as over the other transports.
-    fn hello(&mut self, cfg: &AgentConfig) {
+    /// One hello per UAV, as over the other transports (and the agent's test double, if any).
+    pub fn hello(&mut self, cfg: &AgentConfig) {
+        self.misbehave = cfg.misbehave;
         for &u in &cfg.uavs {
             let mut c = self.command_box();
             *c = Command::zeroed();
@@ -96,7 +97,7 @@ impl AgentLink for InprocAgent {
                     let recv = mono_ns();
                     let mut cmd = self.command_box();
                     stamped(recv, &mut cmd, &view, f);
-                    let forged = (crate::misbehave::is(self.misbehave, Misbehave::OtherUavService)).then(|| {
+                    let forged = (doubles::is(self.misbehave, Misbehave::OtherUavService)).then(|| {
                         // Misbehaviour: also command the next UAV (the host knows who sent it).
                         let mut c = self.command_box();
                         *c = *cmd;
@@ -142,30 +143,30 @@ impl AgentLink for InprocAgent {
     }
 }
 
-/// Runs an agent thread's loop: hello, then serve until stopped or killed. `crash-at-start`
-/// ends the thread before its hello; `ignore-sigterm` (no signal reaches a thread) ignores the
-/// host's stop, so only the kill switch ends it.
-pub fn run(mut link: InprocAgent, cfg: &AgentConfig) -> Result<AgentExit> {
-    if crate::misbehave::is(cfg.misbehave, Misbehave::CrashAtStart) {
-        anyhow::bail!("crashed at start (test double)");
+/// Marks an in-process agent's thread as killed: its [`hang`] ends the thread.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Killed;
+
+impl std::fmt::Display for Killed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("killed by the host")
     }
-    link.misbehave = cfg.misbehave;
-    link.hello(cfg);
-    crate::serve(&mut link, cfg)
 }
 
-/// How an agent thread ended, as the host reports it (`agents[].exit`).
-pub fn run_to_end(link: InprocAgent, cfg: &AgentConfig, kill: std::sync::Arc<std::sync::atomic::AtomicBool>) -> String {
-    crate::misbehave::set_kill_switch(kill);
-    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(link, cfg)));
-    match r {
-        Ok(Ok(_)) => "thread".into(),
-        Ok(Err(e)) if e.is::<Killed>() => "thread killed".into(),
-        Ok(Err(e)) => {
-            eprintln!("columba agent {} (in process): {e:#}", cfg.agent);
-            "thread failed".into()
-        }
-        Err(p) if p.is::<Killed>() => "thread killed".into(),
-        Err(_) => "thread panicked".into(),
-    }
+impl std::error::Error for Killed {}
+
+thread_local! {
+    /// Set on an in-process agent's thread: the host's kill switch for it.
+    static KILL_SWITCH: std::cell::RefCell<Option<std::sync::Arc<std::sync::atomic::AtomicBool>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// Gives the current thread (an in-process agent) a kill switch that [`hang`] obeys.
+pub fn set_kill_switch(flag: std::sync::Arc<std::sync::atomic::AtomicBool>) {
+    KILL_SWITCH.with(|k| *k.borrow_mut() = Some(flag));
+}
+
+/// Whether the host killed the current thread's agent.
+pub fn killed() -> bool {
+    KILL_SWITCH.with(|k| k.borrow().as_ref().is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed)))
 }

@@ -1,12 +1,13 @@
 //! The agent side of the iceoryx2 transport: opens its UAVs' view and command services and its
 //! wake/done events, receives views in shared memory and writes commands in place.
-use crate::{AgentConfig, AgentLink, Misbehave, Served, stamped};
+use crate::doubles::{self, Misbehave};
+use crate::gate::Gate;
+use crate::ipc::{HOST_NODE, RunSpace, Svc, node_liveness};
+use crate::link::{AgentConfig, AgentLink, Served, stamped};
 use anyhow::{Context, Result, bail};
 use columba_model::wire::{Command, View, WIRE_VERSION};
 use columba_model::wire::{READY_TICK, STOP_TICK};
 use columba_os::mono_ns;
-use columba_transport::gate::Gate;
-use columba_transport::ipc::{HOST_NODE, RunSpace, Svc, node_liveness};
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -28,7 +29,7 @@ pub struct IoxAgent {
     listener: Listener<Svc>,
     notifier: Notifier<Svc>,
     icfg: Config,
-    ppid: libc::pid_t,
+    ppid: u32,
     space: RunSpace,
     misbehave: Option<Misbehave>,
     foreign: Option<(u32, Publisher<Svc, Command, ()>)>,
@@ -61,12 +62,11 @@ impl IoxAgent {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .context("creating the agent node")?;
-        if crate::misbehave::is(cfg.misbehave, Misbehave::CrashAtStart) {
+        if doubles::is(cfg.misbehave, Misbehave::CrashAtStart) {
             std::process::exit(1);
         }
-        if crate::misbehave::is(cfg.misbehave, Misbehave::IgnoreSigterm) {
-            // SAFETY: setting a signal disposition to SIG_IGN.
-            unsafe { libc::signal(libc::SIGTERM, libc::SIG_IGN) };
+        if doubles::is(cfg.misbehave, Misbehave::IgnoreSigterm) {
+            columba_os::ignore_sigterm();
         }
         let deadline = Instant::now() + cfg.open_timeout;
         let name = |s: String| ServiceName::new(&s).map_err(|e| anyhow::anyhow!("service name {s}: {e:?}"));
@@ -121,7 +121,7 @@ impl IoxAgent {
             notifier,
             icfg,
             // SAFETY: getppid has no preconditions.
-            ppid: unsafe { libc::getppid() },
+            ppid: columba_os::parent_pid(),
             space: cfg.space.clone(),
             misbehave: cfg.misbehave,
             foreign: None,
@@ -155,7 +155,7 @@ impl AgentLink for IoxAgent {
                 }
                 // Misbehaviour: grab the next UAV's command service too (after the first view, when
                 // every agent of the run is up), if it lets us.
-                if crate::misbehave::is(self.misbehave, Misbehave::OtherUavService) && !self.tried_foreign {
+                if doubles::is(self.misbehave, Misbehave::OtherUavService) && !self.tried_foreign {
                     self.tried_foreign = true;
                     self.foreign = grab_command_service(&self.node, &self.space, self.ports[k].uav + 1);
                 }
@@ -222,7 +222,7 @@ impl AgentLink for IoxAgent {
     /// waiting for each other would list 200 nodes four times a second each.
     fn host_gone(&mut self) -> bool {
         // SAFETY: getppid has no preconditions.
-        if unsafe { libc::getppid() } != self.ppid {
+        if columba_os::parent_pid() != self.ppid {
             return true;
         }
         if self.spawned || Instant::now() < self.next_node_check {

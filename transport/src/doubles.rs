@@ -68,41 +68,13 @@ impl FromStr for Misbehave {
     }
 }
 
-/// Marks an in-process agent's thread as killed: its [`hang`] ends the thread.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Killed;
-
-impl std::fmt::Display for Killed {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("killed by the host")
-    }
-}
-
-impl std::error::Error for Killed {}
-
-thread_local! {
-    /// Set on an in-process agent's thread: the host's kill switch for it.
-    static KILL_SWITCH: std::cell::RefCell<Option<std::sync::Arc<std::sync::atomic::AtomicBool>>> =
-        const { std::cell::RefCell::new(None) };
-}
-
-/// Gives the current thread (an in-process agent) a kill switch that [`hang`] obeys.
-pub fn set_kill_switch(flag: std::sync::Arc<std::sync::atomic::AtomicBool>) {
-    KILL_SWITCH.with(|k| *k.borrow_mut() = Some(flag));
-}
-
-/// Whether the host killed the current thread's agent.
-pub fn killed() -> bool {
-    KILL_SWITCH.with(|k| k.borrow().as_ref().is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed)))
-}
-
 /// What the hung test doubles do: nothing, forever. An agent process is SIGKILLed out of it; an
 /// in-process agent (a thread cannot be killed from outside) unwinds out of it when the host
 /// throws its kill switch, which ends the thread.
 pub fn hang() -> ! {
     loop {
-        if killed() {
-            std::panic::resume_unwind(Box::new(Killed));
+        if crate::inproc::agent::killed() {
+            std::panic::resume_unwind(Box::new(crate::inproc::agent::Killed));
         }
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
@@ -115,7 +87,6 @@ pub fn at_process_start(m: Option<Misbehave>) {
         std::process::exit(1);
     }
     if is(m, Misbehave::IgnoreSigterm) {
-        // SAFETY: setting a signal disposition to SIG_IGN.
-        unsafe { libc::signal(libc::SIGTERM, libc::SIG_IGN) };
+        columba_os::ignore_sigterm();
     }
 }

@@ -1,10 +1,11 @@
 //! The agent side of the Unix-domain-socket baseline: one stream to the host, views and
-//! commands as bincode frames (`columba_transport::frame`), every byte copied through the kernel.
-use crate::{AgentConfig, AgentLink, Misbehave, Served, stamped};
+//! commands as bincode frames (`crate::frame`), every byte copied through the kernel.
+use super::frame::{Frame, decode_view, encode_command, read_frames, write_frame};
+use crate::doubles::{self, Misbehave};
+use crate::link::{AgentConfig, AgentLink, Served, stamped};
 use anyhow::{Context, Result};
 use columba_model::wire::{Command, View};
 use columba_os::mono_ns;
-use columba_transport::frame::{Frame, decode_view, encode_command, read_frames, write_frame};
 use std::collections::VecDeque;
 use std::io::{Read, Write};
 use std::os::unix::io::AsRawFd;
@@ -26,7 +27,7 @@ pub struct UdsAgent {
 impl UdsAgent {
     /// Connects to the host's socket and sends one hello per UAV.
     pub fn connect(cfg: &AgentConfig) -> Result<UdsAgent> {
-        crate::misbehave::at_process_start(cfg.misbehave);
+        doubles::at_process_start(cfg.misbehave);
         let path = cfg.space.uds_socket();
         let deadline = Instant::now() + cfg.open_timeout;
         let stream = loop {
@@ -65,7 +66,7 @@ impl UdsAgent {
                 Ok(n) => {
                     self.outbuf.drain(..n);
                 }
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => self.wait_fd(libc::POLLOUT, 100)?,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => self.wait_fd(true, 100)?,
                 Err(e) => return Err(e.into()),
             }
         }
@@ -94,10 +95,11 @@ impl UdsAgent {
         .map_err(anyhow::Error::msg)
     }
 
-    fn wait_fd(&self, events: i16, timeout_ms: i32) -> Result<()> {
-        let mut p = libc::pollfd { fd: self.stream.as_raw_fd(), events, revents: 0 };
-        // SAFETY: poll on one valid descriptor we own.
-        unsafe { libc::poll(&mut p, 1, timeout_ms) };
+    /// Waits until the stream is readable (`write` false) or writable (`write` true), or
+    /// `timeout_ms` passed.
+    fn wait_fd(&self, write: bool, timeout_ms: i32) -> Result<()> {
+        let fd = columba_os::PollFd { fd: self.stream.as_raw_fd(), read: !write, write, ready: false };
+        columba_os::poll(&mut [fd], timeout_ms);
         Ok(())
     }
 }
@@ -118,7 +120,7 @@ impl AgentLink for UdsAgent {
             stamped(recv, &mut self.cmd, &self.view, f);
             write_frame(&Frame::Command(encode_command(&self.cmd)), &mut self.outbuf);
             n += 1;
-            if crate::misbehave::is(self.misbehave, Misbehave::OtherUavService) {
+            if doubles::is(self.misbehave, Misbehave::OtherUavService) {
                 // Misbehaviour: also command the next UAV, on our own stream (the only one we
                 // have); the host knows which agent each stream belongs to.
                 let (own, mut forged) = (self.cmd.uav, *self.cmd);
@@ -144,17 +146,11 @@ impl AgentLink for UdsAgent {
     }
 
     fn block(&mut self, timeout: Duration) -> Result<()> {
-        self.wait_fd(libc::POLLIN, timeout.as_millis().min(i32::MAX as u128) as i32)
+        self.wait_fd(false, timeout.as_millis().min(i32::MAX as u128) as i32)
     }
 
     fn host_gone(&mut self) -> bool {
         let _ = self.pump();
         self.closed
     }
-}
-
-/// Runs the agent over the socket until the host says stop or closes it.
-pub fn run(cfg: &AgentConfig) -> Result<crate::AgentExit> {
-    let mut link = UdsAgent::connect(cfg)?;
-    crate::serve(&mut link, cfg)
 }

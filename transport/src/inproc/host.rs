@@ -3,16 +3,14 @@
 //! distribution costs.
 //!
 //! Faults: a kill (`--kill`, `--chaos`, a lost agent) throws the thread's kill switch and the
-//! thread ends at its next poll (`columba_agent::inproc`); the host notices the finished thread
+//! thread ends at its next poll ([`super::agent`]); the host notices the finished thread
 //! (loss path `thread-exit`) and restarts it by policy as a new thread with a new incarnation.
 //! A thread that ignores the stop is ended the same way; one that never polls again (stuck in
 //! foreign code) is left detached and reported as `thread running`: in one process there is
 //! nothing stronger.
-use crate::HostConfig;
-use crate::link::HostLink;
+use super::agent::{FromAgent, InprocAgent, ToAgent};
+use crate::link::{AgentConfig, AgentEnd, HostLink, LossPath, ThreadEnd};
 use anyhow::Result;
-use columba_agent::inproc::{FromAgent, InprocAgent, ToAgent};
-use columba_agent::{AgentConfig, Misbehave};
 use columba_model::wire::{Command, View};
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, bounded, unbounded};
 use std::collections::VecDeque;
@@ -27,9 +25,9 @@ struct AgentThread {
     to_agent: Option<Sender<ToAgent>>,
     returns: Option<Sender<Box<Command>>>,
     kill: Arc<AtomicBool>,
-    handle: Option<JoinHandle<String>>,
+    handle: Option<JoinHandle<ThreadEnd>>,
     /// How the thread ended, once joined.
-    exit: Option<String>,
+    exit: Option<ThreadEnd>,
 }
 
 impl AgentThread {
@@ -41,7 +39,7 @@ impl AgentThread {
         if self.handle.as_ref().is_some_and(|h| h.is_finished())
             && let Some(h) = self.handle.take()
         {
-            self.exit = Some(h.join().unwrap_or_else(|_| "thread panicked".into()));
+            self.exit = Some(h.join().unwrap_or(ThreadEnd::Panicked));
         }
     }
 
@@ -66,47 +64,44 @@ pub struct InprocHost {
     // Boxes travel through the channels and back: recycling them avoids copying 13 kB views.
     #[allow(clippy::vec_box)]
     views: Vec<Box<View>>,
+    body: AgentThreadFn,
 }
 
+/// The body of an agent's thread: serve `link` as `cfg` says until stopped or killed (the kill
+/// switch is thrown); returns how the thread ended (`agents[].exit`).
+pub type AgentThreadFn = fn(InprocAgent, &AgentConfig, Arc<AtomicBool>) -> ThreadEnd;
+
 impl InprocHost {
-    /// The transport for `cfg`'s agents of `k` UAVs each; the threads start with
-    /// [`HostLink::start_agent`].
-    pub fn new(cfg: &HostConfig, n_uavs: usize, k: usize) -> Result<InprocHost> {
-        let n_agents = n_uavs.div_ceil(k);
-        let mut agents = Vec::with_capacity(n_agents);
-        for a in 0..n_agents {
-            let misbehave = match cfg.misbehave.iter().find(|(ma, _)| *ma == a) {
-                Some((_, kind)) => Some(kind.parse::<Misbehave>().map_err(anyhow::Error::msg)?),
-                None => None,
-            };
-            agents.push(AgentThread {
-                cfg: AgentConfig {
-                    space: cfg.space.clone(),
-                    agent: a,
-                    uavs: (a * k..((a + 1) * k).min(n_uavs)).collect(),
-                    wait: cfg.wait,
-                    incarnation: 0,
-                    open_timeout: Duration::from_secs(10),
-                    watchdog: Duration::from_millis(250),
-                    misbehave,
-                    spawned: true,
-                },
+    /// The transport for `agents` (agent `a` at `a`) over `n_uavs` UAVs, each agent's thread
+    /// running `body`; the threads start with [`HostLink::start_agent`].
+    pub fn new(agents: Vec<AgentConfig>, n_uavs: usize, body: AgentThreadFn) -> InprocHost {
+        let mut uav_agent = vec![0; n_uavs];
+        for (a, cfg) in agents.iter().enumerate() {
+            for &u in &cfg.uavs {
+                uav_agent[u] = a;
+            }
+        }
+        let agents = agents
+            .into_iter()
+            .map(|cfg| AgentThread {
+                cfg,
                 to_agent: None,
                 returns: None,
                 kill: Arc::new(AtomicBool::new(false)),
                 handle: None,
                 exit: None,
-            });
-        }
+            })
+            .collect();
         let (tx_cmd, from_agents) = unbounded::<FromAgent>();
-        Ok(InprocHost {
+        InprocHost {
             agents,
             tx_cmd,
             from_agents,
-            uav_agent: (0..n_uavs).map(|i| i / k).collect(),
+            uav_agent,
             inbox: (0..n_uavs).map(|_| VecDeque::new()).collect(),
             views: Vec::new(),
-        })
+            body,
+        }
     }
 
     fn take(&mut self, m: FromAgent) {
@@ -162,9 +157,8 @@ impl HostLink for InprocHost {
         let kill = Arc::new(AtomicBool::new(false));
         let switch = kill.clone();
         let name = format!("columba-agent-{a}");
-        let handle = std::thread::Builder::new()
-            .name(name)
-            .spawn(move || columba_agent::inproc::run_to_end(link, &cfg, switch))?;
+        let body = self.body;
+        let handle = std::thread::Builder::new().name(name).spawn(move || body(link, &cfg, switch))?;
         *t = AgentThread {
             cfg: t.cfg.clone(),
             to_agent: Some(tx_view),
@@ -178,8 +172,8 @@ impl HostLink for InprocHost {
     fn kill(&mut self, a: usize) -> bool {
         self.agents[a].throw_kill_switch()
     }
-    fn exit_of(&self, a: usize) -> String {
-        self.agents[a].exit.clone().unwrap_or_else(|| "thread running".into())
+    fn exit_of(&self, a: usize) -> AgentEnd {
+        AgentEnd::Thread(self.agents[a].exit.unwrap_or(ThreadEnd::Running))
     }
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
         let mut v = self.views.pop().unwrap_or_else(View::boxed);
@@ -235,8 +229,8 @@ impl HostLink for InprocHost {
         }
         Ok(())
     }
-    fn dead_path(&self) -> &'static str {
-        "thread-exit"
+    fn dead_path(&self) -> LossPath {
+        LossPath::ThreadExit
     }
     fn dead_agents(&mut self, dead: &mut Vec<(usize, std::time::Instant)>) {
         let at = std::time::Instant::now();
