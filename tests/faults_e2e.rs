@@ -447,7 +447,7 @@ suite!(inproc:
 
 /// SIGSTOP then SIGCONT to a waiting iceoryx2 agent (a debugger, Ctrl-Z and fg, a benchmark
 /// pausing processes) interrupts its wait: it must look again and fly on, not exit. A lockstep
-/// run of swarm-200 (20 UAVs per agent, a few seconds long) with agent 0 paused 100 ms at a time
+/// run of swarm-200 (20 UAVs per agent, 1,551 ticks) with agent 0 paused 100 ms at a time
 /// loses nobody and gives the trajectory of `columba sim`.
 fn a_paused_and_resumed_agent_flies_on(wake: &str) {
     let _g = serial();
@@ -461,10 +461,12 @@ fn a_paused_and_resumed_agent_flies_on(wake: &str) {
         .spawn()
         .unwrap();
     let victim = wait_for_process(&id, "--agent", "0", Duration::from_secs(20));
-    // Pauses spread over the run, so some find the agent blocked in its wait.
+    // Pauses spread over the run, so some find the agent blocked in its wait. The run advances
+    // only between pauses (the host waits for the paused agent), so eight of them fit in the
+    // first part of even a fast run.
     let mut pauses = 0;
     for _ in 0..8 {
-        std::thread::sleep(Duration::from_millis(250));
+        std::thread::sleep(Duration::from_millis(50));
         if !alive(victim as u64) {
             break;
         }

@@ -1,0 +1,385 @@
+//! The host's control loop and its supervision of agents, one responsibility per file: the run's
+//! set-up and state (here), [`start`] (spawn and hellos), [`tick`] (the tick loop), [`collect`]
+//! (each command's bookkeeping), [`supervise`] (losses, restarts, fault injection) and [`report`]
+//! (a stop that leaves nothing behind, and the report).
+use crate::faults::{ChaosProcess, RestartPolicy};
+use crate::latency::Latencies;
+use crate::shard::{AgentTick, Pass, ShardPass, UavTick, Worker};
+use crate::supervisor::Supervisor;
+use crate::validate::{Reject, counts_as_answer, reject};
+use crate::{
+    AgentEnd, AgentInfo, Agents, Faults, HostConfig, HostPhases, HostReport, Loss, LossPath, Mode, Outcome, Realtime,
+    RestartEvent, Transport, UavFate, Wake,
+};
+use anyhow::{Context, Result, anyhow};
+use columba_model::wire::Command;
+use columba_model::wire::READY_TICK;
+use columba_os::mono_ns;
+use columba_transport::Wait;
+use columba_transport::gate::Gate;
+use columba_transport::iox::host::{DoneWaiter, IoxHost, IoxLink, PortSet};
+use columba_transport::ipc::{RunSpace, Svc, cleanup_dead_nodes};
+use columba_transport::link::{AgentConfig, HostLink};
+use columba_world::World;
+use iceoryx2::prelude::*;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+mod collect;
+mod report;
+mod start;
+mod supervise;
+#[cfg(test)]
+mod tests;
+mod tick;
+
+/// Invalid commands in a row after which an agent is faulty.
+const FAULTY_STREAK: u32 = 3;
+/// Realtime: an agent without a fresh command for this many control periods is lost.
+const REALTIME_MISSED_PERIODS: u64 = 2;
+/// How often the host asks its link for dead agents (iceoryx2: what the link's dead-node watch
+/// thread found; uds: closed sockets; inproc: finished threads).
+const NODE_CHECK: Duration = Duration::from_millis(100);
+/// Views published per tick-gate wake-up (agents packing fewer UAVs share one `FUTEX_WAKE`).
+const GATE_WAKE_UAVS: usize = 8;
+/// Answers per wake-up of the host by the tick gate (agents packing more UAVs wake it after fewer).
+const GATE_ANSWER_UAVS: usize = 16;
+/// Commands kept per drain of one UAV (the subscriber buffers 2).
+const INBOX: usize = 4;
+/// The host's ask for dead agents waits at least this many times its own last duration, so it
+/// costs at most 1/NODE_CHECK_DUTY of the host's time whatever the transport does for it.
+const NODE_CHECK_DUTY: u32 = 20;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Status {
+    /// Spawned (or expected), hello not yet received.
+    Starting,
+    Live,
+    /// Lost, waiting for a restart at the given instant.
+    Restarting(Instant),
+    /// Lost for good.
+    Lost,
+}
+
+struct AgentSlot {
+    uavs: std::ops::Range<usize>,
+    incarnation: u32,
+    status: Status,
+    restarts: u32,
+    /// When we injected a kill into the current incarnation.
+    killed_at: Option<Instant>,
+    /// Last valid command or hello.
+    last_seen: Instant,
+    invalid_streak: u32,
+    pid: u32,
+    /// Hellos still missing from the current incarnation.
+    hello_missing: usize,
+    /// When the current incarnation was started (or, for agents started by hand, the host).
+    started: Instant,
+}
+
+#[derive(Clone, Copy)]
+struct UavSlot {
+    agent: usize,
+    /// Its agent is live and said hello.
+    live: bool,
+    answered: bool,
+    sent_ns: u64,
+    publisher: Option<u128>,
+    /// Last tick for which a valid command was applied.
+    last_tick: Option<u64>,
+    /// A view of this tick was published to it.
+    viewed: bool,
+    /// Tick at which it (re)joined.
+    since_tick: u64,
+    lost_count: usize,
+}
+
+/// Removes the run's shared-memory files when dropped (after every port and process is gone).
+struct FilesGuard(RunSpace);
+
+impl Drop for FilesGuard {
+    fn drop(&mut self) {
+        let _ = cleanup_dead_nodes(&self.0.config());
+        self.0.remove_files();
+    }
+}
+
+struct Host<'a> {
+    cfg: &'a HostConfig,
+    world: World,
+    link: &'a mut dyn HostLink,
+    sup: Supervisor,
+    agents: Vec<AgentSlot>,
+    uavs: Vec<UavSlot>,
+    cmds: Vec<Command>,
+    faults: Faults,
+    lat: Latencies,
+    rt: Realtime,
+    age_sum: u64,
+    age_count: u64,
+    pending: usize,
+    reaped: Arc<AtomicBool>,
+    last_node_check: Instant,
+    node_check_every: Duration,
+    kills_done: Vec<bool>,
+    chaos: Option<ChaosProcess>,
+    woken: Vec<usize>,
+    last_cmd_ns: u64,
+    /// Each UAV's own parameters (type limits) for command validation.
+    own: Vec<columba_model::wire::OwnParams>,
+    /// Commands drained from one UAV's subscriber (INBOX slots, reused: no allocation per poll).
+    inbox: Vec<(Command, u128)>,
+    /// The CPU plan in force (empty: nothing pinned).
+    plan: crate::placement::Plan,
+    /// Nanoseconds spent in each phase of a tick (`HostPhases`), and the ticks counted.
+    phase_ns: [u64; PHASES],
+    phase_ticks: u64,
+    /// Commands collected by the poll that completed each tick (`HostPhases::last_batch`).
+    last_batch_sum: u64,
+    /// A host thread per core (`shard.rs`), when the tick is sharded, and its CPU plan.
+    shard: Option<Sharding<'a>>,
+    sharded_plan: Option<crate::placement::Plan>,
+}
+
+/// The sharded tick's threads and per-thread state (`shard.rs`). Lane `l` of the gate is served by
+/// `workers[l]`; the last lane by the main thread.
+struct Sharding<'a> {
+    workers: Vec<Worker>,
+    /// The main thread's ports (its lane's UAVs).
+    ports: &'a PortSet,
+    gate: Arc<Gate>,
+    /// Per lane: its agents and its UAVs.
+    lane_agents: Vec<std::ops::Range<usize>>,
+    lane_uavs: Vec<std::ops::Range<usize>>,
+    /// The UAV ranges' starts after the first (`World::split`).
+    cuts: Vec<usize>,
+    agent_uavs: Vec<std::ops::Range<usize>>,
+    agent_ticks: Vec<AgentTick>,
+    uav_ticks: Vec<UavTick>,
+    taken: Vec<Vec<u64>>,
+    /// The main thread's last view of the tick out.
+    published_ns: u64,
+}
+
+/// The plan of a sharded host for this run, with the first agent of each lane, or None.
+fn shard_plan(cfg: &HostConfig, n_agents: usize, k: usize) -> Option<(crate::placement::Plan, Vec<usize>)> {
+    let eligible = cfg.host_threads != 1
+        && cfg.transport == Transport::Iceoryx2
+        && cfg.wake == Wake::Gate
+        && cfg.wait == Wait::Block
+        && cfg.mode == Mode::Lockstep
+        && matches!(cfg.agents, Agents::Spawn { .. })
+        && cfg.placement.spreads(n_agents, k);
+    if !eligible {
+        return None;
+    }
+    let mut cpus = crate::placement::allowed_cpus();
+    let most = if cfg.host_threads == 0 { columba_transport::gate::MAX_LANES } else { cfg.host_threads };
+    cpus.truncate(most.min(columba_transport::gate::MAX_LANES));
+    let plan = crate::placement::spread_with(&cpus, n_agents, crate::placement::SHARDED_HOST_CORE_SHARE);
+    let host = plan.host_cpu?;
+    // Lanes: the plan's blocks of agents per core, in order (the host's core's block last).
+    let mut starts = vec![0];
+    for a in 1..n_agents {
+        if plan.agent_cpu[a] != plan.agent_cpu[a - 1] {
+            starts.push(a);
+        }
+    }
+    // Every core must have agents, the host's too (else one thread does as well).
+    if starts.len() != cpus.len() || plan.agent_cpu[n_agents - 1] != host {
+        return None;
+    }
+    Some((plan, starts))
+}
+
+/// prepare, publish, wait, apply, step (`HostPhases`).
+const PHASES: usize = 5;
+
+pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&World)) -> Result<HostReport> {
+    let t_start = Instant::now();
+    let n = cfg.scenario.n_uavs();
+    let k = cfg.uavs_per_agent.clamp(1, n);
+    let n_agents = n.div_ceil(k);
+    columba_os::raise_fd_limit();
+    let world = World::new(&cfg.scenario, cfg.seed, cfg.variant).map_err(|e| anyhow!("{e}"))?;
+    let own = (0..n).map(|i| *world.own_params(i)).collect();
+    // Stale resources of dead nodes of this namespace (a previous crashed run with this id).
+    cleanup_dead_nodes(&cfg.space.config());
+    let _files = FilesGuard(cfg.space.clone());
+    let uav_agent: Vec<usize> = (0..n).map(|i| i / k).collect();
+    match cfg.transport {
+        Transport::Iceoryx2 => {
+            let sharded = shard_plan(cfg, n_agents, k);
+            let lanes = sharded.as_ref().map_or(vec![0], |(_, l)| l.clone());
+            // The main thread owns the ports of the last lane's UAVs; each worker its lane's.
+            let lane_uavs: Vec<std::ops::Range<usize>> = (0..lanes.len())
+                .map(|l| {
+                    let end = lanes.get(l + 1).map_or(n, |&a| a * k);
+                    lanes[l] * k..end
+                })
+                .collect();
+            let iox = IoxHost::create(&cfg.space, n, n_agents, lane_uavs[lanes.len() - 1].clone())?;
+            let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>()?;
+            let waiter = DoneWaiter::new(&waitset, &iox)?;
+            let gate = match (&cfg.agents, cfg.wake) {
+                (Agents::Spawn { .. }, Wake::Gate) => {
+                    // About GATE_WAKE_UAVS views per FUTEX_WAKE: fewer system calls, and the first
+                    // agents still start while the host publishes to the rest.
+                    // The host is woken about every GATE_ANSWER_UAVS answers, to collect them
+                    // while the rest still compute.
+                    let step = (GATE_ANSWER_UAVS / k).max(1) as u32;
+                    Some(Arc::new(Gate::create_lanes(&cfg.space, n_agents, (GATE_WAKE_UAVS / k).max(1), step, &lanes)?))
+                }
+                _ => None,
+            };
+            let mut link = IoxLink::new(&iox, waiter, cfg.space.config(), gate.clone())?;
+            let shard = match (sharded, gate) {
+                (Some((plan, lanes)), Some(gate)) => {
+                    let mut workers = Vec::new();
+                    for l in 0..lanes.len() - 1 {
+                        let cpu = plan.agent_cpu[lanes[l]];
+                        workers.push(Worker::start(&cfg.space, lane_uavs[l].clone(), l + 1, Some(cpu))?);
+                    }
+                    link.lane = lanes.len() - 1;
+                    let agent_uavs: Vec<_> = (0..n_agents).map(|a| a * k..((a + 1) * k).min(n)).collect();
+                    Some((
+                        plan,
+                        Sharding {
+                            workers,
+                            ports: &iox.ports,
+                            taken: vec![vec![0; gate.answered_words()]; lanes.len()],
+                            gate,
+                            lane_agents: (0..lanes.len())
+                                .map(|l| lanes[l]..lanes.get(l + 1).copied().unwrap_or(n_agents))
+                                .collect(),
+                            cuts: lane_uavs[1..].iter().map(|r| r.start).collect(),
+                            lane_uavs,
+                            agent_ticks: vec![AgentTick { live: false, incarnation: 0 }; n_agents],
+                            uav_ticks: (0..n).map(|i| UavTick { agent: i / k, ..Default::default() }).collect(),
+                            agent_uavs,
+                            published_ns: 0,
+                        },
+                    ))
+                }
+                _ => None,
+            };
+            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick, shard)
+        }
+        Transport::Uds => {
+            let mut link = columba_transport::uds::host::UdsHost::create(&cfg.space, n, n_agents, uav_agent)?;
+            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick, None)
+        }
+        Transport::Inproc => {
+            let agents = inproc_agents(cfg, n, k)?;
+            let mut link = columba_transport::inproc::host::InprocHost::new(agents, n, columba_agent::inproc_thread);
+            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick, None)
+        }
+    }
+}
+
+/// The configurations of the in-process agents (threads) of `cfg`: `k` UAVs each.
+fn inproc_agents(cfg: &HostConfig, n: usize, k: usize) -> Result<Vec<AgentConfig>> {
+    (0..n.div_ceil(k))
+        .map(|a| {
+            let misbehave = match cfg.misbehave.iter().find(|(ma, _)| *ma == a) {
+                Some((_, kind)) => Some(kind.parse().map_err(anyhow::Error::msg)?),
+                None => None,
+            };
+            Ok(AgentConfig {
+                space: cfg.space.clone(),
+                agent: a,
+                uavs: (a * k..((a + 1) * k).min(n)).collect(),
+                wait: cfg.wait,
+                incarnation: 0,
+                open_timeout: Duration::from_secs(10),
+                watchdog: Duration::from_millis(250),
+                misbehave,
+                spawned: true,
+            })
+        })
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn fly_over<'a>(
+    cfg: &'a HostConfig,
+    link: &'a mut dyn HostLink,
+    world: World,
+    own: Vec<columba_model::wire::OwnParams>,
+    stop: Arc<AtomicBool>,
+    t_start: Instant,
+    on_tick: &mut impl FnMut(&World),
+    shard: Option<(crate::placement::Plan, Sharding<'a>)>,
+) -> Result<HostReport> {
+    let n = cfg.scenario.n_uavs();
+    let k = cfg.uavs_per_agent.clamp(1, n);
+    let n_agents = n.div_ceil(k);
+    let reaped = Arc::new(AtomicBool::new(false));
+    let sigchld = signal_hook::flag::register(signal_hook::consts::SIGCHLD, reaped.clone())?;
+    let now = Instant::now();
+    let mut h = Host {
+        cfg,
+        world,
+        link,
+        sup: Supervisor::default(),
+        agents: (0..n_agents)
+            .map(|a| {
+                let uavs = a * k..((a + 1) * k).min(n);
+                AgentSlot {
+                    hello_missing: uavs.len(),
+                    uavs,
+                    incarnation: 0,
+                    status: Status::Starting,
+                    restarts: 0,
+                    killed_at: None,
+                    last_seen: now,
+                    invalid_streak: 0,
+                    pid: 0,
+                    started: now,
+                }
+            })
+            .collect(),
+        uavs: (0..n)
+            .map(|i| UavSlot {
+                agent: i / k,
+                live: false,
+                answered: false,
+                sent_ns: 0,
+                publisher: None,
+                last_tick: None,
+                viewed: false,
+                since_tick: 0,
+                lost_count: 0,
+            })
+            .collect(),
+        cmds: vec![Command::zeroed(); n],
+        faults: Faults::default(),
+        lat: Latencies::default(),
+        rt: Realtime::default(),
+        age_sum: 0,
+        age_count: 0,
+        pending: 0,
+        reaped,
+        last_node_check: now,
+        node_check_every: NODE_CHECK,
+        kills_done: vec![false; cfg.kills.len()],
+        chaos: cfg.chaos.map(ChaosProcess::new),
+        woken: Vec::new(),
+        last_cmd_ns: 0,
+        own,
+        inbox: vec![(Command::zeroed(), 0); INBOX],
+        plan: crate::placement::Plan::default(),
+        phase_ns: [0; PHASES],
+        last_batch_sum: 0,
+        phase_ticks: 0,
+        sharded_plan: shard.as_ref().map(|(p, _)| p.clone()),
+        shard: shard.map(|(_, s)| s),
+    };
+    let result = h.fly(&stop, t_start, on_tick);
+    // Whatever happened: stop every agent, then the files go with `_files`.
+    h.stop_agents();
+    signal_hook::low_level::unregister(sigchld);
+    result
+}

@@ -1,0 +1,102 @@
+//! The end of a run: stopping every agent, and the report.
+use super::*;
+
+impl Host<'_> {
+    /// A stop view to every live UAV, then SIGTERM / SIGKILL for whatever is left.
+    pub(super) fn stop_agents(&mut self) {
+        if let Some(sh) = &mut self.shard {
+            // Each host thread publishes the stop views of its UAVs.
+            for w in &mut sh.workers {
+                let mut job = |ports: &PortSet| {
+                    for i in ports.uavs() {
+                        let _ = ports.publish(i, &mut |v| {
+                            v.uav = i as u32;
+                            v.tick = columba_model::wire::STOP_TICK;
+                        });
+                    }
+                };
+                let _ = w.alongside(&mut job, || ());
+            }
+        }
+        self.link.stop_all(self.uavs.len(), self.agents.len());
+        self.sup.stop_all(Duration::from_secs(2));
+    }
+
+    pub(super) fn report(&mut self, t_start: Instant, loop_s: f64, realtime: bool, interrupted: bool) -> HostReport {
+        let threads: Vec<AgentInfo> = (0..self.agents.len())
+            .filter(|_| !self.link.processes())
+            .map(|a| AgentInfo {
+                agent: a,
+                pid: std::process::id(),
+                uavs: self.agents[a].uavs.clone().collect(),
+                incarnation: self.agents[a].incarnation,
+                exit: self.link.exit_of(a),
+                cpus: Vec::new(),
+            })
+            .collect();
+        let agents = self
+            .sup
+            .agents
+            .iter()
+            .map(|p| AgentInfo {
+                agent: p.agent,
+                pid: p.pid,
+                uavs: p.uavs.clone().collect(),
+                incarnation: p.incarnation,
+                exit: p.exit.map_or(AgentEnd::Running, AgentEnd::of),
+                cpus: p.cpus.clone(),
+            })
+            .chain(threads)
+            .collect();
+        let mut summary = self.world.summary(t_start.elapsed().as_secs_f64());
+        let target = columba_model::math::v3(self.cfg.scenario.mission.target);
+        for i in 0..self.uavs.len() {
+            let u = &self.uavs[i];
+            if u.lost_count == 0 {
+                continue;
+            }
+            let pos = columba_model::math::v3(self.world.uav_state(i).pos);
+            self.faults.outcomes.push(Outcome {
+                uav: i,
+                losses: u.lost_count,
+                state: if u.live { UavFate::Restarted } else { UavFate::Lost },
+                final_incarnation: self.agents[u.agent].incarnation,
+                within_arrival: (pos - target).norm() < self.cfg.scenario.mission.r_arrive,
+            });
+        }
+        if !self.faults.losses.is_empty() {
+            summary.clean = false;
+        }
+        if self.age_count > 0 {
+            self.rt.command_age_mean_ticks = self.age_sum as f64 / self.age_count as f64;
+        }
+        let per_tick = |k: usize| self.phase_ns[k] as f64 / self.phase_ticks.max(1) as f64 / 1e3;
+        let host_phases = HostPhases {
+            ticks: self.phase_ticks,
+            prepare_us: per_tick(0),
+            publish_us: per_tick(1),
+            wait_us: per_tick(2),
+            apply_us: per_tick(3),
+            step_us: per_tick(4),
+            last_batch: self.last_batch_sum as f64 / self.phase_ticks.max(1) as f64,
+        };
+        HostReport {
+            host_phases,
+            ticks_per_s: summary.ticks.saturating_sub(self.cfg.warmup_ticks) as f64 / loop_s.max(1e-9),
+            summary,
+            run_id: self.cfg.space.run_id.clone(),
+            mode: self.cfg.mode.name().into(),
+            transport: self.link.name().into(),
+            wake: self.link.wake_name().into(),
+            wait: self.cfg.wait.name().into(),
+            placement: if self.plan.host_cpu.is_some() { "spread" } else { "none" }.into(),
+            host_cpu: self.plan.host_cpu,
+            host_threads: self.shard.as_ref().map_or(1, |s| s.workers.len() + 1),
+            agents,
+            latency: self.lat.report(),
+            faults: std::mem::take(&mut self.faults),
+            realtime: realtime.then(|| self.rt.clone()),
+            interrupted,
+        }
+    }
+}

@@ -1,0 +1,116 @@
+//! Starting a run's agents: their argv and CPU placement, the spawn, and the wait for every hello.
+use super::*;
+
+impl Host<'_> {
+    /// Pins the host as planned (the guard unpins it when dropped), spawns every agent and waits
+    /// for every agent's hello (or its loss) before tick 0.
+    pub(super) fn start(&mut self, stop: &AtomicBool) -> Result<Option<crate::placement::HostPin>> {
+        // Lockstep with spawned agent processes: pin as planned (the guard unpins at the end).
+        let k = self.agents.iter().map(|a| a.uavs.len()).max().unwrap_or(1);
+        let pin = if self.cfg.placement.spreads(self.agents.len(), k)
+            && self.cfg.mode == Mode::Lockstep
+            && matches!(self.cfg.agents, Agents::Spawn { .. })
+            && self.link.processes()
+        {
+            // A sharded host planned its cores before it started its threads.
+            let plan = self
+                .sharded_plan
+                .clone()
+                .unwrap_or_else(|| crate::placement::spread(&crate::placement::allowed_cpus(), self.agents.len()));
+            match plan.host_cpu.map(crate::placement::HostPin::pin) {
+                Some(Ok(g)) => {
+                    self.plan = plan;
+                    Some(g)
+                }
+                // Not allowed to pin (or one core): run unpinned.
+                _ => None,
+            }
+        } else {
+            None
+        };
+        for a in 0..self.agents.len() {
+            // Spawning hundreds of agents on a busy machine takes seconds: stay interruptible.
+            if stop.load(Ordering::Relaxed) {
+                anyhow::bail!("interrupted while starting agents");
+            }
+            self.spawn(a)?;
+        }
+        // Every agent's hello (or its loss) before tick 0.
+        let ready_deadline = Instant::now() + self.cfg.ready_timeout;
+        while self.agents.iter().any(|a| matches!(a.status, Status::Starting | Status::Restarting(_))) {
+            if stop.load(Ordering::Relaxed) {
+                anyhow::bail!("interrupted while waiting for agents");
+            }
+            if Instant::now() >= ready_deadline {
+                let missing: Vec<usize> =
+                    (0..self.agents.len()).filter(|&a| self.agents[a].status != Status::Live).take(10).collect();
+                anyhow::bail!("agents {missing:?} not ready after {:?}", self.cfg.ready_timeout);
+            }
+            self.link.wait(Duration::from_millis(10), &mut self.woken)?;
+            self.poll_all(u64::MAX)?;
+            self.supervise()?;
+        }
+        if self.agents.iter().all(|a| a.status == Status::Lost) {
+            anyhow::bail!("no agent came up");
+        }
+        Ok(pin)
+    }
+
+    pub(super) fn spawn(&mut self, a: usize) -> Result<()> {
+        let Agents::Spawn { exe } = &self.cfg.agents else { return Ok(()) };
+        let started = Instant::now();
+        if !self.link.processes() {
+            // In-process agents are threads the transport starts.
+            self.link.start_agent(a, self.agents[a].incarnation)?;
+            let slot = &mut self.agents[a];
+            slot.pid = std::process::id();
+            slot.started = started;
+            slot.status = Status::Starting;
+            slot.hello_missing = slot.uavs.len();
+            slot.killed_at = None;
+            slot.invalid_streak = 0;
+            slot.last_seen = Instant::now();
+            return Ok(());
+        }
+        let slot = &self.agents[a];
+        let r = slot.uavs.clone();
+        let mut args = vec![
+            "agent".to_string(),
+            "--run".into(),
+            self.cfg.space.run_id.clone(),
+            "--agent".into(),
+            a.to_string(),
+            "--uavs".into(),
+            format!("{}-{}", r.start, r.end - 1),
+            "--wait".into(),
+            self.cfg.wait.name().into(),
+            "--incarnation".into(),
+            slot.incarnation.to_string(),
+            "--transport".into(),
+            self.link.name().into(),
+            "--spawned".into(),
+        ];
+        if let Wait::Hybrid { spin_us } = self.cfg.wait {
+            args.extend(["--spin-us".into(), spin_us.to_string()]);
+        }
+        for (ma, kind) in &self.cfg.misbehave {
+            if *ma == a {
+                args.extend(["--misbehave".into(), kind.clone()]);
+            }
+        }
+        let placement = self.plan.agent_cpu.get(a).map(|&c| crate::placement::ChildPlacement::new(c));
+        let pid = self
+            .sup
+            .spawn(exe, &args, a, r, slot.incarnation, placement)
+            .with_context(|| format!("spawning agent {a} ({})", exe.display()))?;
+        let slot = &mut self.agents[a];
+        slot.pid = pid;
+        slot.started = started;
+        slot.status = Status::Starting;
+        slot.hello_missing = slot.uavs.len();
+        slot.killed_at = None;
+        slot.invalid_streak = 0;
+        slot.last_seen = Instant::now();
+        Ok(())
+    }
+}
