@@ -17,11 +17,10 @@ use columba_model::wire::READY_TICK;
 use columba_os::mono_ns;
 use columba_transport::Wait;
 use columba_transport::gate::Gate;
-use columba_transport::iox::host::{DoneWaiter, IoxHost, IoxLink, PortSet};
-use columba_transport::ipc::{RunSpace, Svc, cleanup_dead_nodes};
+use columba_transport::iox::host::{GateSpec, PortSet, with_link};
+use columba_transport::ipc::{RunSpace, cleanup_dead_nodes};
 use columba_transport::link::{AgentConfig, HostLink};
 use columba_world::World;
-use iceoryx2::prelude::*;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -220,52 +219,52 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
                     lanes[l] * k..end
                 })
                 .collect();
-            let iox = IoxHost::create(&cfg.space, n, n_agents, lane_uavs[lanes.len() - 1].clone())?;
-            let waitset = WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>()?;
-            let waiter = DoneWaiter::new(&waitset, &iox)?;
             let gate = match (&cfg.agents, cfg.wake) {
-                (Agents::Spawn { .. }, Wake::Gate) => {
-                    // About GATE_WAKE_UAVS views per FUTEX_WAKE: fewer system calls, and the first
-                    // agents still start while the host publishes to the rest.
-                    // The host is woken about every GATE_ANSWER_UAVS answers, to collect them
-                    // while the rest still compute.
-                    let step = (GATE_ANSWER_UAVS / k).max(1) as u32;
-                    Some(Arc::new(Gate::create_lanes(&cfg.space, n_agents, (GATE_WAKE_UAVS / k).max(1), step, &lanes)?))
-                }
+                // About GATE_WAKE_UAVS views per FUTEX_WAKE: fewer system calls, and the first
+                // agents still start while the host publishes to the rest. The host is woken
+                // about every GATE_ANSWER_UAVS answers, to collect them while the rest still
+                // compute.
+                (Agents::Spawn { .. }, Wake::Gate) => Some(GateSpec {
+                    group: (GATE_WAKE_UAVS / k).max(1),
+                    step: (GATE_ANSWER_UAVS / k).max(1) as u32,
+                    lanes: lanes.clone(),
+                }),
                 _ => None,
             };
-            let mut link = IoxLink::new(&iox, waiter, cfg.space.config(), gate.clone())?;
-            let shard = match (sharded, gate) {
-                (Some((plan, lanes)), Some(gate)) => {
-                    let mut workers = Vec::new();
-                    for l in 0..lanes.len() - 1 {
-                        let cpu = plan.agent_cpu[lanes[l]];
-                        workers.push(Worker::start(&cfg.space, lane_uavs[l].clone(), l + 1, Some(cpu))?);
+            let own_uavs = lane_uavs[lanes.len() - 1].clone();
+            with_link(&cfg.space, n, n_agents, own_uavs, gate, |link, iox, gate| {
+                let shard = match (sharded, gate) {
+                    (Some((plan, lanes)), Some(gate)) => {
+                        let mut workers = Vec::new();
+                        for l in 0..lanes.len() - 1 {
+                            let cpu = plan.agent_cpu[lanes[l]];
+                            workers.push(Worker::start(&cfg.space, lane_uavs[l].clone(), l + 1, Some(cpu))?);
+                        }
+                        link.lane = lanes.len() - 1;
+                        let agent_uavs: Vec<_> = (0..n_agents).map(|a| a * k..((a + 1) * k).min(n)).collect();
+                        Some((
+                            plan,
+                            Sharding {
+                                workers,
+                                ports: &iox.ports,
+                                taken: vec![vec![0; gate.answered_words()]; lanes.len()],
+                                gate,
+                                lane_agents: (0..lanes.len())
+                                    .map(|l| lanes[l]..lanes.get(l + 1).copied().unwrap_or(n_agents))
+                                    .collect(),
+                                cuts: lane_uavs[1..].iter().map(|r| r.start).collect(),
+                                lane_uavs,
+                                agent_ticks: vec![AgentTick { live: false, incarnation: 0 }; n_agents],
+                                uav_ticks: (0..n).map(|i| UavTick { agent: i / k, ..Default::default() }).collect(),
+                                agent_uavs,
+                                published_ns: 0,
+                            },
+                        ))
                     }
-                    link.lane = lanes.len() - 1;
-                    let agent_uavs: Vec<_> = (0..n_agents).map(|a| a * k..((a + 1) * k).min(n)).collect();
-                    Some((
-                        plan,
-                        Sharding {
-                            workers,
-                            ports: &iox.ports,
-                            taken: vec![vec![0; gate.answered_words()]; lanes.len()],
-                            gate,
-                            lane_agents: (0..lanes.len())
-                                .map(|l| lanes[l]..lanes.get(l + 1).copied().unwrap_or(n_agents))
-                                .collect(),
-                            cuts: lane_uavs[1..].iter().map(|r| r.start).collect(),
-                            lane_uavs,
-                            agent_ticks: vec![AgentTick { live: false, incarnation: 0 }; n_agents],
-                            uav_ticks: (0..n).map(|i| UavTick { agent: i / k, ..Default::default() }).collect(),
-                            agent_uavs,
-                            published_ns: 0,
-                        },
-                    ))
-                }
-                _ => None,
-            };
-            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick, shard)
+                    _ => None,
+                };
+                fly_over(cfg, link, world, own, stop, t_start, &mut on_tick, shard)
+            })
         }
         Transport::Uds => {
             let mut link = columba_transport::uds::host::UdsHost::create(&cfg.space, n, n_agents, uav_agent)?;

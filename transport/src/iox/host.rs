@@ -321,6 +321,40 @@ impl<'a> IoxLink<'a> {
     }
 }
 
+/// The tick gate a run wants: `group` agents per wake word, the host woken every `step` answers,
+/// lanes starting at the agents `lanes` (see [`Gate::create_lanes`]).
+#[derive(Debug, Clone)]
+pub struct GateSpec {
+    pub group: usize,
+    pub step: u32,
+    pub lanes: Vec<usize>,
+}
+
+/// Creates the run's iceoryx2 services (the host's own ports for `own_uavs`), a WaitSet on the
+/// agents' `done` events, and then, when `gate` asks for one, the tick gate (after the services,
+/// so no live run owns the namespace); runs `f` with the link, the services and the gate.
+pub fn with_link<R>(
+    space: &RunSpace,
+    n_uavs: usize,
+    n_agents: usize,
+    own_uavs: std::ops::Range<usize>,
+    gate: Option<GateSpec>,
+    f: impl FnOnce(&mut IoxLink<'_>, &IoxHost, Option<Arc<Gate>>) -> Result<R>,
+) -> Result<R> {
+    let iox = IoxHost::create(space, n_uavs, n_agents, own_uavs)?;
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
+    let waiter = DoneWaiter::new(&waitset, &iox)?;
+    let gate = match gate {
+        Some(g) => Some(Arc::new(Gate::create_lanes(space, n_agents, g.group, g.step, &g.lanes)?)),
+        None => None,
+    };
+    let mut link = IoxLink::new(&iox, waiter, space.config(), gate.clone())?;
+    f(&mut link, &iox, gate)
+}
+
 /// Agent nodes of the run that iceoryx2 reports dead, each with the instant the listing began.
 pub fn dead_agent_nodes(config: &iceoryx2::config::Config, dead: &mut Vec<(usize, Instant)>) {
     use iceoryx2::node::NodeView;
