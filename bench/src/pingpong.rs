@@ -2,6 +2,7 @@
 //! runtime, a 64-byte payload), and a pipe ping-pong between two threads pinned to the same core
 //! or to different cores. One-way latency = round trip / 2.
 use anyhow::{Context, Result, anyhow};
+use columba_host::placement::HostPin;
 use columba_os::mono_ns;
 use columba_transport::ipc::{RunSpace, Svc};
 use iceoryx2::prelude::*;
@@ -167,7 +168,7 @@ pub fn iceoryx2_pingpong_until(
         let placement = cpus.map(|c| columba_os::cpu::Placement::core(c.1));
         columba_os::ChildSetup { own_group: false, placement }.install(&mut cmd);
         let mut child = cmd.spawn().context("spawning the ping-pong peer")?;
-        let _pin = cpus.map(|(h, _)| Pinned::to(h));
+        let _pin = cpus.and_then(|(h, _)| HostPin::pin(h).ok());
         let hello = recv(&sub, &listener, false)?;
         anyhow::ensure!(hello.seq == u64::MAX - 1, "unexpected hello");
         let mut rtt = Vec::with_capacity(round_trips);
@@ -205,28 +206,6 @@ pub fn iceoryx2_pingpong_until(
 /// Pins the calling thread to one CPU (best effort).
 pub fn pin_current(cpu: usize) {
     let _ = columba_os::cpu::pin_self(&[cpu]);
-}
-
-/// The calling thread pinned to one CPU until dropped, then back on the CPUs it had before
-/// (those `taskset` or a cpuset gave it, not every CPU of the machine).
-pub struct Pinned {
-    previous: Option<Vec<usize>>,
-}
-
-impl Pinned {
-    pub fn to(cpu: usize) -> Pinned {
-        let previous = columba_os::cpu::cpus_of(0).ok();
-        pin_current(cpu);
-        Pinned { previous }
-    }
-}
-
-impl Drop for Pinned {
-    fn drop(&mut self) {
-        if let Some(set) = &self.previous {
-            let _ = columba_os::cpu::pin_self(set);
-        }
-    }
 }
 
 /// The two cores the cross-core floors use: the first two this process may run on (the first
@@ -272,7 +251,7 @@ pub fn pipe_pingpong_until(
             }
         }
     });
-    let pin = Pinned::to(cpus.0);
+    let pin = HostPin::pin(cpus.0).ok();
     let mut rtt = Vec::with_capacity(round_trips);
     let mut byte = [7u8; 1];
     let (mut interrupted, mut closed) = (false, false);

@@ -62,14 +62,7 @@ impl Host<'_> {
         if !self.link.processes() {
             // In-process agents are threads the transport starts.
             self.link.start_agent(a, self.agents[a].incarnation)?;
-            let slot = &mut self.agents[a];
-            slot.pid = std::process::id();
-            slot.started = started;
-            slot.status = Status::Starting;
-            slot.hello_missing = slot.uavs.len();
-            slot.killed_at = None;
-            slot.invalid_streak = 0;
-            slot.last_seen = Instant::now();
+            self.started(a, std::process::id(), started);
             return Ok(());
         }
         let slot = &self.agents[a];
@@ -103,6 +96,12 @@ impl Host<'_> {
             .sup
             .spawn(exe, &args, a, r, slot.incarnation, placement)
             .with_context(|| format!("spawning agent {a} ({})", exe.display()))?;
+        self.started(a, pid, started);
+        Ok(())
+    }
+
+    /// Agent `a`'s new incarnation (process `pid`) was started at `started`: it owes every hello.
+    fn started(&mut self, a: usize, pid: u32, started: Instant) {
         let slot = &mut self.agents[a];
         slot.pid = pid;
         slot.started = started;
@@ -111,6 +110,5 @@ impl Host<'_> {
         slot.killed_at = None;
         slot.invalid_streak = 0;
         slot.last_seen = Instant::now();
-        Ok(())
     }
 }
