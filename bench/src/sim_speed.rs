@@ -45,7 +45,7 @@ pub fn measure(ns: &[usize], threads: usize, warmup: u64, ticks: u64, repeats: u
             let t0 = Instant::now();
             for _ in 0..ticks {
                 let st = ticker.tick(&mut w);
-                for (sum, t) in phases.iter_mut().zip([st.prepare, st.control, st.step]) {
+                for (sum, t) in phases.iter_mut().zip([st.prepare, st.control(), st.step]) {
                     *sum += t;
                 }
             }

@@ -10,26 +10,20 @@
 //! collects their commands. Each thread checks every command it collects with the same rules as
 //! the host (`validate::reject`) to know when its agents have answered; the main thread then
 //! takes every collected command through its usual bookkeeping (validation, latency, faults,
-//! losses, hellos), in UAV order, and does the tick's serial part (apply, step, snapshot) alone.
-//! The threads meet twice a tick and wait for each other by spinning at most [`SPIN`] before
-//! they sleep: at those moments their cores have nothing else to run.
-use crate::validate::{counts_as_answer, reject};
+//! losses, hellos), in UAV order; the snapshot and the commands applied are the tick's serial
+//! part, and the step runs on the same threads.
+use crate::validate::{Received, Reject, counts_as_answer, reject};
 use anyhow::{Result, anyhow};
 use columba_model::wire::READY_TICK;
 use columba_model::wire::{Command, OwnParams};
 use columba_os::mono_ns;
 use columba_transport::gate::Gate;
 use columba_transport::iox::host::PortSet;
-use columba_transport::ipc::RunSpace;
 use columba_world::{Frozen, Lists};
 use std::ops::Range;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU32, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// How long a host thread spins for the other before it sleeps (the tick's serial part and the
-/// other thread's last answers usually take less).
-pub const SPIN: Duration = Duration::from_millis(1);
 /// A host thread that waited this long without an answer returns, so the main thread supervises.
 const SLICE: Duration = Duration::from_millis(20);
 /// Views per early look at the gate's answered bits (as the unsharded host).
@@ -56,11 +50,9 @@ pub struct UavTick {
     /// Its height and whether it is informed (to check commands, and to copy their state tail).
     pub z: f64,
     pub tail: bool,
-    /// The commands collected (command, publisher, host receive stamp), in order: the first
-    /// `n_inbox` slots (reused from tick to tick, so an uninformed UAV's slot keeps a stale tail
-    /// nobody reads).
-    pub inbox: Vec<(Command, u128, u64)>,
-    pub n_inbox: usize,
+    /// What was collected, in order: each command's header, why it is rejected, and whether it
+    /// was copied into the UAV's command slot (a valid command of a live UAV).
+    pub inbox: Vec<(Received, Option<Reject>, bool)>,
 }
 
 /// What one pass of a host thread does.
@@ -85,9 +77,10 @@ pub struct ShardPass<'a> {
     pub first_agent: usize,
     pub agents: &'a [AgentTick],
     pub agent_uavs: &'a [Range<usize>],
-    /// The UAVs of the range (UAV `first_uav + k` at `k`).
+    /// The UAVs of the range (UAV `first_uav + k` at `k`), and their command slots.
     pub first_uav: usize,
     pub uavs: &'a mut [UavTick],
+    pub cmds: &'a mut [Command],
     pub own: &'a [OwnParams],
     pub t_h: f64,
     /// Set by SIGCHLD: return so the main thread reaps.
@@ -96,7 +89,13 @@ pub struct ShardPass<'a> {
     pub lane: usize,
     /// Scratch of the gate's answered bits (per thread).
     pub taken: &'a mut Vec<u64>,
-    /// Out: when the last view went out.
+    pub out: &'a mut LaneOut,
+}
+
+/// What a lane's pass found.
+#[derive(Debug, Default)]
+pub struct LaneOut {
+    /// When its last view of the tick went out.
     pub published_ns: u64,
     pub error: Option<anyhow::Error>,
 }
@@ -111,7 +110,8 @@ impl ShardPass<'_> {
         self.uavs.iter().filter(|u| u.live && u.viewed && !u.answered).count()
     }
 
-    /// Drains UAV `i`'s commands into its inbox and marks it answered by the first that answers.
+    /// Drains UAV `i`'s commands: each judged, a valid one of a live UAV copied into its command
+    /// slot (the one copy), each header into its inbox; marks it answered by the first that answers.
     fn poll(&mut self, ports: &PortSet, i: usize) -> Result<()> {
         let recv_ns = mono_ns();
         let (tick, t_h, own) = (self.tick, self.t_h, self.own[i]);
@@ -119,19 +119,21 @@ impl ShardPass<'_> {
         let judge = self.pass != Pass::Drain;
         let first_agent = self.first_agent;
         let u = &mut self.uavs[i - self.first_uav];
+        let cmd = &mut self.cmds[i - self.first_uav];
         let a = self.agents[u.agent - first_agent];
         ports.drain(i, &mut |c, publisher| {
-            if judge && c.tick != READY_TICK && u.live && !u.answered {
-                let reason = reject(c, i, tick, a.incarnation, publisher, u.publisher, &own, u.z, t_h);
-                u.answered = counts_as_answer(c, reason, tick);
+            let (mut reason, mut copied) = (None, false);
+            if c.tick != READY_TICK {
+                reason = reject(c, i, tick, a.incarnation, publisher, u.publisher, &own, u.z, t_h);
+                if judge && u.live && !u.answered {
+                    u.answered = counts_as_answer(c.tick, reason, tick);
+                }
+                if judge && u.live && reason.is_none() {
+                    cmd.copy_from(c, u.tail);
+                    copied = true;
+                }
             }
-            if u.n_inbox == u.inbox.len() {
-                u.inbox.push((Command::zeroed(), 0, 0));
-            }
-            let slot = &mut u.inbox[u.n_inbox];
-            slot.0.copy_from(c, u.tail);
-            (slot.1, slot.2) = (publisher, recv_ns);
-            u.n_inbox += 1;
+            u.inbox.push((Received::of(c, publisher, recv_ns), reason, copied));
         })
     }
 
@@ -159,7 +161,7 @@ impl ShardPass<'_> {
     /// Runs the pass on `ports` (the thread's own); errors end up in `error`.
     pub fn run(&mut self, ports: &PortSet) {
         if let Err(e) = self.run_inner(ports) {
-            self.error = Some(e);
+            self.out.error = Some(e.context(format!("host thread of lane {}", self.lane)));
         }
     }
 
@@ -266,151 +268,7 @@ impl ShardPass<'_> {
         if let Some(p) = wake_pending {
             self.gate.wake(p);
         }
-        self.published_ns = mono_ns();
+        self.out.published_ns = mono_ns();
         Ok(())
-    }
-}
-
-const IDLE: u32 = 0;
-const GO: u32 = 1;
-const DONE: u32 = 2;
-const QUIT: u32 = 3;
-
-/// A job for the worker: runs with the worker's ports.
-type Job<'a> = dyn FnMut(&PortSet) + Send + 'a;
-
-struct Slot {
-    state: AtomicU32,
-    /// A pointer to the (fat) pointer to the job, which lives in `alongside`'s frame.
-    job: AtomicPtr<*mut Job<'static>>,
-    panicked: AtomicBool,
-}
-
-/// A host thread pinned to one core that owns the ports of a range of UAVs and runs jobs on them
-/// while the main thread runs its own part of the tick ([`Worker::alongside`]).
-pub struct Worker {
-    slot: Arc<Slot>,
-    thread: Option<std::thread::JoinHandle<()>>,
-    uavs: Range<usize>,
-}
-
-fn futex_wait(word: &AtomicU32, val: u32, timeout: Duration) {
-    columba_os::futex::wait(word, val, Some(timeout), false);
-}
-
-fn futex_wake(word: &AtomicU32) {
-    columba_os::futex::wake(word, u32::MAX, false);
-}
-
-/// Waits until `word` holds one of `want`: spins for at most `spin`, then sleeps.
-fn wait_state(word: &AtomicU32, want: &[u32], spin: Duration) -> u32 {
-    let t0 = Instant::now();
-    loop {
-        let v = word.load(Ordering::Acquire);
-        if want.contains(&v) {
-            return v;
-        }
-        if t0.elapsed() < spin {
-            std::hint::spin_loop();
-        } else {
-            futex_wait(word, v, Duration::from_millis(50));
-        }
-    }
-}
-
-impl Worker {
-    /// Starts the worker on `cpu` (if it may pin there) with the ports of `uavs` on its own node.
-    pub fn start(space: &RunSpace, uavs: Range<usize>, shard: usize, cpu: Option<usize>) -> Result<Worker> {
-        let slot = Arc::new(Slot {
-            state: AtomicU32::new(IDLE),
-            job: AtomicPtr::new(std::ptr::null_mut()),
-            panicked: AtomicBool::new(false),
-        });
-        let (tx, rx) = std::sync::mpsc::channel::<Result<()>>();
-        let (s, space, range) = (slot.clone(), space.clone(), uavs.clone());
-        let thread = std::thread::Builder::new()
-            .name(format!("host-shard-{shard}"))
-            .spawn(move || {
-                if let Some(c) = cpu {
-                    let _ = crate::placement::pin_self(&[c]);
-                }
-                let ports = match PortSet::open(&space, range, shard) {
-                    Ok(p) => {
-                        let _ = tx.send(Ok(()));
-                        p
-                    }
-                    Err(e) => {
-                        let _ = tx.send(Err(e));
-                        return;
-                    }
-                };
-                loop {
-                    if wait_state(&s.state, &[GO, QUIT], SPIN) == QUIT {
-                        return;
-                    }
-                    let job = s.job.load(Ordering::Acquire);
-                    // SAFETY: `alongside` stored a job that lives until it sees DONE (it waits
-                    // for DONE before it returns or unwinds), and nothing else touches it.
-                    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| unsafe { (**job)(&ports) }));
-                    if r.is_err() {
-                        s.panicked.store(true, Ordering::Release);
-                    }
-                    s.state.store(DONE, Ordering::Release);
-                    futex_wake(&s.state);
-                }
-            })
-            .map_err(|e| anyhow!("starting a host thread: {e}"))?;
-        match rx.recv() {
-            Ok(Ok(())) => Ok(Worker { slot, thread: Some(thread), uavs }),
-            Ok(Err(e)) => {
-                let _ = thread.join();
-                Err(e.context(format!("host thread {shard}")))
-            }
-            Err(_) => {
-                let _ = thread.join();
-                Err(anyhow!("host thread {shard} ended while opening its ports"))
-            }
-        }
-    }
-
-    /// The UAVs whose ports the worker owns.
-    pub fn uavs(&self) -> Range<usize> {
-        self.uavs.clone()
-    }
-
-    /// Runs `job` on the worker while `here` runs on this thread; returns when both are done
-    /// (an error if the job panicked). `&mut self`: one job at a time.
-    pub fn alongside<R>(&mut self, job: &mut Job<'_>, here: impl FnOnce() -> R) -> Result<R> {
-        struct Join<'s>(&'s Slot);
-        impl Drop for Join<'_> {
-            fn drop(&mut self) {
-                // Also when `here` panics: the job must not outlive this call.
-                wait_state(&self.0.state, &[DONE], SPIN);
-                self.0.job.store(std::ptr::null_mut(), Ordering::Release);
-            }
-        }
-        // SAFETY: only the lifetime is erased. The worker runs the job between GO and DONE, and
-        // `Join` waits for DONE before this function returns or unwinds, so the job outlives its use.
-        let mut ptr: *mut Job<'static> = unsafe { std::mem::transmute::<*mut Job<'_>, *mut Job<'static>>(job) };
-        self.slot.job.store(&mut ptr, Ordering::Release);
-        self.slot.state.store(GO, Ordering::Release);
-        futex_wake(&self.slot.state);
-        let join = Join(&self.slot);
-        let r = here();
-        drop(join);
-        if self.slot.panicked.swap(false, Ordering::AcqRel) {
-            return Err(anyhow!("a host thread panicked"));
-        }
-        Ok(r)
-    }
-}
-
-impl Drop for Worker {
-    fn drop(&mut self) {
-        self.slot.state.store(QUIT, Ordering::Release);
-        futex_wake(&self.slot.state);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }

@@ -58,12 +58,42 @@ impl std::fmt::Display for Reject {
     }
 }
 
-/// Whether a command of a live UAV answers `tick`: a valid one, or garbage of this tick or a
-/// later one (a late command, of an earlier tick, does not; a hello never does).
-pub fn counts_as_answer(c: &Command, reason: Option<Reject>, tick: u64) -> bool {
+/// Whether a command of a live UAV for tick `cmd_tick` answers `tick`: a valid one, or garbage of
+/// this tick or a later one (a late command, of an earlier tick, does not; a hello never does).
+pub fn counts_as_answer(cmd_tick: u64, reason: Option<Reject>, tick: u64) -> bool {
     match reason {
         None => true,
-        Some(r) => !(c.tick < tick && r == Reject::WrongTick) && r.is_garbage() && c.tick != READY_TICK,
+        Some(r) => !(cmd_tick < tick && r == Reject::WrongTick) && r.is_garbage() && cmd_tick != READY_TICK,
+    }
+}
+
+/// What the host keeps of a command it took (the command itself is copied once, straight from
+/// the transport into the UAV's command slot, and only if it applies).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Received {
+    pub tick: u64,
+    pub uav: u32,
+    pub incarnation: u32,
+    /// The agent's stamps: when it read the view, when it sent the command.
+    pub recv_stamp_ns: u64,
+    pub send_stamp_ns: u64,
+    /// The iceoryx2 publisher (or the transport's stand-in) it came from.
+    pub publisher: u128,
+    /// When the host took it.
+    pub recv_ns: u64,
+}
+
+impl Received {
+    pub fn of(c: &Command, publisher: u128, recv_ns: u64) -> Received {
+        Received {
+            tick: c.tick,
+            uav: c.uav,
+            incarnation: c.incarnation,
+            recv_stamp_ns: c.recv_stamp_ns,
+            send_stamp_ns: c.send_stamp_ns,
+            publisher,
+            recv_ns,
+        }
     }
 }
 
@@ -125,19 +155,19 @@ mod tests {
     fn garbage_of_this_tick_or_later_answers_and_late_or_foreign_commands_do_not() {
         let mut c = Command::zeroed();
         c.tick = 10;
-        assert!(counts_as_answer(&c, None, 10));
+        assert!(counts_as_answer(c.tick, None, 10));
         for r in [Reject::NotFinite, Reject::OutOfLimits, Reject::WrongTick, Reject::WrongUav, Reject::Version] {
-            assert!(counts_as_answer(&c, Some(r), 10), "{r}");
+            assert!(counts_as_answer(c.tick, Some(r), 10), "{r}");
         }
         // An earlier tick's command is late, not garbage.
-        assert!(!counts_as_answer(&c, Some(Reject::WrongTick), 11));
+        assert!(!counts_as_answer(c.tick, Some(Reject::WrongTick), 11));
         // A later tick's is garbage.
-        assert!(counts_as_answer(&c, Some(Reject::WrongTick), 9));
+        assert!(counts_as_answer(c.tick, Some(Reject::WrongTick), 9));
         for r in [Reject::WrongPublisher, Reject::OldIncarnation, Reject::DuplicateHello, Reject::Late] {
-            assert!(!counts_as_answer(&c, Some(r), 10), "{r}");
+            assert!(!counts_as_answer(c.tick, Some(r), 10), "{r}");
         }
         c.tick = READY_TICK;
-        assert!(!counts_as_answer(&c, Some(Reject::Version), 10), "a hello never answers");
+        assert!(!counts_as_answer(c.tick, Some(Reject::Version), 10), "a hello never answers");
     }
 
     #[test]

@@ -1,17 +1,20 @@
-//! One control tick, written once. [`Ticker::tick`] is what `columba sim`, `columba compare`,
-//! `columba replay`, the examples and the benchmarks run:
+//! One control tick, written once. [`Ticker::tick_with`] is what `columba sim`, `columba compare`,
+//! `columba replay`, the examples, the benchmarks and the host run:
 //!
 //! 1. **prepare**: [`World::prepare_snapshot`] (bodies, communication delay, candidate lists);
-//! 2. **control**: per range of UAVs, each UAV's neighbourhood ([`Lists::prepare_uav`]), its view
-//!    ([`Lists::fill_with`]), its controller ([`control_on_state`]) and its command, then every
-//!    command applied in UAV order ([`World::apply_command`]);
-//! 3. **step**: [`World::step_split`] (substeps, checks, metrics, hash).
+//! 2. **control**: per range of UAVs, on a thread of its own, a [`Control`]'s job over the range
+//!    (in process, [`Ticker::tick`]: each UAV's neighbourhood ([`Lists::prepare_uav`]), its view
+//!    ([`Lists::fill_with`]), its controller ([`control_on_state`]) and its command; the host:
+//!    the neighbourhoods and views, published to the agents), then the control's serial part
+//!    ([`Control::gather`]: the host collects its agents' commands), then every command that
+//!    applies ([`Control::applies`]) applied in UAV order ([`World::apply_command`]);
+//! 3. **step**: [`World::step_split`] (substeps, checks, metrics, hash), over the same threads.
 //!
 //! With T threads the UAVs are cut into T ranges and each range runs on a thread of its own
 //! (this thread takes the last); a UAV's lists, view and command do not depend on the cut, and
-//! the commands are applied in UAV order, so every T flies the same bits (tested). A lost UAV's
-//! controller does not run: it holds its last command.
-use crate::pool::{Exec, Pool};
+//! the commands are applied in UAV order, so every T flies the same bits (tested). In process a
+//! lost UAV's controller does not run: it holds its last command.
+use crate::pool::{Job, Pool};
 use crate::world::{Frozen, Lists, World};
 use columba_model::controller::control_on_state;
 use columba_model::wire::{Command, View};
@@ -22,57 +25,112 @@ use std::time::Instant;
 pub struct Stages {
     /// The snapshot: bodies, delay, candidate lists.
     pub prepare: f64,
-    /// Every UAV's neighbourhood, view, controller and command, and the commands applied.
-    pub control: f64,
+    /// The ranges' jobs (in process: every UAV's neighbourhood, view, controller and command).
+    pub lanes: f64,
+    /// The control's serial part ([`Control::gather`]).
+    pub gather: f64,
+    /// The commands applied.
+    pub apply: f64,
     /// The dynamics substeps with their checks, the metrics and the hash.
     pub step: f64,
 }
 
 impl Stages {
+    /// The control stage: the ranges' jobs, the serial part and the commands applied.
+    pub fn control(&self) -> f64 {
+        self.lanes + self.gather + self.apply
+    }
+
     pub fn total(&self) -> f64 {
-        self.prepare + self.control + self.step
+        self.prepare + self.control() + self.step
     }
 }
 
-/// One range of UAVs: its view buffer (reused UAV after UAV) and the wall time of its last run.
-struct Lane {
-    view: Box<View>,
-    busy_s: f64,
+/// The jobs of one tick's control stage: `pool[k]` runs on the pool's worker `k + 1` with its
+/// state, `here` (the last range's) on the calling thread.
+pub struct Lanes<'a, T> {
+    pub pool: Vec<Box<Job<'a, T>>>,
+    pub here: Box<dyn FnMut() + 'a>,
 }
 
-/// Runs ticks of a world in process over a fixed number of threads.
-pub struct Ticker {
-    threads: usize,
-    pool: Pool,
-    /// The range starts after the first (as [`World::split`] takes them). With several threads
-    /// they move after every tick so that each range costs about the same (the result does not
-    /// depend on them).
+/// What the control stage of a tick does (see the module's documentation).
+pub trait Control<T = ()> {
+    type Error;
+    /// The jobs for the ranges `lists` (in order), `cmds[k]` the commands of range `k`.
+    fn lanes<'a>(&'a mut self, f: &'a Frozen<'a>, lists: Vec<Lists<'a>>, cmds: Vec<&'a mut [Command]>) -> Lanes<'a, T>;
+    /// After every range's job, on the calling thread, with every command; `pool` may run more
+    /// jobs on the range threads.
+    fn gather(&mut self, _world: &mut World, _cmds: &mut [Command], _pool: &mut Pool<T>) -> Result<(), Self::Error> {
+        Ok(())
+    }
+    /// Whether UAV `i`'s command is applied (after [`Control::gather`]).
+    fn applies(&self, world: &World, i: usize) -> bool {
+        !world.is_lost(i)
+    }
+}
+
+/// One range of UAVs in process: its view buffer (reused UAV after UAV).
+struct Lane {
+    view: Box<View>,
+}
+
+/// Runs ticks of a world over a fixed number of threads, each with a state `T` (see [`Pool`]).
+pub struct Ticker<T = ()> {
+    pool: Pool<T>,
+    /// The range starts after the first (as [`World::split`] takes them).
     cuts: Vec<usize>,
+    /// Whether the cuts move after every tick so that each range costs about the same (the
+    /// result does not depend on them).
+    balanced: bool,
+    /// Each range's wall time in the last control stage.
+    busy: Vec<f64>,
+    /// The in-process controllers' buffers ([`Ticker::tick`]).
     lanes: Vec<Lane>,
-    /// Every UAV's command of the tick (only ever written by its own UAV's controller).
+    /// Every UAV's command of the tick (only ever written by its own UAV's control).
     cmds: Vec<Command>,
 }
 
 impl Ticker {
-    /// A ticker for `world` on `threads` threads (at least 1, at most one per UAV).
+    /// A ticker for `world` on `threads` threads (at least 1, at most one per UAV), with ranges
+    /// that follow the measured load.
     pub fn new(world: &World, threads: usize) -> Ticker {
         let n = world.n_uavs();
         let threads = threads.clamp(1, n.max(1));
+        let cuts = (1..threads).map(|k| k * n / threads).collect();
+        Ticker::with_pool(world, Pool::new(threads), cuts, true)
+    }
+}
+
+impl<T: 'static> Ticker<T> {
+    /// A ticker for `world` on the threads of `pool`, the ranges starting at `cuts` (one per
+    /// worker of the pool), moved after every tick if `balanced`.
+    pub fn with_pool(world: &World, pool: Pool<T>, cuts: Vec<usize>, balanced: bool) -> Ticker<T> {
+        let n = world.n_uavs();
+        assert_eq!(cuts.len() + 1, pool.threads(), "one range per thread");
+        assert!(cuts.windows(2).all(|w| w[0] <= w[1]) && cuts.iter().all(|&c| c <= n), "bad cuts {cuts:?}");
+        let threads = pool.threads();
         Ticker {
-            threads,
-            pool: Pool::new(threads),
-            cuts: (1..threads).map(|k| k * n / threads).collect(),
-            lanes: (0..threads).map(|_| Lane { view: View::boxed(), busy_s: 0.0 }).collect(),
+            pool,
+            cuts,
+            balanced,
+            busy: vec![0.0; threads],
+            lanes: (0..threads).map(|_| Lane { view: View::boxed() }).collect(),
             cmds: vec![Command::zeroed(); n],
         }
     }
 
     /// The threads a tick runs on.
     pub fn threads(&self) -> usize {
-        self.threads
+        self.pool.threads()
     }
 
-    /// One control tick (see the module's documentation), with the wall time of its stages.
+    /// The pool and every UAV's last command, between ticks.
+    pub fn parts_mut(&mut self) -> (&mut Pool<T>, &mut [Command]) {
+        (&mut self.pool, &mut self.cmds)
+    }
+
+    /// One control tick with the in-process controllers (see the module's documentation), with
+    /// the wall time of its stages.
     pub fn tick(&mut self, world: &mut World) -> Stages {
         self.tick_observed(world, &|_, _, _| {})
     }
@@ -80,75 +138,129 @@ impl Ticker {
     /// [`Ticker::tick`], calling `observe(i, view, command)` after each UAV's controller (on the
     /// thread that ran it).
     pub fn tick_observed(&mut self, world: &mut World, observe: &(dyn Fn(usize, &View, &Command) + Sync)) -> Stages {
+        let mut lanes = std::mem::take(&mut self.lanes);
+        let r = self.tick_with(world, &mut InProcess { lanes: &mut lanes, observe });
+        self.lanes = lanes;
+        match r {
+            Ok(st) => st,
+            Err(e) => match e {},
+        }
+    }
+
+    /// One control tick with the control stage of `ctl` (see the module's documentation).
+    pub fn tick_with<C: Control<T>>(&mut self, world: &mut World, ctl: &mut C) -> Result<Stages, C::Error> {
         let t0 = Instant::now();
         world.prepare_snapshot();
         let t1 = Instant::now();
         {
             let (frozen, lists) = world.split(&self.cuts);
-            let f = &frozen;
             let mut cmds = &mut self.cmds[..];
-            let mut jobs: Vec<_> = lists
-                .into_iter()
-                .zip(self.lanes.iter_mut())
-                .map(|(lists, lane)| {
-                    let (mine, rest) = std::mem::take(&mut cmds).split_at_mut(lists.range().len());
+            let slices: Vec<&mut [Command]> = lists
+                .iter()
+                .map(|l| {
+                    let (mine, rest) = std::mem::take(&mut cmds).split_at_mut(l.range().len());
                     cmds = rest;
-                    let mut work = Some((lists, mine));
-                    move || {
-                        if let Some((l, c)) = work.take() {
-                            let t = Instant::now();
-                            lane.control(f, l, c, observe);
-                            lane.busy_s = t.elapsed().as_secs_f64();
-                        }
+                    mine
+                })
+                .collect();
+            let Lanes { pool, mut here } = ctl.lanes(&frozen, lists, slices);
+            let last = self.busy.len() - 1;
+            let (busy_pool, busy_here) = self.busy.split_at_mut(last);
+            let mut timed: Vec<_> = pool
+                .into_iter()
+                .zip(busy_pool.iter_mut())
+                .map(|(mut job, busy)| {
+                    move |state: &mut T| {
+                        let t = Instant::now();
+                        job(state);
+                        *busy = t.elapsed().as_secs_f64();
                     }
                 })
                 .collect();
-            let mut refs: Vec<&mut (dyn FnMut() + Send)> = jobs.iter_mut().map(|j| j as _).collect();
-            self.pool.run(&mut refs);
+            let mut refs: Vec<&mut Job<'_, T>> = timed.iter_mut().map(|j| j as _).collect();
+            self.pool.run_with(&mut refs, &mut || {
+                let t = Instant::now();
+                here();
+                busy_here[0] = t.elapsed().as_secs_f64();
+            });
         }
+        let t2 = Instant::now();
+        ctl.gather(world, &mut self.cmds, &mut self.pool)?;
+        let t3 = Instant::now();
         for (i, c) in self.cmds.iter().enumerate() {
-            if !world.is_lost(i) {
+            if ctl.applies(world, i) {
                 world.apply_command(i, c);
             }
         }
-        let t2 = Instant::now();
+        let t4 = Instant::now();
         world.step_split(&self.cuts, &mut self.pool);
-        let t3 = Instant::now();
-        self.balance(world.n_uavs());
-        Stages { prepare: (t1 - t0).as_secs_f64(), control: (t2 - t1).as_secs_f64(), step: (t3 - t2).as_secs_f64() }
+        let t5 = Instant::now();
+        if self.balanced {
+            balance(&mut self.cuts, &self.busy, world.n_uavs());
+        }
+        let s = |a: Instant, b: Instant| (b - a).as_secs_f64();
+        Ok(Stages { prepare: s(t0, t1), lanes: s(t1, t2), gather: s(t2, t3), apply: s(t3, t4), step: s(t4, t5) })
     }
+}
 
-    /// Moves the cuts halfway toward where the last tick's costs per UAV of each range would have
-    /// made every range cost the same.
-    fn balance(&mut self, n: usize) {
-        if self.cuts.is_empty() {
-            return;
+/// Moves the cuts halfway toward where the last tick's costs per UAV of each range (`busy`)
+/// would have made every range cost the same.
+fn balance(cuts: &mut [usize], busy: &[f64], n: usize) {
+    if cuts.is_empty() {
+        return;
+    }
+    let bounds: Vec<usize> = std::iter::once(0).chain(cuts.iter().copied()).chain([n]).collect();
+    let total: f64 = busy.iter().sum();
+    if total.is_nan() || total <= 0.0 {
+        return;
+    }
+    // The cost as a piecewise-linear function of the UAV index.
+    let mut want = Vec::with_capacity(cuts.len());
+    let (mut acc, mut k) = (0.0, 0);
+    for q in 1..busy.len() {
+        let target = total * q as f64 / busy.len() as f64;
+        while k < busy.len() - 1 && acc + busy[k] < target {
+            acc += busy[k];
+            k += 1;
         }
-        let bounds: Vec<usize> = std::iter::once(0).chain(self.cuts.iter().copied()).chain([n]).collect();
-        let total: f64 = self.lanes.iter().map(|l| l.busy_s).sum();
-        if total.is_nan() || total <= 0.0 {
-            return;
-        }
-        // The cost as a piecewise-linear function of the UAV index.
-        let mut want = Vec::with_capacity(self.cuts.len());
-        let (mut acc, mut k) = (0.0, 0);
-        for q in 1..self.lanes.len() {
-            let target = total * q as f64 / self.lanes.len() as f64;
-            while k < self.lanes.len() - 1 && acc + self.lanes[k].busy_s < target {
-                acc += self.lanes[k].busy_s;
-                k += 1;
-            }
-            let (lo, hi) = (bounds[k], bounds[k + 1]);
-            let frac =
-                if self.lanes[k].busy_s > 0.0 { ((target - acc) / self.lanes[k].busy_s).clamp(0.0, 1.0) } else { 0.5 };
-            want.push(lo as f64 + frac * (hi - lo) as f64);
-        }
-        let mut prev = 0;
-        for (c, w) in self.cuts.iter_mut().zip(want) {
-            let moved = ((*c as f64 + w) / 2.0).round() as usize;
-            *c = moved.max(prev).min(n);
-            prev = *c;
-        }
+        let (lo, hi) = (bounds[k], bounds[k + 1]);
+        let frac = if busy[k] > 0.0 { ((target - acc) / busy[k]).clamp(0.0, 1.0) } else { 0.5 };
+        want.push(lo as f64 + frac * (hi - lo) as f64);
+    }
+    let mut prev = 0;
+    for (c, w) in cuts.iter_mut().zip(want) {
+        let moved = ((*c as f64 + w) / 2.0).round() as usize;
+        *c = moved.max(prev).min(n);
+        prev = *c;
+    }
+}
+
+/// The in-process control stage: every UAV's controller on its range's thread.
+struct InProcess<'l, 'o> {
+    lanes: &'l mut [Lane],
+    observe: &'o (dyn Fn(usize, &View, &Command) + Sync),
+}
+
+impl<T> Control<T> for InProcess<'_, '_> {
+    type Error = std::convert::Infallible;
+
+    fn lanes<'a>(&'a mut self, f: &'a Frozen<'a>, lists: Vec<Lists<'a>>, cmds: Vec<&'a mut [Command]>) -> Lanes<'a, T> {
+        let observe = self.observe;
+        let mut jobs: Vec<Box<dyn FnMut() + Send + 'a>> = lists
+            .into_iter()
+            .zip(cmds)
+            .zip(self.lanes.iter_mut())
+            .map(|((lists, cmds), lane)| {
+                let mut work = Some((lists, cmds));
+                Box::new(move || {
+                    if let Some((l, c)) = work.take() {
+                        lane.control(f, l, c, observe);
+                    }
+                }) as Box<dyn FnMut() + Send + 'a>
+            })
+            .collect();
+        let here = jobs.pop().expect("at least one range");
+        Lanes { pool: jobs.into_iter().map(|mut j| Box::new(move |_: &mut T| j()) as Box<Job<'a, T>>).collect(), here }
     }
 }
 

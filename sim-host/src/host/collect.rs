@@ -4,13 +4,13 @@ use super::*;
 
 impl Host<'_> {
     /// Polls the UAVs of the agents in `self.woken` (those not yet answered, if the link says so).
-    pub(super) fn poll_woken(&mut self, tick: u64) -> Result<()> {
+    pub(super) fn poll_woken(&mut self, tick: u64, cmds: &mut [Command]) -> Result<()> {
         let woken = std::mem::take(&mut self.woken);
-        let all = !self.link.poll_unanswered_only();
+        let all = !link!(self).poll_unanswered_only();
         for &a in &woken {
             for i in self.agents[a].uavs.clone() {
                 if all || !self.uavs[i].answered {
-                    self.poll_uav(i, tick)?;
+                    self.poll_uav(i, tick, cmds)?;
                 }
             }
         }
@@ -19,61 +19,72 @@ impl Host<'_> {
     }
 
     /// Polls the agents the link says answered already, without waiting.
-    pub(super) fn collect_early(&mut self, tick: u64) -> Result<()> {
-        self.link.answered_early(&mut self.woken);
-        self.poll_woken(tick)
+    pub(super) fn collect_early(&mut self, tick: u64, cmds: &mut [Command]) -> Result<()> {
+        link!(self).answered_early(&mut self.woken);
+        self.poll_woken(tick, cmds)
     }
 
     /// Drains every UAV (hello phase).
-    pub(super) fn poll_all(&mut self, tick: u64) -> Result<()> {
+    pub(super) fn poll_all(&mut self, tick: u64, ticker: &mut HostTicker) -> Result<()> {
+        let (pool, cmds) = ticker.parts_mut();
         if self.shard.is_some() {
             self.sync_shards();
-            self.run_lanes(Pass::Drain, tick, Instant::now())?;
+            self.deadline = Instant::now();
+            self.run_pass(Pass::Drain, tick, pool, cmds)?;
             self.take_collected(tick);
             return Ok(());
         }
         for i in 0..self.uavs.len() {
-            self.poll_uav(i, tick)?;
+            self.poll_uav(i, tick, cmds)?;
         }
         Ok(())
     }
 
-    /// Drains UAV `i`'s commands: hellos, this tick's answer, and everything to reject.
-    pub(super) fn poll_uav(&mut self, i: usize, tick: u64) -> Result<()> {
+    /// Drains UAV `i`'s commands: hellos, this tick's answer, and everything to reject; each
+    /// taken as it comes, the one that applies copied once, from the transport into `cmds[i]`.
+    pub(super) fn poll_uav(&mut self, i: usize, tick: u64, cmds: &mut [Command]) -> Result<()> {
         let recv_ns = mono_ns();
-        let mut inbox = std::mem::take(&mut self.inbox);
-        // An uninformed UAV's state tail is zero the whole run and not kept (World::apply_command):
-        // its 1,280 bytes are not copied out of shared memory either.
-        let tail = self.world.is_informed(i);
-        let mut n = 0;
-        self.link.drain(i, &mut |c, p| {
-            // The subscriber buffers at most 2; keep the newest few.
-            if n == INBOX {
-                inbox.rotate_left(1);
-                n -= 1;
-            }
-            inbox[n].0.copy_from(c, tail);
-            inbox[n].1 = p;
-            n += 1;
-        })?;
-        // By reference: a command is 1.5 kB.
-        for (c, publisher) in &inbox[..n] {
-            self.take_command(i, tick, c, *publisher, recv_ns);
-        }
-        self.inbox = inbox;
-        Ok(())
+        let link = self.link.take().expect("the link is in place");
+        let r = link.drain(i, &mut |c, p| self.take_command(i, tick, c, p, recv_ns, cmds));
+        self.link = Some(link);
+        self.end_lost_agents();
+        r
     }
 
-    /// Takes one command for UAV `i` received at `recv_ns`: a hello, this tick's answer, or
-    /// something to reject.
-    pub(super) fn take_command(&mut self, i: usize, tick: u64, c: &Command, publisher: u128, recv_ns: u64) {
+    /// Takes one command for UAV `i` received at `recv_ns`: a hello, this tick's answer (into
+    /// `cmds[i]`), or something to reject.
+    pub(super) fn take_command(
+        &mut self,
+        i: usize,
+        tick: u64,
+        c: &Command,
+        publisher: u128,
+        recv_ns: u64,
+        cmds: &mut [Command],
+    ) {
+        let m = Received::of(c, publisher, recv_ns);
+        if self.screen(i, &m) {
+            return;
+        }
         let a = self.uavs[i].agent;
-        let realtime = matches!(self.cfg.mode, Mode::Realtime { .. });
-        let tail = self.world.is_informed(i);
+        let (inc, expected) = (self.agents[a].incarnation, self.uavs[i].publisher);
+        let reason =
+            reject(c, i, tick, inc, publisher, expected, &self.own[i], self.z[i], self.cfg.scenario.params.t_h);
+        if self.book(i, tick, &m, reason) {
+            // An uninformed UAV's state tail is zero the whole run and not kept
+            // (World::apply_command): its 1,280 bytes are not copied out of shared memory either.
+            cmds[i].copy_from(c, self.informed[i]);
+        }
+    }
+
+    /// A hello, or a command for a UAV that is not live: taken here (true), or else a command to
+    /// judge (false).
+    pub(super) fn screen(&mut self, i: usize, m: &Received) -> bool {
+        let a = self.uavs[i].agent;
         let agent = &mut self.agents[a];
-        if c.tick == READY_TICK {
-            if c.incarnation == agent.incarnation && c.uav as usize == i && agent.status == Status::Starting {
-                self.uavs[i].publisher = Some(publisher);
+        if m.tick == READY_TICK {
+            if m.incarnation == agent.incarnation && m.uav as usize == i && agent.status == Status::Starting {
+                self.uavs[i].publisher = Some(m.publisher);
                 agent.hello_missing = agent.hello_missing.saturating_sub(1);
                 agent.last_seen = Instant::now();
                 if agent.hello_missing == 0 {
@@ -82,27 +93,24 @@ impl Host<'_> {
             } else {
                 self.faults.count_rejected(Reject::StrayHello);
             }
-            return;
+            return true;
         }
         if !self.uavs[i].live {
             self.faults.count_rejected(Reject::NotLive);
-            return;
+            return true;
         }
-        let own = self.own[i];
-        let z = self.world.uav_state(i).pos[2];
-        let reason = reject(
-            c,
-            i,
-            tick,
-            agent.incarnation,
-            publisher,
-            self.uavs[i].publisher,
-            &own,
-            z,
-            self.cfg.scenario.params.t_h,
-        );
-        let late = c.tick < tick && reason == Some(Reject::WrongTick);
-        let newer = self.uavs[i].last_tick.is_none_or(|t| c.tick > t);
+        false
+    }
+
+    /// The bookkeeping of a judged command of a live UAV (`reason`: why it is rejected, if it
+    /// is): answers, latency, rejects, faulty agents. Whether it applies (then the caller copies
+    /// it into the UAV's command slot).
+    pub(super) fn book(&mut self, i: usize, tick: u64, m: &Received, reason: Option<Reject>) -> bool {
+        let a = self.uavs[i].agent;
+        let realtime = matches!(self.cfg.mode, Mode::Realtime { .. });
+        let agent = &mut self.agents[a];
+        let late = m.tick < tick && reason == Some(Reject::WrongTick);
+        let newer = self.uavs[i].last_tick.is_none_or(|t| m.tick > t);
         match reason {
             None => {
                 agent.invalid_streak = 0;
@@ -110,21 +118,21 @@ impl Host<'_> {
                 if !self.uavs[i].answered {
                     self.uavs[i].answered = true;
                     self.pending = self.pending.saturating_sub(1);
-                    self.lat.record_command(self.uavs[i].sent_ns, c.recv_stamp_ns, c.send_stamp_ns, recv_ns);
-                    self.last_cmd_ns = self.last_cmd_ns.max(recv_ns);
+                    self.lat.record_command(self.uavs[i].sent_ns, m.recv_stamp_ns, m.send_stamp_ns, m.recv_ns);
+                    self.last_cmd_ns = self.last_cmd_ns.max(m.recv_ns);
                 }
-                self.uavs[i].last_tick = Some(c.tick);
-                self.cmds[i].copy_from(c, tail);
+                self.uavs[i].last_tick = Some(m.tick);
+                true
             }
-            Some(_) if late && realtime && newer && c.incarnation == agent.incarnation => {
+            Some(_) if late && realtime && newer && m.incarnation == agent.incarnation => {
                 // Realtime: a late command applies at the next tick.
                 agent.last_seen = Instant::now();
-                self.uavs[i].last_tick = Some(c.tick);
-                self.cmds[i].copy_from(c, tail);
+                self.uavs[i].last_tick = Some(m.tick);
+                true
             }
             Some(r) => {
                 self.faults.count_rejected(if late { Reject::Late } else { r });
-                if !self.uavs[i].answered && counts_as_answer(c, reason, tick) {
+                if !self.uavs[i].answered && counts_as_answer(m.tick, reason, tick) {
                     self.uavs[i].answered = true;
                     self.pending = self.pending.saturating_sub(1);
                 }
@@ -135,6 +143,7 @@ impl Host<'_> {
                         self.lose(a, LossPath::Faulty);
                     }
                 }
+                false
             }
         }
     }
@@ -143,18 +152,18 @@ impl Host<'_> {
         let agent = &mut self.agents[a];
         let restarted = agent.incarnation > 0;
         agent.status = Status::Live;
-        let tick = self.world.tick();
+        let tick = self.now.tick;
         for i in agent.uavs.clone() {
             self.uavs[i].live = true;
             self.uavs[i].since_tick = tick;
-            self.world.set_lost(i, false);
+            self.lost_changes.push((i, false));
         }
         if restarted {
             self.faults.restarts.push(RestartEvent {
                 agent: a,
                 uavs: self.agents[a].uavs.clone().collect(),
                 incarnation: self.agents[a].incarnation,
-                t_s: self.world.time(),
+                t_s: self.now.t_s,
             });
         }
     }

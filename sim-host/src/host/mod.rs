@@ -4,9 +4,9 @@
 //! (a stop that leaves nothing behind, and the report).
 use crate::faults::{ChaosProcess, RestartPolicy};
 use crate::latency::Latencies;
-use crate::shard::{AgentTick, Pass, ShardPass, UavTick, Worker};
+use crate::shard::{AgentTick, LaneOut, Pass, ShardPass, UavTick};
 use crate::supervisor::Supervisor;
-use crate::validate::{Reject, counts_as_answer, reject};
+use crate::validate::{Received, Reject, counts_as_answer, reject};
 use crate::{
     AgentEnd, AgentInfo, Agents, Faults, HostConfig, HostPhases, HostReport, Loss, LossPath, Mode, Outcome, Realtime,
     RestartEvent, Transport, UavFate, Wake,
@@ -20,10 +20,19 @@ use columba_transport::gate::Gate;
 use columba_transport::iox::host::{GateSpec, PortSet, with_link};
 use columba_transport::ipc::{RunSpace, cleanup_dead_nodes};
 use columba_transport::link::{AgentConfig, HostLink};
-use columba_world::World;
+use columba_world::pool::{Job, Pool};
+use columba_world::tick::{Control, Lanes, Ticker};
+use columba_world::{Frozen, Lists, World};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+
+/// The host's link (out of its place only while it drains a UAV's commands into the host).
+macro_rules! link {
+    ($h:expr) => {
+        $h.link.as_deref_mut().expect("the link is in place")
+    };
+}
 
 mod collect;
 mod report;
@@ -44,8 +53,6 @@ const NODE_CHECK: Duration = Duration::from_millis(100);
 const GATE_WAKE_UAVS: usize = 8;
 /// Answers per wake-up of the host by the tick gate (agents packing more UAVs wake it after fewer).
 const GATE_ANSWER_UAVS: usize = 16;
-/// Commands kept per drain of one UAV (the subscriber buffers 2).
-const INBOX: usize = 4;
 /// The host's ask for dead agents waits at least this many times its own last duration, so it
 /// costs at most 1/NODE_CHECK_DUTY of the host's time whatever the transport does for it.
 const NODE_CHECK_DUTY: u32 = 20;
@@ -105,14 +112,17 @@ impl Drop for FilesGuard {
     }
 }
 
+/// The host threads' tick: the pool's workers each own the shared-memory ports of their range.
+type HostTicker = Ticker<PortSet>;
+
 struct Host<'a> {
     cfg: &'a HostConfig,
-    world: World,
-    link: &'a mut dyn HostLink,
+    link: Option<&'a mut dyn HostLink>,
+    /// Agents lost while the link drained commands, whose thread or process the link ends next.
+    unended: Vec<usize>,
     sup: Supervisor,
     agents: Vec<AgentSlot>,
     uavs: Vec<UavSlot>,
-    cmds: Vec<Command>,
     faults: Faults,
     lat: Latencies,
     rt: Realtime,
@@ -128,8 +138,6 @@ struct Host<'a> {
     last_cmd_ns: u64,
     /// Each UAV's own parameters (type limits) for command validation.
     own: Vec<columba_model::wire::OwnParams>,
-    /// Commands drained from one UAV's subscriber (INBOX slots, reused: no allocation per poll).
-    inbox: Vec<(Command, u128)>,
     /// The CPU plan in force (empty: nothing pinned).
     plan: crate::placement::Plan,
     /// Nanoseconds spent in each phase of a tick (`HostPhases`), and the ticks counted.
@@ -140,26 +148,43 @@ struct Host<'a> {
     /// A host thread per core (`shard.rs`), when the tick is sharded, and its CPU plan.
     shard: Option<Sharding<'a>>,
     sharded_plan: Option<crate::placement::Plan>,
+    /// What the host reads of the world while the world is borrowed by the tick: the tick, its
+    /// time, each UAV's height (to check commands) and whether it is informed.
+    now: Now,
+    z: Vec<f64>,
+    informed: Vec<bool>,
+    /// Losses and returns for the world, in order, applied before the tick's commands.
+    lost_changes: Vec<(usize, bool)>,
+    /// The tick's: when its first view went out, its deadline, a publishing error.
+    first_pub: u64,
+    published_ns: u64,
+    deadline: Instant,
+    next_tick_at: Instant,
+    lane_error: Option<anyhow::Error>,
+}
+
+/// The world's clock as the host last synchronised it.
+#[derive(Debug, Clone, Copy, Default)]
+struct Now {
+    tick: u64,
+    t_s: f64,
 }
 
 /// The sharded tick's threads and per-thread state (`shard.rs`). Lane `l` of the gate is served by
 /// `workers[l]`; the last lane by the main thread.
 struct Sharding<'a> {
-    workers: Vec<Worker>,
     /// The main thread's ports (its lane's UAVs).
     ports: &'a PortSet,
     gate: Arc<Gate>,
     /// Per lane: its agents and its UAVs.
     lane_agents: Vec<std::ops::Range<usize>>,
     lane_uavs: Vec<std::ops::Range<usize>>,
-    /// The UAV ranges' starts after the first (`World::split`).
-    cuts: Vec<usize>,
     agent_uavs: Vec<std::ops::Range<usize>>,
     agent_ticks: Vec<AgentTick>,
     uav_ticks: Vec<UavTick>,
     taken: Vec<Vec<u64>>,
-    /// The main thread's last view of the tick out.
-    published_ns: u64,
+    /// What each lane's last pass found.
+    out: Vec<LaneOut>,
 }
 
 /// The plan of a sharded host for this run, with the first agent of each lane, or None.
@@ -233,49 +258,56 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
             };
             let own_uavs = lane_uavs[lanes.len() - 1].clone();
             with_link(&cfg.space, n, n_agents, own_uavs, gate, |link, iox, gate| {
-                let shard = match (sharded, gate) {
+                let (ticker, shard) = match (sharded, gate) {
                     (Some((plan, lanes)), Some(gate)) => {
-                        let mut workers = Vec::new();
-                        for l in 0..lanes.len() - 1 {
-                            let cpu = plan.agent_cpu[lanes[l]];
-                            workers.push(Worker::start(&cfg.space, lane_uavs[l].clone(), l + 1, Some(cpu))?);
-                        }
+                        // Worker `l` serves lane `l - 1` on its core with ports of its own.
+                        let (space, ranges) = (cfg.space.clone(), lane_uavs.clone());
+                        let cpus: Vec<usize> = lanes.iter().map(|&a| plan.agent_cpu[a]).collect();
+                        let pool = Pool::with_state(lanes.len(), "host-shard", move |l| {
+                            let _ = crate::placement::pin_self(&[cpus[l - 1]]);
+                            PortSet::open(&space, ranges[l - 1].clone(), l).with_context(|| format!("host thread {l}"))
+                        })?;
+                        let cuts = lane_uavs[1..].iter().map(|r| r.start).collect();
+                        let ticker = Ticker::with_pool(&world, pool, cuts, false);
                         link.lane = lanes.len() - 1;
                         let agent_uavs: Vec<_> = (0..n_agents).map(|a| a * k..((a + 1) * k).min(n)).collect();
-                        Some((
-                            plan,
-                            Sharding {
-                                workers,
-                                ports: &iox.ports,
-                                taken: vec![vec![0; gate.answered_words()]; lanes.len()],
-                                gate,
-                                lane_agents: (0..lanes.len())
-                                    .map(|l| lanes[l]..lanes.get(l + 1).copied().unwrap_or(n_agents))
-                                    .collect(),
-                                cuts: lane_uavs[1..].iter().map(|r| r.start).collect(),
-                                lane_uavs,
-                                agent_ticks: vec![AgentTick { live: false, incarnation: 0 }; n_agents],
-                                uav_ticks: (0..n).map(|i| UavTick { agent: i / k, ..Default::default() }).collect(),
-                                agent_uavs,
-                                published_ns: 0,
-                            },
-                        ))
+                        let sharding = Sharding {
+                            ports: &iox.ports,
+                            taken: vec![vec![0; gate.answered_words()]; lanes.len()],
+                            out: (0..lanes.len()).map(|_| LaneOut::default()).collect(),
+                            gate,
+                            lane_agents: (0..lanes.len())
+                                .map(|l| lanes[l]..lanes.get(l + 1).copied().unwrap_or(n_agents))
+                                .collect(),
+                            lane_uavs,
+                            agent_ticks: vec![AgentTick { live: false, incarnation: 0 }; n_agents],
+                            uav_ticks: (0..n).map(|i| UavTick { agent: i / k, ..Default::default() }).collect(),
+                            agent_uavs,
+                        };
+                        (ticker, Some((plan, sharding)))
                     }
-                    _ => None,
+                    _ => (one_thread(&world), None),
                 };
-                fly_over(cfg, link, world, own, stop, t_start, &mut on_tick, shard)
+                fly_over(cfg, link, world, ticker, own, stop, t_start, &mut on_tick, shard)
             })
         }
         Transport::Uds => {
             let mut link = columba_transport::uds::host::UdsHost::create(&cfg.space, n, n_agents, uav_agent)?;
-            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick, None)
+            let ticker = one_thread(&world);
+            fly_over(cfg, &mut link, world, ticker, own, stop, t_start, &mut on_tick, None)
         }
         Transport::Inproc => {
             let agents = inproc_agents(cfg, n, k)?;
             let mut link = columba_transport::inproc::host::InprocHost::new(agents, n, columba_agent::inproc_thread);
-            fly_over(cfg, &mut link, world, own, stop, t_start, &mut on_tick, None)
+            let ticker = one_thread(&world);
+            fly_over(cfg, &mut link, world, ticker, own, stop, t_start, &mut on_tick, None)
         }
     }
+}
+
+/// The tick of an unsharded host: every UAV on this thread.
+fn one_thread(world: &World) -> HostTicker {
+    Ticker::with_pool(world, Pool::caller_only(), Vec::new(), false)
 }
 
 /// The configurations of the in-process agents (threads) of `cfg`: `k` UAVs each.
@@ -305,7 +337,8 @@ fn inproc_agents(cfg: &HostConfig, n: usize, k: usize) -> Result<Vec<AgentConfig
 fn fly_over<'a>(
     cfg: &'a HostConfig,
     link: &'a mut dyn HostLink,
-    world: World,
+    mut world: World,
+    mut ticker: HostTicker,
     own: Vec<columba_model::wire::OwnParams>,
     stop: Arc<AtomicBool>,
     t_start: Instant,
@@ -320,8 +353,8 @@ fn fly_over<'a>(
     let now = Instant::now();
     let mut h = Host {
         cfg,
-        world,
-        link,
+        link: Some(link),
+        unended: Vec::new(),
         sup: Supervisor::default(),
         agents: (0..n_agents)
             .map(|a| {
@@ -353,7 +386,6 @@ fn fly_over<'a>(
                 lost_count: 0,
             })
             .collect(),
-        cmds: vec![Command::zeroed(); n],
         faults: Faults::default(),
         lat: Latencies::default(),
         rt: Realtime::default(),
@@ -368,17 +400,26 @@ fn fly_over<'a>(
         woken: Vec::new(),
         last_cmd_ns: 0,
         own,
-        inbox: vec![(Command::zeroed(), 0); INBOX],
         plan: crate::placement::Plan::default(),
         phase_ns: [0; PHASES],
         last_batch_sum: 0,
         phase_ticks: 0,
         sharded_plan: shard.as_ref().map(|(p, _)| p.clone()),
         shard: shard.map(|(_, s)| s),
+        now: Now::default(),
+        z: vec![0.0; n],
+        informed: (0..n).map(|i| world.is_informed(i)).collect(),
+        lost_changes: Vec::new(),
+        first_pub: 0,
+        published_ns: 0,
+        deadline: now,
+        next_tick_at: now,
+        lane_error: None,
     };
-    let result = h.fly(&stop, t_start, on_tick);
+    h.sync_world(&mut world);
+    let result = h.fly(&mut world, &mut ticker, &stop, t_start, on_tick);
     // Whatever happened: stop every agent, then the files go with `_files`.
-    h.stop_agents();
+    h.stop_agents(&mut ticker);
     signal_hook::low_level::unregister(sigchld);
     result
 }

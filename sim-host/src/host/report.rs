@@ -3,34 +3,43 @@ use super::*;
 
 impl Host<'_> {
     /// A stop view to every live UAV, then SIGTERM / SIGKILL for whatever is left.
-    pub(super) fn stop_agents(&mut self) {
-        if let Some(sh) = &mut self.shard {
+    pub(super) fn stop_agents(&mut self, ticker: &mut HostTicker) {
+        if self.shard.is_some() {
             // Each host thread publishes the stop views of its UAVs.
-            for w in &mut sh.workers {
-                let mut job = |ports: &PortSet| {
-                    for i in ports.uavs() {
-                        let _ = ports.publish(i, &mut |v| {
-                            v.uav = i as u32;
-                            v.tick = columba_model::wire::STOP_TICK;
-                        });
-                    }
-                };
-                let _ = w.alongside(&mut job, || ());
-            }
+            let (pool, _) = ticker.parts_mut();
+            let stop = |ports: &mut PortSet| {
+                for i in ports.uavs() {
+                    let _ = ports.publish(i, &mut |v| {
+                        v.uav = i as u32;
+                        v.tick = columba_model::wire::STOP_TICK;
+                    });
+                }
+            };
+            let mut jobs: Vec<_> = (1..pool.threads()).map(|_| stop).collect();
+            let mut refs: Vec<&mut Job<'_, PortSet>> = jobs.iter_mut().map(|j| j as _).collect();
+            pool.run_with(&mut refs, &mut || ());
         }
-        self.link.stop_all(self.uavs.len(), self.agents.len());
+        link!(self).stop_all(self.uavs.len(), self.agents.len());
         self.sup.stop_all(Duration::from_secs(2));
     }
 
-    pub(super) fn report(&mut self, t_start: Instant, loop_s: f64, realtime: bool, interrupted: bool) -> HostReport {
+    pub(super) fn report(
+        &mut self,
+        world: &World,
+        t_start: Instant,
+        loop_s: f64,
+        realtime: bool,
+        interrupted: bool,
+    ) -> HostReport {
+        let link = link!(self);
         let threads: Vec<AgentInfo> = (0..self.agents.len())
-            .filter(|_| !self.link.processes())
+            .filter(|_| !link.processes())
             .map(|a| AgentInfo {
                 agent: a,
                 pid: std::process::id(),
                 uavs: self.agents[a].uavs.clone().collect(),
                 incarnation: self.agents[a].incarnation,
-                exit: self.link.exit_of(a),
+                exit: link.exit_of(a),
                 cpus: Vec::new(),
             })
             .collect();
@@ -48,14 +57,14 @@ impl Host<'_> {
             })
             .chain(threads)
             .collect();
-        let mut summary = self.world.summary(t_start.elapsed().as_secs_f64());
+        let mut summary = world.summary(t_start.elapsed().as_secs_f64());
         let target = columba_model::math::v3(self.cfg.scenario.mission.target);
         for i in 0..self.uavs.len() {
             let u = &self.uavs[i];
             if u.lost_count == 0 {
                 continue;
             }
-            let pos = columba_model::math::v3(self.world.uav_state(i).pos);
+            let pos = columba_model::math::v3(world.uav_state(i).pos);
             self.faults.outcomes.push(Outcome {
                 uav: i,
                 losses: u.lost_count,
@@ -86,12 +95,12 @@ impl Host<'_> {
             summary,
             run_id: self.cfg.space.run_id.clone(),
             mode: self.cfg.mode.name().into(),
-            transport: self.link.name().into(),
-            wake: self.link.wake_name().into(),
+            transport: link!(self).name().into(),
+            wake: link!(self).wake_name().into(),
             wait: self.cfg.wait.name().into(),
             placement: if self.plan.host_cpu.is_some() { "spread" } else { "none" }.into(),
             host_cpu: self.plan.host_cpu,
-            host_threads: self.shard.as_ref().map_or(1, |s| s.workers.len() + 1),
+            host_threads: self.shard.as_ref().map_or(1, |s| s.lane_uavs.len()),
             agents,
             latency: self.lat.report(),
             faults: std::mem::take(&mut self.faults),

@@ -4,13 +4,18 @@ use super::*;
 impl Host<'_> {
     /// Pins the host as planned (the guard unpins it when dropped), spawns every agent and waits
     /// for every agent's hello (or its loss) before tick 0.
-    pub(super) fn start(&mut self, stop: &AtomicBool) -> Result<Option<crate::placement::HostPin>> {
+    pub(super) fn start(
+        &mut self,
+        world: &mut World,
+        ticker: &mut HostTicker,
+        stop: &AtomicBool,
+    ) -> Result<Option<crate::placement::HostPin>> {
         // Lockstep with spawned agent processes: pin as planned (the guard unpins at the end).
         let k = self.agents.iter().map(|a| a.uavs.len()).max().unwrap_or(1);
         let pin = if self.cfg.placement.spreads(self.agents.len(), k)
             && self.cfg.mode == Mode::Lockstep
             && matches!(self.cfg.agents, Agents::Spawn { .. })
-            && self.link.processes()
+            && link!(self).processes()
         {
             // A sharded host planned its cores before it started its threads.
             let plan = self
@@ -46,10 +51,11 @@ impl Host<'_> {
                     (0..self.agents.len()).filter(|&a| self.agents[a].status != Status::Live).take(10).collect();
                 anyhow::bail!("agents {missing:?} not ready after {:?}", self.cfg.ready_timeout);
             }
-            self.link.wait(Duration::from_millis(10), &mut self.woken)?;
-            self.poll_all(u64::MAX)?;
+            link!(self).wait(Duration::from_millis(10), &mut self.woken)?;
+            self.poll_all(u64::MAX, ticker)?;
             self.supervise()?;
         }
+        self.sync_world(world);
         if self.agents.iter().all(|a| a.status == Status::Lost) {
             anyhow::bail!("no agent came up");
         }
@@ -59,9 +65,9 @@ impl Host<'_> {
     pub(super) fn spawn(&mut self, a: usize) -> Result<()> {
         let Agents::Spawn { exe } = &self.cfg.agents else { return Ok(()) };
         let started = Instant::now();
-        if !self.link.processes() {
+        if !link!(self).processes() {
             // In-process agents are threads the transport starts.
-            self.link.start_agent(a, self.agents[a].incarnation)?;
+            link!(self).start_agent(a, self.agents[a].incarnation)?;
             self.started(a, std::process::id(), started);
             return Ok(());
         }
@@ -80,7 +86,7 @@ impl Host<'_> {
             "--incarnation".into(),
             slot.incarnation.to_string(),
             "--transport".into(),
-            self.link.name().into(),
+            link!(self).name().into(),
             "--spawned".into(),
         ];
         if let Wait::Hybrid { spin_us } = self.cfg.wait {

@@ -51,12 +51,12 @@ impl Host<'_> {
             u.live = false;
             u.publisher = None;
             u.lost_count += 1;
-            self.world.set_lost(i, true);
+            self.lost_changes.push((i, true));
             self.faults.losses.push(Loss {
                 uav: i,
                 agent: a,
                 incarnation: agent.incarnation,
-                t_s: self.world.time(),
+                t_s: self.now.t_s,
                 path,
                 detection_ms,
                 injected,
@@ -66,12 +66,25 @@ impl Host<'_> {
         if let Some(k) = self.sup.agents.iter().position(|p| p.agent == a) {
             self.sup.signal(k, columba_os::SIGKILL);
         }
-        self.link.kill(a);
+        // (While the link drains commands, after the drain: `end_lost_agents`.)
+        match self.link.as_deref_mut() {
+            Some(link) => {
+                link.kill(a);
+            }
+            None => self.unended.push(a),
+        }
         let spawned = matches!(self.cfg.agents, Agents::Spawn { .. });
         agent.status = match decide(&self.cfg.restart, agent.restarts, exited_ok, spawned, now) {
             Decision::RestartAt(at) => Status::Restarting(at),
             Decision::LostForGood => Status::Lost,
         };
+    }
+
+    /// Ends the agents lost while the link was busy (see [`Host::lose`]).
+    pub(super) fn end_lost_agents(&mut self) {
+        while let Some(a) = self.unended.pop() {
+            link!(self).kill(a);
+        }
     }
 
     /// Reaps exited agents, checks iceoryx2 for dead nodes, and restarts agents that are due.
@@ -87,9 +100,9 @@ impl Host<'_> {
         if self.last_node_check.elapsed() >= self.node_check_every {
             let t0 = Instant::now();
             let mut dead = Vec::new();
-            self.link.dead_agents(&mut dead);
+            link!(self).dead_agents(&mut dead);
             let any = !dead.is_empty();
-            let path = self.link.dead_path();
+            let path = link!(self).dead_path();
             for (a, seen_at) in dead {
                 // Seen before the current incarnation started: that was the one before.
                 if a < self.agents.len()
@@ -101,7 +114,7 @@ impl Host<'_> {
             }
             if any {
                 // Free the dead nodes' ports so a restarted agent can open them again.
-                self.link.cleanup_dead();
+                link!(self).cleanup_dead();
             }
             self.last_node_check = Instant::now();
             self.node_check_every = NODE_CHECK.max(t0.elapsed() * NODE_CHECK_DUTY);
@@ -116,7 +129,7 @@ impl Host<'_> {
                     self.sup.signal(k, columba_os::SIGKILL);
                     self.sup.wait_exit(k);
                 }
-                self.link.cleanup_dead();
+                link!(self).cleanup_dead();
                 self.agents[a].incarnation += 1;
                 self.agents[a].restarts += 1;
                 self.spawn(a)?;
@@ -126,7 +139,7 @@ impl Host<'_> {
     }
 
     pub(super) fn inject_faults(&mut self) {
-        let t = self.world.time();
+        let t = self.now.t_s;
         for (k, kill) in self.cfg.kills.iter().enumerate() {
             if !self.kills_done[k] && t + 1e-9 >= kill.t && kill.uav < self.uavs.len() {
                 self.kills_done[k] = true;
@@ -150,7 +163,7 @@ impl Host<'_> {
                 true
             }
             // In-process agents: the transport ends the thread.
-            None => self.link.kill(a),
+            None => link!(self).kill(a),
         };
         if killed {
             self.agents[a].killed_at = Some(Instant::now());

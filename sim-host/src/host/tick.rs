@@ -1,30 +1,28 @@
-//! The host's tick loop: publish views and wake agents, collect until every live UAV answered
-//! or the deadline, apply and step; and the sharded form of a tick over the host threads.
+//! The host's tick loop, and its control stage for `world::tick`: each range's neighbourhoods and
+//! views published and its agents woken (on the range's thread: the sharded host's lanes), then
+//! the commands collected until every live UAV answered or the deadline.
 use super::*;
 
 impl Host<'_> {
     pub(super) fn fly(
         &mut self,
+        world: &mut World,
+        ticker: &mut HostTicker,
         stop: &AtomicBool,
         t_start: Instant,
         on_tick: &mut impl FnMut(&World),
     ) -> Result<HostReport> {
-        let _pin = self.start(stop)?;
-        let dt_ctrl = self.cfg.scenario.params.dt_ctrl;
-        let period = match self.cfg.mode {
-            Mode::Lockstep => None,
-            Mode::Realtime { factor } => Some(Duration::from_secs_f64(dt_ctrl / factor)),
-        };
+        let _pin = self.start(world, ticker, stop)?;
+        let period = self.period();
         let mut loop_start = Instant::now();
-        let mut next_tick_at = loop_start;
+        self.next_tick_at = loop_start;
         let mut interrupted = false;
-        let own_buffers = self.link.own_view_buffers();
-        while self.world.outcome().is_none() {
+        while world.outcome().is_none() {
             if stop.load(Ordering::Relaxed) {
                 interrupted = true;
                 break;
             }
-            let tick = self.world.tick();
+            let tick = world.tick();
             if tick == self.cfg.warmup_ticks && tick > 0 {
                 loop_start = Instant::now();
                 self.lat = Latencies::default();
@@ -32,125 +30,140 @@ impl Host<'_> {
                 self.phase_ticks = 0;
                 self.last_batch_sum = 0;
             }
-            let mut phase = [0u64; PHASES + 1];
-            phase[0] = mono_ns();
+            self.sync_world(world);
             self.inject_faults();
-            // The snapshot now; each UAV's neighbourhood just before its view goes out, so the
-            // first agents compute while the host still prepares the others.
-            self.world.prepare_snapshot();
-            let first_pub = mono_ns();
-            phase[1] = first_pub;
-            self.last_cmd_ns = first_pub;
-            self.pending = 0;
-            if self.shard.is_some() {
-                let deadline = Instant::now() + self.cfg.tick_timeout;
-                self.sharded_tick(tick, deadline)?;
-                phase[2] = self.shard.as_ref().map_or(first_pub, |s| s.published_ns);
-                phase[3] = mono_ns();
-                self.finish_tick(tick, None, first_pub, &mut phase, on_tick);
-                continue;
-            }
-            if self.cfg.wait.notifies() {
-                let live = self.agents.iter().filter(|a| a.status == Status::Live).count();
-                self.link.begin_tick(tick, live as u32);
-            }
-            // Agent by agent: its UAVs' neighbourhoods and views, then its wake-up, so the first agents
-            // compute while the host still works for the others.
-            let mut since_look = 0;
-            for a in 0..self.agents.len() {
-                for i in self.agents[a].uavs.clone() {
-                    // Every UAV, published or not: the dynamics checks read every UAV's lists.
-                    self.world.prepare_uav(i);
-                    self.uavs[i].answered = false;
-                    self.uavs[i].viewed = self.uavs[i].live;
-                    if !self.uavs[i].live {
-                        continue;
-                    }
-                    self.pending += 1;
-                    let stamp = mono_ns();
-                    self.uavs[i].sent_ns = stamp;
-                    let inc = self.agents[a].incarnation;
-                    let world = &self.world;
-                    self.link.publish(i, &mut |v| {
-                        if own_buffers {
-                            world.fill_own_view(i, v);
-                        } else {
-                            world.fill_view(i, v);
-                        }
-                        v.send_stamp_ns = stamp;
-                        v.incarnation = inc;
-                    })?;
-                }
-                if self.cfg.wait.notifies() && self.agents[a].status == Status::Live {
-                    self.link.wake(a)?;
-                }
-                // Every GATE_WAKE_UAVS views, the answers already in (agents woken first are done
-                // before the last views are out): fewer left to collect after the last answer.
-                since_look += self.agents[a].uavs.len();
-                if since_look >= GATE_WAKE_UAVS {
-                    since_look = 0;
-                    self.collect_early(tick)?;
-                }
-            }
-            self.link.flush_wakes();
-            phase[2] = mono_ns();
-            let deadline = match period {
-                None => Instant::now() + self.cfg.tick_timeout,
-                Some(p) => {
-                    next_tick_at += p;
-                    next_tick_at
-                }
-            };
-            let spin_until = self.cfg.wait.spin_budget().map(|b| Instant::now() + b);
-            loop {
-                if self.pending == 0 && period.is_none() {
-                    break;
-                }
-                let now = Instant::now();
-                if now >= deadline {
-                    break;
-                }
-                if spin_until.is_none_or(|t| now < t) || !self.cfg.wait.notifies() {
-                    for i in 0..self.uavs.len() {
-                        if !self.uavs[i].answered && self.link.has_command(i) {
-                            self.poll_uav(i, tick)?;
-                        }
-                    }
-                    std::thread::yield_now();
-                } else {
-                    let left = deadline - now;
-                    let timeout = if self.pending == 0 { left } else { left.min(Duration::from_millis(20)) };
-                    self.link.wait(timeout, &mut self.woken)?;
-                    let before = self.pending;
-                    self.poll_woken(tick)?;
-                    if self.pending == 0 {
-                        self.last_batch_sum += before as u64;
-                    }
-                }
-                self.supervise()?;
-            }
-            phase[3] = mono_ns();
-            self.finish_tick(tick, period, first_pub, &mut phase, on_tick);
+            let st = ticker.tick_with(world, self)?;
+            let t = Instant::now();
+            on_tick(world);
+            self.record_phases(&st, t.elapsed());
             if let Some(p) = period
-                && Instant::now() > next_tick_at + p / 2
+                && Instant::now() > self.next_tick_at + p / 2
             {
                 self.rt.overruns += 1;
             }
         }
         let loop_s = loop_start.elapsed().as_secs_f64();
-        self.stop_agents();
-        Ok(self.report(t_start, loop_s, period.is_some(), interrupted))
+        self.stop_agents(ticker);
+        Ok(self.report(world, t_start, loop_s, period.is_some(), interrupted))
     }
 
-    /// The end of a tick: losses past the deadline, the tick latency, apply, step, phases.
-    pub(super) fn finish_tick(
-        &mut self,
-        tick: u64,
-        period: Option<Duration>,
-        first_pub: u64,
-        phase: &mut [u64; PHASES + 1],
-        on_tick: &mut impl FnMut(&World),
-    ) {
+    /// Realtime: the control period.
+    pub(super) fn period(&self) -> Option<Duration> {
+        match self.cfg.mode {
+            Mode::Lockstep => None,
+            Mode::Realtime { factor } => Some(Duration::from_secs_f64(self.cfg.scenario.params.dt_ctrl / factor)),
+        }
+    }
+
+    /// Applies the losses and returns since the last call to `world`, and reads what the host
+    /// needs of it while the tick borrows it.
+    pub(super) fn sync_world(&mut self, world: &mut World) {
+        for (i, lost) in self.lost_changes.drain(..) {
+            world.set_lost(i, lost);
+        }
+        self.now = Now { tick: world.tick(), t_s: world.time() };
+        for (i, z) in self.z.iter_mut().enumerate() {
+            *z = world.uav_state(i).pos[2];
+        }
+    }
+
+    /// The tick's phases (`HostPhases`) from its stages; `after` is what ran after the step.
+    fn record_phases(&mut self, st: &columba_world::tick::Stages, after: Duration) {
+        let ns = |s: f64| (s * 1e9) as u64;
+        let publish = self.published_ns.saturating_sub(self.first_pub).min(ns(st.lanes));
+        let phases = [ns(st.prepare), publish, ns(st.lanes) - publish + ns(st.gather), ns(st.apply), ns(st.step)];
+        for (sum, p) in self.phase_ns.iter_mut().zip(phases) {
+            *sum += p;
+        }
+        self.phase_ns[PHASES - 1] += after.as_nanos() as u64;
+        self.phase_ticks += 1;
+    }
+
+    /// Agent by agent: its UAVs' neighbourhoods and views, then its wake-up, so the first agents
+    /// compute while the host still works for the others; every few agents, the answers already in.
+    fn publish_all(&mut self, f: &Frozen, lists: &mut Lists, cmds: &mut [Command], tick: u64) -> Result<()> {
+        let own_buffers = link!(self).own_view_buffers();
+        if self.cfg.wait.notifies() {
+            let live = self.agents.iter().filter(|a| a.status == Status::Live).count();
+            link!(self).begin_tick(tick, live as u32);
+        }
+        let mut since_look = 0;
+        for a in 0..self.agents.len() {
+            for i in self.agents[a].uavs.clone() {
+                // Every UAV, published or not: the dynamics checks read every UAV's lists.
+                lists.prepare_uav(f, i);
+                self.uavs[i].answered = false;
+                self.uavs[i].viewed = self.uavs[i].live;
+                if !self.uavs[i].live {
+                    continue;
+                }
+                self.pending += 1;
+                let stamp = mono_ns();
+                self.uavs[i].sent_ns = stamp;
+                let inc = self.agents[a].incarnation;
+                let lists = &*lists;
+                link!(self).publish(i, &mut |v| {
+                    if own_buffers {
+                        lists.fill_own_view(f, i, v);
+                    } else {
+                        lists.fill_with(f, i, v, true, true);
+                    }
+                    v.send_stamp_ns = stamp;
+                    v.incarnation = inc;
+                })?;
+            }
+            if self.cfg.wait.notifies() && self.agents[a].status == Status::Live {
+                link!(self).wake(a)?;
+            }
+            // Every GATE_WAKE_UAVS views, the answers already in (agents woken first are done
+            // before the last views are out): fewer left to collect after the last answer.
+            since_look += self.agents[a].uavs.len();
+            if since_look >= GATE_WAKE_UAVS {
+                since_look = 0;
+                self.collect_early(tick, cmds)?;
+            }
+        }
+        link!(self).flush_wakes();
+        self.published_ns = mono_ns();
+        Ok(())
+    }
+
+    /// Collects until every live UAV answered or the deadline (realtime: the period's end).
+    fn wait_answers(&mut self, tick: u64, cmds: &mut [Command]) -> Result<()> {
+        let realtime = self.period().is_some();
+        let spin_until = self.cfg.wait.spin_budget().map(|b| Instant::now() + b);
+        loop {
+            if self.pending == 0 && !realtime {
+                return Ok(());
+            }
+            let now = Instant::now();
+            if now >= self.deadline {
+                return Ok(());
+            }
+            if spin_until.is_none_or(|t| now < t) || !self.cfg.wait.notifies() {
+                for i in 0..self.uavs.len() {
+                    if !self.uavs[i].answered && link!(self).has_command(i) {
+                        self.poll_uav(i, tick, cmds)?;
+                    }
+                }
+                std::thread::yield_now();
+            } else {
+                let left = self.deadline - now;
+                let timeout = if self.pending == 0 { left } else { left.min(Duration::from_millis(20)) };
+                link!(self).wait(timeout, &mut self.woken)?;
+                let before = self.pending;
+                self.poll_woken(tick, cmds)?;
+                if self.pending == 0 {
+                    self.last_batch_sum += before as u64;
+                }
+            }
+            self.supervise()?;
+        }
+    }
+
+    /// The end of a tick's collection: losses past the deadline, the tick latency, command ages.
+    fn end_tick(&mut self, tick: u64) {
+        let realtime = self.period().is_some();
         // Lockstep: silent past the deadline = lost. Realtime: silent for two periods = lost.
         for a in 0..self.agents.len() {
             if self.agents[a].status != Status::Live {
@@ -161,68 +174,41 @@ impl Host<'_> {
                 u.live
                     && u.viewed
                     && !u.answered
-                    && match period {
-                        None => true,
-                        Some(_) => {
-                            let last = u.last_tick.map_or(u.since_tick, |t| t.max(u.since_tick));
-                            tick.saturating_sub(last) >= REALTIME_MISSED_PERIODS
-                        }
-                    }
+                    && (!realtime || {
+                        let last = u.last_tick.map_or(u.since_tick, |t| t.max(u.since_tick));
+                        tick.saturating_sub(last) >= REALTIME_MISSED_PERIODS
+                    })
             });
             if silent {
                 self.lose(a, LossPath::Deadline);
             }
         }
-        self.lat.tick.record_ns(self.last_cmd_ns.saturating_sub(first_pub));
-        for i in 0..self.uavs.len() {
-            if !self.uavs[i].live {
+        self.lat.tick.record_ns(self.last_cmd_ns.saturating_sub(self.first_pub));
+        if !realtime {
+            return;
+        }
+        for u in &self.uavs {
+            if !u.live {
                 continue;
             }
-            if period.is_some() {
-                if !self.uavs[i].answered {
-                    self.rt.deadline_misses += 1;
-                }
-                let Some(t) = self.uavs[i].last_tick else { continue };
-                let age = tick.saturating_sub(t);
-                self.age_sum += age;
-                self.age_count += 1;
-                self.rt.command_age_max_ticks = self.rt.command_age_max_ticks.max(age);
+            if !u.answered {
+                self.rt.deadline_misses += 1;
             }
-            if self.uavs[i].last_tick.is_some() {
-                self.world.apply_command(i, &self.cmds[i]);
-            }
+            let Some(t) = u.last_tick else { continue };
+            let age = tick.saturating_sub(t);
+            self.age_sum += age;
+            self.age_count += 1;
+            self.rt.command_age_max_ticks = self.rt.command_age_max_ticks.max(age);
         }
-        phase[4] = mono_ns();
-        self.world.step();
-        on_tick(&self.world);
-        phase[5] = mono_ns();
-        for (k, ns) in self.phase_ns.iter_mut().enumerate() {
-            *ns += phase[k + 1].saturating_sub(phase[k]);
-        }
-        self.phase_ticks += 1;
     }
 
-    /// A sharded tick (`shard.rs`): every host thread publishes to and collects from its agents;
-    /// then this thread takes what they collected, supervises, and has them collect again until
-    /// every live UAV answered or the deadline passed.
-    pub(super) fn sharded_tick(&mut self, tick: u64, deadline: Instant) -> Result<()> {
+    /// Before a sharded tick's views: which UAVs get one and must answer.
+    fn expect_answers(&mut self) {
         self.pending = 0;
-        for i in 0..self.uavs.len() {
-            let u = &mut self.uavs[i];
+        for u in &mut self.uavs {
             u.answered = false;
             u.viewed = u.live;
             self.pending += u.live as usize;
-        }
-        self.sync_shards();
-        self.run_lanes(Pass::Publish, tick, deadline)?;
-        loop {
-            self.take_collected(tick);
-            self.supervise()?;
-            if self.pending == 0 || Instant::now() >= deadline {
-                return Ok(());
-            }
-            self.sync_shards();
-            self.run_lanes(Pass::Collect, tick, deadline)?;
         }
     }
 
@@ -237,76 +223,119 @@ impl Host<'_> {
             t.live = u.live;
             t.publisher = u.publisher;
             t.answered = u.answered;
-            t.z = self.world.uav_state(i).pos[2];
-            t.tail = self.world.is_informed(i);
+            t.z = self.z[i];
+            t.tail = self.informed[i];
         }
     }
 
-    /// One pass of every host thread over its lane, the main thread's own on this thread.
-    pub(super) fn run_lanes(&mut self, pass: Pass, tick: u64, deadline: Instant) -> Result<()> {
+    /// One pass per lane of the sharded host (`lists` are the tick's ranges for a publishing
+    /// pass), the last lane's to run on this thread.
+    fn passes<'a>(
+        &'a mut self,
+        pass: Pass,
+        tick: u64,
+        frozen: Option<&'a Frozen<'a>>,
+        lists: Vec<Option<Lists<'a>>>,
+        cmds: Vec<&'a mut [Command]>,
+    ) -> Lanes<'a, PortSet> {
         let sh = self.shard.as_mut().expect("a sharded host");
-        let (frozen, lists) = if pass == Pass::Publish {
-            let (f, l) = self.world.split(&sh.cuts);
-            (Some(f), l.into_iter().map(Some).collect())
-        } else {
-            (None, (0..sh.lane_uavs.len()).map(|_| None).collect::<Vec<_>>())
-        };
         let mut passes = Vec::with_capacity(sh.lane_uavs.len());
         let mut rest = &mut sh.uav_ticks[..];
-        for ((l, lists), taken) in lists.into_iter().enumerate().zip(sh.taken.iter_mut()) {
+        let lanes = lists.into_iter().zip(cmds).zip(sh.taken.iter_mut()).zip(sh.out.iter_mut()).enumerate();
+        for (l, (((lists, cmds), taken), out)) in lanes {
             let (uavs, r) = std::mem::take(&mut rest).split_at_mut(sh.lane_uavs[l].len());
             rest = r;
             let agents = sh.lane_agents[l].clone();
             passes.push(ShardPass {
                 pass,
                 tick,
-                deadline,
-                frozen: frozen.as_ref(),
+                deadline: self.deadline,
+                frozen,
                 lists,
                 first_agent: agents.start,
                 agents: &sh.agent_ticks[agents.clone()],
                 agent_uavs: &sh.agent_uavs[agents],
                 first_uav: sh.lane_uavs[l].start,
                 uavs,
+                cmds,
                 own: &self.own,
                 t_h: self.cfg.scenario.params.t_h,
                 interrupt: &self.reaped,
                 gate: &sh.gate,
                 lane: l,
                 taken,
-                published_ns: 0,
-                error: None,
+                out,
             });
         }
-        run_lanes(&mut sh.workers, &mut passes, sh.ports)?;
-        if let Some(p) = passes.last()
-            && pass == Pass::Publish
-        {
-            sh.published_ns = p.published_ns;
+        let ports = sh.ports;
+        let mut last = passes.pop().expect("a lane");
+        Lanes {
+            pool: passes
+                .into_iter()
+                .map(|mut p| Box::new(move |ports: &mut PortSet| p.run(ports)) as Box<Job<'a, PortSet>>)
+                .collect(),
+            here: Box::new(move || last.run(ports)),
         }
-        for p in &mut passes {
-            if let Some(e) = p.error.take() {
-                return Err(e.context(format!("host thread of lane {}", p.lane)));
-            }
-        }
-        Ok(())
     }
 
-    /// Takes every command the host threads collected, UAV by UAV, in the order they came.
+    /// A pass of every lane of the sharded host that needs no world (collecting, draining).
+    pub(super) fn run_pass(
+        &mut self,
+        pass: Pass,
+        tick: u64,
+        pool: &mut Pool<PortSet>,
+        mut cmds: &mut [Command],
+    ) -> Result<()> {
+        let ranges = self.shard.as_ref().map_or(Vec::new(), |s| s.lane_uavs.clone());
+        let slices: Vec<&mut [Command]> = ranges
+            .iter()
+            .map(|r| {
+                let (mine, rest) = std::mem::take(&mut cmds).split_at_mut(r.len());
+                cmds = rest;
+                mine
+            })
+            .collect();
+        {
+            let lists = ranges.iter().map(|_| None).collect();
+            let Lanes { pool: mut jobs, mut here } = self.passes(pass, tick, None, lists, slices);
+            let mut refs: Vec<&mut Job<'_, PortSet>> = jobs.iter_mut().map(|j| &mut **j as _).collect();
+            pool.run_with(&mut refs, &mut *here);
+        }
+        self.lane_errors()
+    }
+
+    /// The first error of the lanes' last passes.
+    fn lane_errors(&mut self) -> Result<()> {
+        let Some(sh) = self.shard.as_mut() else { return Ok(()) };
+        match sh.out.iter_mut().find_map(|o| o.error.take()) {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// Takes every command the host threads collected, UAV by UAV, in the order they came (each
+    /// one that applies is in its slot already).
     pub(super) fn take_collected(&mut self, tick: u64) {
         for i in 0..self.uavs.len() {
             let Some(sh) = self.shard.as_mut() else { return };
             let t = &mut sh.uav_ticks[i];
-            if t.n_inbox == 0 {
+            if t.inbox.is_empty() {
                 continue;
             }
-            let n = std::mem::take(&mut t.n_inbox);
-            let inbox = std::mem::take(&mut t.inbox);
+            let mut inbox = std::mem::take(&mut t.inbox);
             if t.viewed {
                 self.uavs[i].sent_ns = t.sent_ns;
             }
-            for (c, publisher, recv_ns) in &inbox[..n] {
-                self.take_command(i, tick, c, *publisher, *recv_ns);
+            for (m, reason, copied) in inbox.drain(..) {
+                if self.screen(i, &m) {
+                    continue;
+                }
+                if reason.is_none() && !copied {
+                    // Valid, but its UAV was not live when its host thread took it.
+                    self.faults.count_rejected(Reject::NotLive);
+                    continue;
+                }
+                self.book(i, tick, &m, reason);
             }
             if let Some(sh) = self.shard.as_mut() {
                 sh.uav_ticks[i].inbox = inbox;
@@ -315,17 +344,74 @@ impl Host<'_> {
     }
 }
 
-/// Runs `passes[k]` on `workers[k]` and the last pass on this thread, all at once.
-fn run_lanes(workers: &mut [Worker], passes: &mut [ShardPass], ports: &PortSet) -> Result<()> {
-    match (workers.split_first_mut(), passes.split_first_mut()) {
-        (Some((w, ws)), Some((p, ps))) => {
-            let mut job = |ports: &PortSet| p.run(ports);
-            w.alongside(&mut job, || run_lanes(ws, ps, ports))?
+/// The host's control stage of `world::tick`.
+impl Control<PortSet> for Host<'_> {
+    type Error = anyhow::Error;
+
+    fn lanes<'a>(
+        &'a mut self,
+        f: &'a Frozen<'a>,
+        lists: Vec<Lists<'a>>,
+        mut cmds: Vec<&'a mut [Command]>,
+    ) -> Lanes<'a, PortSet> {
+        let tick = self.now.tick;
+        self.first_pub = mono_ns();
+        self.published_ns = self.first_pub;
+        self.last_cmd_ns = self.first_pub;
+        self.pending = 0;
+        self.deadline = match self.period() {
+            None => Instant::now() + self.cfg.tick_timeout,
+            Some(p) => {
+                self.next_tick_at += p;
+                self.next_tick_at
+            }
+        };
+        if self.shard.is_some() {
+            self.expect_answers();
+            self.sync_shards();
+            return self.passes(Pass::Publish, tick, Some(f), lists.into_iter().map(Some).collect(), cmds);
         }
-        (None, Some((p, _))) => {
-            p.run(ports);
-            Ok(())
+        let (Some(mut lists), Some(cmds)) = (lists.into_iter().next(), cmds.pop()) else {
+            unreachable!("an unsharded host has one range")
+        };
+        Lanes {
+            pool: Vec::new(),
+            here: Box::new(move || {
+                if let Err(e) = self.publish_all(f, &mut lists, cmds, tick) {
+                    self.lane_error = Some(e);
+                }
+            }),
         }
-        _ => Ok(()),
+    }
+
+    fn gather(&mut self, world: &mut World, cmds: &mut [Command], pool: &mut Pool<PortSet>) -> Result<()> {
+        let tick = self.now.tick;
+        if let Some(e) = self.lane_error.take() {
+            return Err(e);
+        }
+        if self.shard.is_some() {
+            self.lane_errors()?;
+            if let Some(sh) = &self.shard {
+                self.published_ns = sh.out.last().map_or(self.first_pub, |o| o.published_ns);
+            }
+            loop {
+                self.take_collected(tick);
+                self.supervise()?;
+                if self.pending == 0 || Instant::now() >= self.deadline {
+                    break;
+                }
+                self.sync_shards();
+                self.run_pass(Pass::Collect, tick, pool, cmds)?;
+            }
+        } else {
+            self.wait_answers(tick, cmds)?;
+        }
+        self.end_tick(tick);
+        self.sync_world(world);
+        Ok(())
+    }
+
+    fn applies(&self, _world: &World, i: usize) -> bool {
+        self.uavs[i].live && self.uavs[i].last_tick.is_some()
     }
 }
