@@ -98,7 +98,8 @@ impl Gate {
         Self::off_agent0(agents, lanes) + agents * LINE
     }
 
-    fn lanes(&self) -> usize {
+    /// How many lanes the gate has.
+    pub fn lanes(&self) -> usize {
         self.lane_start.len() - 1
     }
 

@@ -269,7 +269,6 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
                         })?;
                         let cuts = lane_uavs[1..].iter().map(|r| r.start).collect();
                         let ticker = Ticker::with_pool(&world, pool, cuts, false);
-                        link.lane = lanes.len() - 1;
                         let agent_uavs: Vec<_> = (0..n_agents).map(|a| a * k..((a + 1) * k).min(n)).collect();
                         let sharding = Sharding {
                             ports: &iox.ports,

@@ -1,15 +1,15 @@
 //! The agent side of the iceoryx2 transport: opens its UAVs' view and command services and its
 //! wake/done events, receives views in shared memory and writes commands in place.
+use super::wake::{AgentEvents, AgentGate};
 use crate::doubles::{self, Misbehave};
 use crate::gate::Gate;
 use crate::ipc::{HOST_NODE, RunSpace, Svc, node_liveness};
 use crate::link::{AgentConfig, AgentLink, Served, stamped};
+use crate::wake::AgentWake;
 use anyhow::{Context, Result, bail};
 use columba_model::wire::{Command, View, WIRE_VERSION};
 use columba_model::wire::{READY_TICK, STOP_TICK};
 use columba_os::mono_ns;
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -26,23 +26,16 @@ struct Port {
 
 pub struct IoxAgent {
     ports: Vec<Port>,
-    listener: Listener<Svc>,
-    notifier: Notifier<Svc>,
+    /// The run's tick gate, when the host made one (it spawned us); else the event services.
+    wake: Box<dyn AgentWake>,
     icfg: Config,
     ppid: u32,
     space: RunSpace,
     misbehave: Option<Misbehave>,
     foreign: Option<(u32, Publisher<Svc, Command, ()>)>,
     tried_foreign: bool,
-    /// The run's tick gate, when the host made one (it spawned us); else the event services.
-    gate: Option<Gate>,
-    agent: usize,
-    /// The gate word read before the last look for views.
-    seen: u32,
     /// The tick being answered and for how many of our UAVs so far.
     answering: (u64, usize),
-    /// A tick answered for all our UAVs, not yet counted down on the gate.
-    answered: Option<u64>,
     spawned: bool,
     /// Agents started by hand: the next time the host's node may be looked up.
     next_node_check: Instant,
@@ -107,18 +100,17 @@ impl IoxAgent {
             })?;
         }
         notifier.notify()?;
-        let gate = Gate::open(&cfg.space, cfg.agent)?;
+        let events = AgentEvents { listener, notifier };
+        let wake: Box<dyn AgentWake> = match Gate::open(&cfg.space, cfg.agent)? {
+            Some(g) => Box::new(AgentGate::new(g, cfg.agent)),
+            None => Box::new(events),
+        };
         Ok(IoxAgent {
-            gate,
-            agent: cfg.agent,
-            seen: 0,
+            wake,
             answering: (STOP_TICK, 0),
-            answered: None,
             spawned: cfg.spawned,
             next_node_check: Instant::now(),
             ports,
-            listener,
-            notifier,
             icfg,
             // SAFETY: getppid has no preconditions.
             ppid: columba_os::parent_pid(),
@@ -134,9 +126,7 @@ impl IoxAgent {
 impl AgentLink for IoxAgent {
     fn serve_ready(&mut self, f: &mut dyn FnMut(&View, &mut Command)) -> Result<Served> {
         let mut n = 0;
-        if let Some(g) = &self.gate {
-            self.seen = g.seen(self.agent);
-        }
+        self.wake.before_pass();
         for k in 0..self.ports.len() {
             while let Some(sample) = self.ports[k].view.receive()? {
                 let recv = mono_ns();
@@ -151,7 +141,7 @@ impl AgentLink for IoxAgent {
                 }
                 self.answering.1 += 1;
                 if self.answering.1 == self.ports.len() {
-                    self.answered = Some(view.tick);
+                    self.wake.answered(view.tick);
                 }
                 // Misbehaviour: grab the next UAV's command service too (after the first view, when
                 // every agent of the run is up), if it lets us.
@@ -172,17 +162,7 @@ impl AgentLink for IoxAgent {
     }
 
     fn notify_done(&mut self) -> Result<()> {
-        match &self.gate {
-            Some(g) => {
-                if let Some(t) = self.answered.take() {
-                    g.done(t);
-                }
-            }
-            None => {
-                self.notifier.notify()?;
-            }
-        }
-        Ok(())
+        self.wake.notify_done()
     }
 
     fn has_views(&mut self) -> bool {
@@ -195,25 +175,12 @@ impl AgentLink for IoxAgent {
         true
     }
 
-    /// With the gate: `seen` was read before the pass looked for views, and the host bumps the
-    /// word after writing them, so a view of the pass's time makes the wait return at once.
     fn block_covers_last_pass(&self) -> bool {
-        self.gate.is_some()
+        self.wake.block_covers_last_pass()
     }
 
     fn block(&mut self, timeout: Duration) -> Result<()> {
-        if let Some(g) = &self.gate {
-            // `seen` was read before serve_ready looked for views: a wake-up since is not lost.
-            g.wait_wake(self.agent, self.seen, timeout);
-            return Ok(());
-        }
-        // One listener, so block on it directly; timed_wait drains every pending event. A signal
-        // that interrupts the wait (SIGSTOP/SIGCONT: a debugger, Ctrl-Z and fg, a benchmark
-        // pausing processes) is a spurious wake-up, as with the gate: the loop looks again.
-        match self.listener.timed_wait(|_| {}, timeout) {
-            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
-            Err(e) => Err(anyhow::anyhow!("wake-up listener: {e:?}")),
-        }
+        self.wake.block(timeout)
     }
 
     /// Gone when our parent changed (we were reparented) or, for an agent started by hand, no

@@ -1,7 +1,9 @@
 //! The host side of the iceoryx2 transport: it creates every service with limits sized for the
 //! run; views are written in place in shared memory.
+use super::wake::{HostEvents, HostGate};
 use crate::gate::Gate;
 use crate::ipc::{RunSpace, Svc};
+use crate::wake::HostWake;
 use anyhow::{Context, Result};
 use columba_model::wire::{Command, View};
 use iceoryx2::port::listener::Listener;
@@ -274,50 +276,20 @@ impl<'a> DoneWaiter<'a> {
 }
 
 /// The iceoryx2 transport behind [`crate::link::HostLink`]: data over the pub-sub services,
-/// wake-ups over the tick gate when there is one, else over the event services.
+/// wake-ups over the tick gate when there is one, else over the event services
+/// ([`super::wake`]).
 pub struct IoxLink<'a> {
     pub host: &'a IoxHost,
-    pub waiter: DoneWaiter<'a>,
+    pub wake: Box<dyn HostWake + 'a>,
     pub config: iceoryx2::config::Config,
-    pub gate: Option<Arc<Gate>>,
-    /// The gate's lane of this thread's agents (the last; the only one unless sharded).
-    pub lane: usize,
-    /// The tick armed on the gate.
-    pub tick: Option<u64>,
-    /// The host polled every agent after the armed tick was complete.
-    pub done_polled: bool,
-    /// An agent whose group's wake-up is not yet sent.
-    pub wake_pending: Option<usize>,
-    /// The gate's answered bits of the armed tick already reported.
-    pub taken: Vec<u64>,
-    /// The gate's host word read before the last look at the answered bits.
-    pub host_seen: u32,
     pub watch: NodeWatch,
 }
 
 impl<'a> IoxLink<'a> {
     /// Also starts the dead-node watch (before the host pins itself: the watch may use any core).
-    pub fn new(
-        host: &'a IoxHost,
-        waiter: DoneWaiter<'a>,
-        config: iceoryx2::config::Config,
-        gate: Option<Arc<Gate>>,
-    ) -> Result<Self> {
-        let taken = vec![0; gate.as_ref().map_or(0, |g| g.answered_words())];
+    pub fn new(host: &'a IoxHost, wake: Box<dyn HostWake + 'a>, config: iceoryx2::config::Config) -> Result<Self> {
         let watch = NodeWatch::start(config.clone())?;
-        Ok(IoxLink {
-            host,
-            waiter,
-            config,
-            gate,
-            lane: 0,
-            tick: None,
-            done_polled: false,
-            wake_pending: None,
-            taken,
-            host_seen: 0,
-            watch,
-        })
+        Ok(IoxLink { host, wake, config, watch })
     }
 }
 
@@ -346,12 +318,16 @@ pub fn with_link<R>(
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
-    let waiter = DoneWaiter::new(&waitset, &iox)?;
+    let events = HostEvents { host: &iox, waiter: DoneWaiter::new(&waitset, &iox)? };
     let gate = match gate {
         Some(g) => Some(Arc::new(Gate::create_lanes(space, n_agents, g.group, g.step, &g.lanes)?)),
         None => None,
     };
-    let mut link = IoxLink::new(&iox, waiter, space.config(), gate.clone())?;
+    let wake: Box<dyn HostWake> = match &gate {
+        Some(g) => Box::new(HostGate::new(g.clone(), events, n_agents)),
+        None => Box::new(events),
+    };
+    let mut link = IoxLink::new(&iox, wake, space.config())?;
     f(&mut link, &iox, gate)
 }
 
@@ -445,36 +421,16 @@ impl crate::link::HostLink for IoxLink<'_> {
         true
     }
     fn wake_name(&self) -> &'static str {
-        if self.gate.is_some() { "gate" } else { "events" }
+        self.wake.name()
     }
     fn begin_tick(&mut self, tick: u64, live: u32) {
-        if let Some(g) = &self.gate {
-            g.arm_lane(self.lane, tick, live);
-            self.taken.fill(0);
-            self.host_seen = g.lane_word(self.lane);
-            self.tick = Some(tick);
-            self.done_polled = false;
-        }
+        self.wake.begin_tick(tick, live);
     }
     fn wake(&mut self, a: usize) -> Result<()> {
-        match &self.gate {
-            Some(g) => {
-                // One FUTEX_WAKE per group: fire the previous group when a new one starts.
-                if let Some(p) = self.wake_pending
-                    && g.group_of(p) != g.group_of(a)
-                {
-                    g.wake(p);
-                }
-                self.wake_pending = Some(a);
-                Ok(())
-            }
-            None => self.host.wake(a),
-        }
+        self.wake.wake(a)
     }
     fn flush_wakes(&mut self) {
-        if let (Some(g), Some(p)) = (&self.gate, self.wake_pending.take()) {
-            g.wake(p);
-        }
+        self.wake.flush();
     }
     fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
         self.host.drain(i, f)
@@ -483,43 +439,13 @@ impl crate::link::HostLink for IoxLink<'_> {
         self.host.has_command(i)
     }
     fn wait(&mut self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()> {
-        let (Some(g), Some(tick)) = (&self.gate, self.tick) else {
-            // Hellos (and every wake-up without a gate) come as events.
-            return self.waiter.wait(timeout, woken);
-        };
-        let mut woke = true;
-        if !g.lane_done(self.lane, tick) {
-            // The host word moves every `step` answers: this returns at once if it moved since
-            // the answered bits were last looked at.
-            woke = g.wait_lane(self.lane, self.host_seen, timeout);
-        } else if self.done_polled {
-            // Everyone answered and was polled (realtime waits out its period): nothing to wait for.
-            std::thread::sleep(timeout);
-        }
-        self.host_seen = g.lane_word(self.lane);
-        woken.clear();
-        let done = g.lane_done(self.lane, tick);
-        if done || !woke {
-            self.done_polled = done;
-            // Complete, or a slice without answers: poll them all. The bits do not tell a
-            // restarted agent's hello, nor an agent lost halfway.
-            woken.extend(0..self.host.agents.len());
-        } else {
-            g.take_lane_answered(self.lane, &mut self.taken, woken);
-        }
-        Ok(())
+        self.wake.wait(timeout, woken)
     }
-    /// With the gate: the answers collected early are not polled again at the tick's end (an
-    /// agent's extra command waits in its subscriber for the next tick, where it is rejected).
     fn poll_unanswered_only(&self) -> bool {
-        self.gate.is_some()
+        self.wake.poll_unanswered_only()
     }
     fn answered_early(&mut self, out: &mut Vec<usize>) {
-        out.clear();
-        if let Some(g) = &self.gate {
-            self.host_seen = g.lane_word(self.lane);
-            g.take_lane_answered(self.lane, &mut self.taken, out);
-        }
+        self.wake.answered_early(out);
     }
     fn dead_agents(&mut self, dead: &mut Vec<(usize, Instant)>) {
         self.watch.take(dead);
