@@ -68,8 +68,7 @@ impl Host<'_> {
         }
         let a = self.uavs[i].agent;
         let (inc, expected) = (self.agents[a].incarnation, self.uavs[i].publisher);
-        let reason =
-            reject(c, i, tick, inc, publisher, expected, &self.own[i], self.z[i], self.cfg.scenario.params.t_h);
+        let reason = reject(c, i, tick, inc, publisher, expected, &self.own[i], self.z[i], self.set.t_h);
         if self.book(i, tick, &m, reason) {
             // An uninformed UAV's state tail is zero the whole run and not kept
             // (World::apply_command): its 1,280 bytes are not copied out of shared memory either.
@@ -107,7 +106,7 @@ impl Host<'_> {
     /// it into the UAV's command slot).
     pub(super) fn book(&mut self, i: usize, tick: u64, m: &Received, reason: Option<Reject>) -> bool {
         let a = self.uavs[i].agent;
-        let realtime = matches!(self.cfg.mode, Mode::Realtime { .. });
+        let realtime = self.set.period.is_some();
         let agent = &mut self.agents[a];
         let late = m.tick < tick && reason == Some(Reject::WrongTick);
         let newer = self.uavs[i].last_tick.is_none_or(|t| m.tick > t);

@@ -36,6 +36,7 @@ macro_rules! link {
 
 mod collect;
 mod report;
+mod settings;
 mod start;
 mod supervise;
 #[cfg(test)]
@@ -116,7 +117,8 @@ impl Drop for FilesGuard {
 type HostTicker = Ticker<PortSet>;
 
 struct Host<'a> {
-    cfg: &'a HostConfig,
+    /// The configuration, resolved once.
+    set: settings::Settings,
     link: Option<&'a mut dyn HostLink>,
     /// Agents lost while the link drained commands, whose thread or process the link ends next.
     unended: Vec<usize>,
@@ -226,6 +228,7 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
     let n = cfg.scenario.n_uavs();
     let k = cfg.uavs_per_agent.clamp(1, n);
     let n_agents = n.div_ceil(k);
+    let set = settings::Settings::resolve(cfg, n_agents, k)?;
     columba_os::raise_fd_limit();
     let world = World::new(&cfg.scenario, cfg.seed, cfg.variant).map_err(|e| anyhow!("{e}"))?;
     let own = (0..n).map(|i| *world.own_params(i)).collect();
@@ -287,19 +290,19 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
                     }
                     _ => (one_thread(&world), None),
                 };
-                fly_over(cfg, link, world, ticker, own, stop, t_start, &mut on_tick, shard)
+                fly_over(cfg, set, link, world, ticker, own, stop, t_start, &mut on_tick, shard)
             })
         }
         Transport::Uds => {
             let mut link = columba_transport::uds::host::UdsHost::create(&cfg.space, n, n_agents, uav_agent)?;
             let ticker = one_thread(&world);
-            fly_over(cfg, &mut link, world, ticker, own, stop, t_start, &mut on_tick, None)
+            fly_over(cfg, set, &mut link, world, ticker, own, stop, t_start, &mut on_tick, None)
         }
         Transport::Inproc => {
             let agents = inproc_agents(cfg, n, k)?;
             let mut link = columba_transport::inproc::host::InprocHost::new(agents, n, columba_agent::inproc_thread);
             let ticker = one_thread(&world);
-            fly_over(cfg, &mut link, world, ticker, own, stop, t_start, &mut on_tick, None)
+            fly_over(cfg, set, &mut link, world, ticker, own, stop, t_start, &mut on_tick, None)
         }
     }
 }
@@ -335,6 +338,7 @@ fn inproc_agents(cfg: &HostConfig, n: usize, k: usize) -> Result<Vec<AgentConfig
 #[allow(clippy::too_many_arguments)]
 fn fly_over<'a>(
     cfg: &'a HostConfig,
+    set: settings::Settings,
     link: &'a mut dyn HostLink,
     mut world: World,
     mut ticker: HostTicker,
@@ -351,7 +355,7 @@ fn fly_over<'a>(
     let sigchld = signal_hook::flag::register(signal_hook::consts::SIGCHLD, reaped.clone())?;
     let now = Instant::now();
     let mut h = Host {
-        cfg,
+        set,
         link: Some(link),
         unended: Vec::new(),
         sup: Supervisor::default(),

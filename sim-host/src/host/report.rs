@@ -58,7 +58,7 @@ impl Host<'_> {
             .chain(threads)
             .collect();
         let mut summary = world.summary(t_start.elapsed().as_secs_f64());
-        let target = columba_model::math::v3(self.cfg.scenario.mission.target);
+        let target = self.set.target;
         for i in 0..self.uavs.len() {
             let u = &self.uavs[i];
             if u.lost_count == 0 {
@@ -70,7 +70,7 @@ impl Host<'_> {
                 losses: u.lost_count,
                 state: if u.live { UavFate::Restarted } else { UavFate::Lost },
                 final_incarnation: self.agents[u.agent].incarnation,
-                within_arrival: (pos - target).norm() < self.cfg.scenario.mission.r_arrive,
+                within_arrival: (pos - target).norm() < self.set.r_arrive,
             });
         }
         if !self.faults.losses.is_empty() {
@@ -91,13 +91,13 @@ impl Host<'_> {
         };
         HostReport {
             host_phases,
-            ticks_per_s: summary.ticks.saturating_sub(self.cfg.warmup_ticks) as f64 / loop_s.max(1e-9),
+            ticks_per_s: summary.ticks.saturating_sub(self.set.warmup_ticks) as f64 / loop_s.max(1e-9),
             summary,
-            run_id: self.cfg.space.run_id.clone(),
-            mode: self.cfg.mode.name().into(),
+            run_id: self.set.space.run_id.clone(),
+            mode: self.set.mode.into(),
             transport: link!(self).name().into(),
             wake: link!(self).wake_name().into(),
-            wait: self.cfg.wait.name().into(),
+            wait: self.set.wait.name().into(),
             placement: if self.plan.host_cpu.is_some() { "spread" } else { "none" }.into(),
             host_cpu: self.plan.host_cpu,
             host_threads: self.shard.as_ref().map_or(1, |s| s.lane_uavs.len()),

@@ -11,12 +11,7 @@ impl Host<'_> {
         stop: &AtomicBool,
     ) -> Result<Option<crate::placement::HostPin>> {
         // Lockstep with spawned agent processes: pin as planned (the guard unpins at the end).
-        let k = self.agents.iter().map(|a| a.uavs.len()).max().unwrap_or(1);
-        let pin = if self.cfg.placement.spreads(self.agents.len(), k)
-            && self.cfg.mode == Mode::Lockstep
-            && matches!(self.cfg.agents, Agents::Spawn { .. })
-            && link!(self).processes()
-        {
+        let pin = if self.set.pins && link!(self).processes() {
             // A sharded host planned its cores before it started its threads.
             let plan = self
                 .sharded_plan
@@ -41,7 +36,7 @@ impl Host<'_> {
             self.spawn(a)?;
         }
         // Every agent's hello (or its loss) before tick 0.
-        let ready_deadline = Instant::now() + self.cfg.ready_timeout;
+        let ready_deadline = Instant::now() + self.set.ready_timeout;
         while self.agents.iter().any(|a| matches!(a.status, Status::Starting | Status::Restarting(_))) {
             if stop.load(Ordering::Relaxed) {
                 anyhow::bail!("interrupted while waiting for agents");
@@ -49,7 +44,7 @@ impl Host<'_> {
             if Instant::now() >= ready_deadline {
                 let missing: Vec<usize> =
                     (0..self.agents.len()).filter(|&a| self.agents[a].status != Status::Live).take(10).collect();
-                anyhow::bail!("agents {missing:?} not ready after {:?}", self.cfg.ready_timeout);
+                anyhow::bail!("agents {missing:?} not ready after {:?}", self.set.ready_timeout);
             }
             link!(self).wait(Duration::from_millis(10), &mut self.woken)?;
             self.poll_all(u64::MAX, ticker)?;
@@ -63,7 +58,7 @@ impl Host<'_> {
     }
 
     pub(super) fn spawn(&mut self, a: usize) -> Result<()> {
-        let Agents::Spawn { exe } = &self.cfg.agents else { return Ok(()) };
+        let Some(exe) = self.set.exe.clone() else { return Ok(()) };
         let started = Instant::now();
         if !link!(self).processes() {
             // In-process agents are threads the transport starts.
@@ -76,23 +71,23 @@ impl Host<'_> {
         let mut args = vec![
             "agent".to_string(),
             "--run".into(),
-            self.cfg.space.run_id.clone(),
+            self.set.space.run_id.clone(),
             "--agent".into(),
             a.to_string(),
             "--uavs".into(),
             format!("{}-{}", r.start, r.end - 1),
             "--wait".into(),
-            self.cfg.wait.name().into(),
+            self.set.wait.name().into(),
             "--incarnation".into(),
             slot.incarnation.to_string(),
             "--transport".into(),
             link!(self).name().into(),
             "--spawned".into(),
         ];
-        if let Wait::Hybrid { spin_us } = self.cfg.wait {
+        if let Wait::Hybrid { spin_us } = self.set.wait {
             args.extend(["--spin-us".into(), spin_us.to_string()]);
         }
-        for (ma, kind) in &self.cfg.misbehave {
+        for (ma, kind) in &self.set.misbehave {
             if *ma == a {
                 args.extend(["--misbehave".into(), kind.clone()]);
             }
@@ -100,7 +95,7 @@ impl Host<'_> {
         let placement = self.plan.agent_cpu.get(a).map(|&c| crate::placement::ChildPlacement::new(c));
         let pid = self
             .sup
-            .spawn(exe, &args, a, r, slot.incarnation, placement)
+            .spawn(&exe, &args, a, r, slot.incarnation, placement)
             .with_context(|| format!("spawning agent {a} ({})", exe.display()))?;
         self.started(a, pid, started);
         Ok(())

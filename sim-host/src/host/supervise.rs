@@ -73,8 +73,7 @@ impl Host<'_> {
             }
             None => self.unended.push(a),
         }
-        let spawned = matches!(self.cfg.agents, Agents::Spawn { .. });
-        agent.status = match decide(&self.cfg.restart, agent.restarts, exited_ok, spawned, now) {
+        agent.status = match decide(&self.set.restart, agent.restarts, exited_ok, self.set.spawns(), now) {
             Decision::RestartAt(at) => Status::Restarting(at),
             Decision::LostForGood => Status::Lost,
         };
@@ -140,14 +139,15 @@ impl Host<'_> {
 
     pub(super) fn inject_faults(&mut self) {
         let t = self.now.t_s;
-        for (k, kill) in self.cfg.kills.iter().enumerate() {
+        for k in 0..self.set.kills.len() {
+            let kill = self.set.kills[k];
             if !self.kills_done[k] && t + 1e-9 >= kill.t && kill.uav < self.uavs.len() {
                 self.kills_done[k] = true;
                 let a = self.uavs[kill.uav].agent;
                 self.kill_agent(a);
             }
         }
-        let dt = self.cfg.scenario.params.dt_ctrl;
+        let dt = self.set.dt_ctrl;
         let live: Vec<usize> = (0..self.agents.len()).filter(|&a| self.agents[a].status == Status::Live).collect();
         if let Some(c) = self.chaos.as_mut()
             && let Some(pick) = c.draw(dt, live.len())

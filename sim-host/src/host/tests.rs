@@ -102,3 +102,20 @@ fn a_hung_agent_is_lost_by_the_deadline() {
     assert_eq!(paths, [(4, LossPath::Deadline)]);
     assert!(r.faults.losses[0].detection_ms >= 400.0, "{}", r.faults.losses[0].detection_ms);
 }
+
+#[test]
+fn the_configuration_is_resolved_before_anything_starts() {
+    let cfg = config(1.0);
+    for factor in [0.0, -1.0, f64::NAN] {
+        let cfg = HostConfig { mode: Mode::Realtime { factor }, ..cfg.clone() };
+        let e = crate::run(&cfg, Arc::new(AtomicBool::new(false)), |_| {}).unwrap_err();
+        assert!(format!("{e:#}").contains("realtime factor"), "{e:#}");
+        assert!(cfg.space.leftovers().is_empty(), "files left: {:?}", cfg.space.leftovers());
+    }
+    let s =
+        super::settings::Settings::resolve(&HostConfig { mode: Mode::Realtime { factor: 2.0 }, ..cfg.clone() }, 10, 1)
+            .unwrap();
+    assert_eq!(s.period, Some(Duration::from_secs_f64(cfg.scenario.params.dt_ctrl / 2.0)));
+    assert!(!s.pins, "a realtime run is never pinned");
+    assert!(super::settings::Settings::resolve(&cfg, 10, 1).unwrap().period.is_none());
+}

@@ -13,7 +13,7 @@ impl Host<'_> {
         on_tick: &mut impl FnMut(&World),
     ) -> Result<HostReport> {
         let _pin = self.start(world, ticker, stop)?;
-        let period = self.period();
+        let period = self.set.period;
         let mut loop_start = Instant::now();
         self.next_tick_at = loop_start;
         let mut interrupted = false;
@@ -23,7 +23,7 @@ impl Host<'_> {
                 break;
             }
             let tick = world.tick();
-            if tick == self.cfg.warmup_ticks && tick > 0 {
+            if tick == self.set.warmup_ticks && tick > 0 {
                 loop_start = Instant::now();
                 self.lat = Latencies::default();
                 self.phase_ns = [0; PHASES];
@@ -45,14 +45,6 @@ impl Host<'_> {
         let loop_s = loop_start.elapsed().as_secs_f64();
         self.stop_agents(ticker);
         Ok(self.report(world, t_start, loop_s, period.is_some(), interrupted))
-    }
-
-    /// Realtime: the control period.
-    pub(super) fn period(&self) -> Option<Duration> {
-        match self.cfg.mode {
-            Mode::Lockstep => None,
-            Mode::Realtime { factor } => Some(Duration::from_secs_f64(self.cfg.scenario.params.dt_ctrl / factor)),
-        }
     }
 
     /// Applies the losses and returns since the last call to `world`, and reads what the host
@@ -83,7 +75,7 @@ impl Host<'_> {
     /// compute while the host still works for the others; every few agents, the answers already in.
     fn publish_all(&mut self, f: &Frozen, lists: &mut Lists, cmds: &mut [Command], tick: u64) -> Result<()> {
         let own_buffers = link!(self).own_view_buffers();
-        if self.cfg.wait.notifies() {
+        if self.set.notifies {
             let live = self.agents.iter().filter(|a| a.status == Status::Live).count();
             link!(self).begin_tick(tick, live as u32);
         }
@@ -112,7 +104,7 @@ impl Host<'_> {
                     v.incarnation = inc;
                 })?;
             }
-            if self.cfg.wait.notifies() && self.agents[a].status == Status::Live {
+            if self.set.notifies && self.agents[a].status == Status::Live {
                 link!(self).wake(a)?;
             }
             // Every GATE_WAKE_UAVS views, the answers already in (agents woken first are done
@@ -130,8 +122,8 @@ impl Host<'_> {
 
     /// Collects until every live UAV answered or the deadline (realtime: the period's end).
     fn wait_answers(&mut self, tick: u64, cmds: &mut [Command]) -> Result<()> {
-        let realtime = self.period().is_some();
-        let spin_until = self.cfg.wait.spin_budget().map(|b| Instant::now() + b);
+        let realtime = self.set.period.is_some();
+        let spin_until = self.set.spin.map(|b| Instant::now() + b);
         loop {
             if self.pending == 0 && !realtime {
                 return Ok(());
@@ -140,7 +132,7 @@ impl Host<'_> {
             if now >= self.deadline {
                 return Ok(());
             }
-            if spin_until.is_none_or(|t| now < t) || !self.cfg.wait.notifies() {
+            if spin_until.is_none_or(|t| now < t) || !self.set.notifies {
                 for i in 0..self.uavs.len() {
                     if !self.uavs[i].answered && link!(self).has_command(i) {
                         self.poll_uav(i, tick, cmds)?;
@@ -163,7 +155,7 @@ impl Host<'_> {
 
     /// The end of a tick's collection: losses past the deadline, the tick latency, command ages.
     fn end_tick(&mut self, tick: u64) {
-        let realtime = self.period().is_some();
+        let realtime = self.set.period.is_some();
         // Lockstep: silent past the deadline = lost. Realtime: silent for two periods = lost.
         for a in 0..self.agents.len() {
             if self.agents[a].status != Status::Live {
@@ -259,7 +251,7 @@ impl Host<'_> {
                 uavs,
                 cmds,
                 own: &self.own,
-                t_h: self.cfg.scenario.params.t_h,
+                t_h: self.set.t_h,
                 interrupt: &self.reaped,
                 gate: &sh.gate,
                 lane: l,
@@ -359,8 +351,8 @@ impl Control<PortSet> for Host<'_> {
         self.published_ns = self.first_pub;
         self.last_cmd_ns = self.first_pub;
         self.pending = 0;
-        self.deadline = match self.period() {
-            None => Instant::now() + self.cfg.tick_timeout,
+        self.deadline = match self.set.period {
+            None => Instant::now() + self.set.tick_timeout,
             Some(p) => {
                 self.next_tick_at += p;
                 self.next_tick_at

@@ -1,0 +1,84 @@
+//! The run's configuration as the host reads it, resolved once when the run starts: what each
+//! option means for the tick loop, the spawn and the report, so that no part of the host derives
+//! it again from the options.
+use super::*;
+use crate::faults::{Kill, Restart};
+use columba_model::math::Vec3;
+use std::path::PathBuf;
+
+pub(super) struct Settings {
+    /// Realtime: the control period in wall time; lockstep: none.
+    pub period: Option<Duration>,
+    /// `lockstep` or `realtime`.
+    pub mode: &'static str,
+    /// The binary whose `agent` subcommand the host spawns; none: agents are started by hand.
+    pub exe: Option<PathBuf>,
+    pub wait: Wait,
+    /// Whether agents and host wake each other (everyone but pure spinners).
+    pub notifies: bool,
+    /// How long the host spins for answers before it blocks (none: it never blocks).
+    pub spin: Option<Duration>,
+    /// Pin the host and its agents as a spread plan says (lockstep, spawned, spreading placement).
+    pub pins: bool,
+    /// Lockstep: an agent silent this long into a tick is lost.
+    pub tick_timeout: Duration,
+    /// How long the host waits for every agent's hello.
+    pub ready_timeout: Duration,
+    pub warmup_ticks: u64,
+    /// The altitude horizon the climb limit of a command is checked over.
+    pub t_h: f64,
+    pub dt_ctrl: f64,
+    pub kills: Vec<Kill>,
+    pub restart: Restart,
+    pub misbehave: Vec<(usize, String)>,
+    pub space: RunSpace,
+    /// The mission's target and arrival radius (the lost UAVs' outcomes).
+    pub target: Vec3,
+    pub r_arrive: f64,
+}
+
+impl Settings {
+    /// `cfg` for a run of `n_agents` agents of at most `k` UAVs each.
+    pub fn resolve(cfg: &HostConfig, n_agents: usize, k: usize) -> Result<Settings> {
+        let p = &cfg.scenario.params;
+        let period = match cfg.mode {
+            Mode::Lockstep => None,
+            Mode::Realtime { factor } if factor.is_finite() && factor > 0.0 => {
+                Some(Duration::from_secs_f64(p.dt_ctrl / factor))
+            }
+            Mode::Realtime { factor } => anyhow::bail!("realtime factor {factor}: must be finite and positive"),
+        };
+        if cfg.tick_timeout.is_zero() {
+            anyhow::bail!("the tick timeout must be positive");
+        }
+        let exe = match &cfg.agents {
+            Agents::Spawn { exe } => Some(exe.clone()),
+            Agents::External => None,
+        };
+        Ok(Settings {
+            period,
+            mode: cfg.mode.name(),
+            pins: cfg.placement.spreads(n_agents, k) && period.is_none() && exe.is_some(),
+            exe,
+            wait: cfg.wait,
+            notifies: cfg.wait.notifies(),
+            spin: cfg.wait.spin_budget(),
+            tick_timeout: cfg.tick_timeout,
+            ready_timeout: cfg.ready_timeout,
+            warmup_ticks: cfg.warmup_ticks,
+            t_h: p.t_h,
+            dt_ctrl: p.dt_ctrl,
+            kills: cfg.kills.clone(),
+            restart: cfg.restart,
+            misbehave: cfg.misbehave.clone(),
+            space: cfg.space.clone(),
+            target: columba_model::math::v3(cfg.scenario.mission.target),
+            r_arrive: cfg.scenario.mission.r_arrive,
+        })
+    }
+
+    /// Whether the host spawns its agents.
+    pub fn spawns(&self) -> bool {
+        self.exe.is_some()
+    }
+}
