@@ -4,21 +4,21 @@
 //! and collects for every core while the other cores' agents wait on it, and each core halts and
 //! is woken again between ticks (about 45 µs per wake-up of an idle vCPU on the VM of
 //! BENCHMARKS.md). Sharded, the host's main thread keeps the agents of its own core and a worker
-//! thread pinned to each other core takes that core's agents: it prepares their neighbourhoods
-//! (`World::split`), writes and publishes their views through iceoryx2 ports of its own node (no
-//! port is shared between threads), wakes them through its own lane of the tick gate, and
-//! collects their commands. Each thread checks every command it collects with the same rules as
-//! the host (`validate::reject`) to know when its agents have answered; the main thread then
-//! takes every collected command through its usual bookkeeping (validation, latency, faults,
-//! losses, hellos), in UAV order; the snapshot and the commands applied are the tick's serial
-//! part, and the step runs on the same threads.
+//! thread pinned to each other core (a thread of the tick's pool, `world::pool`) takes that
+//! core's agents, each over its lane of the transport (`LaneLink`: on iceoryx2, ports of its own
+//! node, no port shared between threads, and its own lane of the tick gate). In the tick's
+//! control stage (`world::tick`) a thread prepares its agents' neighbourhoods (`World::split`),
+//! writes and publishes their views, wakes them, and collects their commands. Each thread checks
+//! every command it collects with the same rules as the host (`validate::reject`), to know when
+//! its agents have answered and to copy each valid command into its UAV's slot; the main thread
+//! then books every command's header (latency, faults, losses, hellos), in UAV order. The
+//! snapshot and the commands applied are the tick's serial part; the step runs on every thread.
 use crate::validate::{Received, Reject, counts_as_answer, reject};
 use anyhow::{Result, anyhow};
 use columba_model::wire::READY_TICK;
 use columba_model::wire::{Command, OwnParams};
 use columba_os::mono_ns;
-use columba_transport::gate::Gate;
-use columba_transport::iox::host::PortSet;
+use columba_transport::link::LaneLink;
 use columba_world::{Frozen, Lists};
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 
 /// A host thread that waited this long without an answer returns, so the main thread supervises.
 const SLICE: Duration = Duration::from_millis(20);
-/// Views per early look at the gate's answered bits (as the unsharded host).
+/// Views per early look at the agents' answers (as the unsharded host).
 const LOOK_EVERY_UAVS: usize = 8;
 
 /// An agent as a host thread sees it for one tick.
@@ -85,10 +85,7 @@ pub struct ShardPass<'a> {
     pub t_h: f64,
     /// Set by SIGCHLD: return so the main thread reaps.
     pub interrupt: &'a AtomicBool,
-    pub gate: &'a Gate,
     pub lane: usize,
-    /// Scratch of the gate's answered bits (per thread).
-    pub taken: &'a mut Vec<u64>,
     pub out: &'a mut LaneOut,
 }
 
@@ -112,7 +109,7 @@ impl ShardPass<'_> {
 
     /// Drains UAV `i`'s commands: each judged, a valid one of a live UAV copied into its command
     /// slot (the one copy), each header into its inbox; marks it answered by the first that answers.
-    fn poll(&mut self, ports: &PortSet, i: usize) -> Result<()> {
+    fn poll(&mut self, link: &mut dyn LaneLink, i: usize) -> Result<()> {
         let recv_ns = mono_ns();
         let (tick, t_h, own) = (self.tick, self.t_h, self.own[i]);
         // A drain pass (hellos before the first tick) has nothing to answer.
@@ -121,7 +118,7 @@ impl ShardPass<'_> {
         let u = &mut self.uavs[i - self.first_uav];
         let cmd = &mut self.cmds[i - self.first_uav];
         let a = self.agents[u.agent - first_agent];
-        ports.drain(i, &mut |c, publisher| {
+        link.drain(i, &mut |c, publisher| {
             let (mut reason, mut copied) = (None, false);
             if c.tick != READY_TICK {
                 reason = reject(c, i, tick, a.incarnation, publisher, u.publisher, &own, u.z, t_h);
@@ -138,46 +135,45 @@ impl ShardPass<'_> {
     }
 
     /// Polls the UAVs of the agents in `agents` (indices of the whole run) that have not answered.
-    fn poll_agents(&mut self, ports: &PortSet, agents: &[usize]) -> Result<()> {
+    fn poll_agents(&mut self, link: &mut dyn LaneLink, agents: &[usize]) -> Result<()> {
         for &a in agents {
             for i in self.agent_uavs[a - self.first_agent].clone() {
                 if !self.uav(i).answered {
-                    self.poll(ports, i)?;
+                    self.poll(link, i)?;
                 }
             }
         }
         Ok(())
     }
 
-    fn poll_unanswered(&mut self, ports: &PortSet) -> Result<()> {
+    fn poll_unanswered(&mut self, link: &mut dyn LaneLink) -> Result<()> {
         for k in 0..self.uavs.len() {
             if !self.uavs[k].answered {
-                self.poll(ports, self.first_uav + k)?;
+                self.poll(link, self.first_uav + k)?;
             }
         }
         Ok(())
     }
 
-    /// Runs the pass on `ports` (the thread's own); errors end up in `error`.
-    pub fn run(&mut self, ports: &PortSet) {
-        if let Err(e) = self.run_inner(ports) {
+    /// Runs the pass on `link` (the thread's own lane); errors end up in `out`.
+    pub fn run(&mut self, link: &mut dyn LaneLink) {
+        if let Err(e) = self.run_inner(link) {
             self.out.error = Some(e.context(format!("host thread of lane {}", self.lane)));
         }
     }
 
-    fn run_inner(&mut self, ports: &PortSet) -> Result<()> {
+    fn run_inner(&mut self, link: &mut dyn LaneLink) -> Result<()> {
         let mut woken = Vec::new();
         match self.pass {
             Pass::Drain => {
                 for k in 0..self.uavs.len() {
-                    self.poll(ports, self.first_uav + k)?;
+                    self.poll(link, self.first_uav + k)?;
                 }
                 return Ok(());
             }
-            Pass::Publish => self.publish(ports, &mut woken)?,
+            Pass::Publish => self.publish(link, &mut woken)?,
             Pass::Collect => {}
         }
-        let mut seen = self.gate.lane_word(self.lane);
         loop {
             if self.left() == 0 {
                 break;
@@ -186,47 +182,32 @@ impl ShardPass<'_> {
             if now >= self.deadline || self.interrupt.load(Ordering::Relaxed) {
                 break;
             }
-            let mut woke = true;
-            if !self.gate.lane_done(self.lane, self.tick) {
-                woke = self.gate.wait_lane(self.lane, seen, SLICE.min(self.deadline - now));
+            link.wake().wait(SLICE.min(self.deadline - now), &mut woken)?;
+            if woken.len() < self.agents.len() {
+                self.poll_agents(link, &woken)?;
+                continue;
             }
-            seen = self.gate.lane_word(self.lane);
-            let done = self.gate.lane_done(self.lane, self.tick);
-            if done || !woke {
-                // Complete, or a slice without answers: poll them all (a bit does not tell a
-                // restarted agent's hello, nor an agent lost halfway).
-                self.poll_unanswered(ports)?;
-                if self.left() > 0 {
-                    if done {
-                        // Every agent counted down and was polled, yet some UAV has no answer
-                        // (its command was rejected without counting as one): nothing will wake
-                        // this thread; wait out a slice, as the unsharded host does.
-                        std::thread::sleep(SLICE.min(self.deadline.saturating_duration_since(Instant::now())));
-                    }
-                    // Let the main thread supervise (exits, dead nodes, restarts, deadlines).
-                    return Ok(());
-                }
-            } else {
-                woken.clear();
-                self.gate.take_lane_answered(self.lane, &mut self.taken[..], &mut woken);
-                self.poll_agents(ports, &woken)?;
+            // Complete, or a slice without answers: every agent is polled (a wake-up does not
+            // tell a restarted agent's hello, nor an agent lost halfway); then, if some are still
+            // silent, the main thread supervises (exits, dead nodes, restarts, deadlines).
+            self.poll_unanswered(link)?;
+            if self.left() > 0 {
+                return Ok(());
             }
         }
         // Hellos of restarted agents, and anything else sent to the UAVs not answered.
-        self.poll_unanswered(ports)
+        self.poll_unanswered(link)
     }
 
     /// Agent by agent: its UAVs' neighbourhoods and views, then its wake-up, so the first agents
     /// compute while this thread still works for the others.
-    fn publish(&mut self, ports: &PortSet, woken: &mut Vec<usize>) -> Result<()> {
+    fn publish(&mut self, link: &mut dyn LaneLink, woken: &mut Vec<usize>) -> Result<()> {
         let (f, mut lists) = match (self.frozen, self.lists.take()) {
             (Some(f), Some(l)) => (f, l),
             _ => return Err(anyhow!("a publishing pass without the tick's world")),
         };
         let live = self.agents.iter().filter(|a| a.live).count();
-        self.gate.arm_lane(self.lane, self.tick, live as u32);
-        self.taken.fill(0);
-        let mut wake_pending: Option<usize> = None;
+        link.wake().begin_tick(self.tick, live as u32);
         let mut since_look = 0;
         for k in 0..self.agents.len() {
             let a = self.first_agent + k;
@@ -242,32 +223,23 @@ impl ShardPass<'_> {
                 }
                 let stamp = mono_ns();
                 u.sent_ns = stamp;
-                ports.publish(i, &mut |v| {
+                link.publish(i, &mut |v| {
                     lists.fill_own_view(f, i, v);
                     v.send_stamp_ns = stamp;
                     v.incarnation = agent.incarnation;
                 })?;
             }
             if agent.live {
-                // One FUTEX_WAKE per group: fire the previous group when a new one starts.
-                if let Some(p) = wake_pending
-                    && self.gate.group_of(p) != self.gate.group_of(a)
-                {
-                    self.gate.wake(p);
-                }
-                wake_pending = Some(a);
+                link.wake().wake(a)?;
             }
             since_look += self.agent_uavs[k].len();
             if since_look >= LOOK_EVERY_UAVS {
                 since_look = 0;
-                woken.clear();
-                self.gate.take_lane_answered(self.lane, &mut self.taken[..], woken);
-                self.poll_agents(ports, woken)?;
+                link.wake().answered_early(woken);
+                self.poll_agents(link, woken)?;
             }
         }
-        if let Some(p) = wake_pending {
-            self.gate.wake(p);
-        }
+        link.wake().flush();
         self.out.published_ns = mono_ns();
         Ok(())
     }

@@ -171,6 +171,23 @@ pub(crate) fn stamped(recv_ns: u64, c: &mut Command, view: &View, f: &mut dyn Fn
     c.send_stamp_ns = mono_ns();
 }
 
+/// One host thread's share of a transport a sharded host runs on (see `sim-host/src/shard.rs`):
+/// the ports of a range of UAVs and the wake-ups of their agents, used on the thread that opened
+/// them only.
+pub trait LaneLink {
+    /// The UAVs of the lane.
+    fn uavs(&self) -> std::ops::Range<usize>;
+    /// [`HostLink::publish`] for a UAV of the lane.
+    fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()>;
+    /// [`HostLink::drain`] for a UAV of the lane.
+    fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()>;
+    /// How the lane's agents are woken, and wake it.
+    fn wake(&mut self) -> &mut dyn crate::wake::HostWake;
+}
+
+/// Opens lane `l` of a sharded transport on the calling thread (a host thread's).
+pub type LaneOpener = std::sync::Arc<dyn Fn(usize) -> Result<Box<dyn LaneLink>> + Send + Sync>;
+
 pub trait HostLink {
     /// `iceoryx2`, `uds` or `inproc`.
     fn name(&self) -> &'static str;
@@ -232,6 +249,15 @@ pub trait HostLink {
     /// How agent `a`'s thread ended, for transports whose agents are threads.
     fn exit_of(&self, _a: usize) -> AgentEnd {
         AgentEnd::Thread(ThreadEnd::Returned)
+    }
+    /// For a sharded host: what opens lane `l` (every lane but the last) on a thread of its own
+    /// (transports that cannot shard, or a run made without lanes: none).
+    fn lane_opener(&self) -> Option<LaneOpener> {
+        None
+    }
+    /// The link's own lane, the last, served by the host's main thread.
+    fn own_lane(&mut self) -> Option<&mut dyn LaneLink> {
+        None
     }
     /// Tells every agent to exit.
     fn stop_all(&mut self, n_uavs: usize, n_agents: usize) {

@@ -16,10 +16,9 @@ use columba_model::wire::Command;
 use columba_model::wire::READY_TICK;
 use columba_os::mono_ns;
 use columba_transport::Wait;
-use columba_transport::gate::Gate;
-use columba_transport::iox::host::{GateSpec, PortSet, with_link};
+use columba_transport::iox::host::{GateSpec, with_link};
 use columba_transport::ipc::{RunSpace, cleanup_dead_nodes};
-use columba_transport::link::{AgentConfig, HostLink};
+use columba_transport::link::{AgentConfig, HostLink, LaneLink};
 use columba_world::pool::{Job, Pool};
 use columba_world::tick::{Control, Lanes, Ticker};
 use columba_world::{Frozen, Lists, World};
@@ -113,8 +112,8 @@ impl Drop for FilesGuard {
     }
 }
 
-/// The host threads' tick: the pool's workers each own the shared-memory ports of their range.
-type HostTicker = Ticker<PortSet>;
+/// The host threads' tick: each pool worker owns its lane of the transport (`shard.rs`).
+type HostTicker = Ticker<Box<dyn LaneLink>>;
 
 struct Host<'a> {
     /// The configuration, resolved once.
@@ -148,7 +147,7 @@ struct Host<'a> {
     /// Commands collected by the poll that completed each tick (`HostPhases::last_batch`).
     last_batch_sum: u64,
     /// A host thread per core (`shard.rs`), when the tick is sharded, and its CPU plan.
-    shard: Option<Sharding<'a>>,
+    shard: Option<Sharding>,
     sharded_plan: Option<crate::placement::Plan>,
     /// What the host reads of the world while the world is borrowed by the tick: the tick, its
     /// time, each UAV's height (to check commands) and whether it is informed.
@@ -174,17 +173,13 @@ struct Now {
 
 /// The sharded tick's threads and per-thread state (`shard.rs`). Lane `l` of the gate is served by
 /// `workers[l]`; the last lane by the main thread.
-struct Sharding<'a> {
-    /// The main thread's ports (its lane's UAVs).
-    ports: &'a PortSet,
-    gate: Arc<Gate>,
+struct Sharding {
     /// Per lane: its agents and its UAVs.
     lane_agents: Vec<std::ops::Range<usize>>,
     lane_uavs: Vec<std::ops::Range<usize>>,
     agent_uavs: Vec<std::ops::Range<usize>>,
     agent_ticks: Vec<AgentTick>,
     uav_ticks: Vec<UavTick>,
-    taken: Vec<Vec<u64>>,
     /// What each lane's last pass found.
     out: Vec<LaneOut>,
 }
@@ -256,39 +251,14 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
                     group: (GATE_WAKE_UAVS / k).max(1),
                     step: (GATE_ANSWER_UAVS / k).max(1) as u32,
                     lanes: lanes.clone(),
+                    uavs: lane_uavs.clone(),
                 }),
                 _ => None,
             };
-            let own_uavs = lane_uavs[lanes.len() - 1].clone();
-            with_link(&cfg.space, n, n_agents, own_uavs, gate, |link, iox, gate| {
-                let (ticker, shard) = match (sharded, gate) {
-                    (Some((plan, lanes)), Some(gate)) => {
-                        // Worker `l` serves lane `l - 1` on its core with ports of its own.
-                        let (space, ranges) = (cfg.space.clone(), lane_uavs.clone());
-                        let cpus: Vec<usize> = lanes.iter().map(|&a| plan.agent_cpu[a]).collect();
-                        let pool = Pool::with_state(lanes.len(), "host-shard", move |l| {
-                            let _ = crate::placement::pin_self(&[cpus[l - 1]]);
-                            PortSet::open(&space, ranges[l - 1].clone(), l).with_context(|| format!("host thread {l}"))
-                        })?;
-                        let cuts = lane_uavs[1..].iter().map(|r| r.start).collect();
-                        let ticker = Ticker::with_pool(&world, pool, cuts, false);
-                        let agent_uavs: Vec<_> = (0..n_agents).map(|a| a * k..((a + 1) * k).min(n)).collect();
-                        let sharding = Sharding {
-                            ports: &iox.ports,
-                            taken: vec![vec![0; gate.answered_words()]; lanes.len()],
-                            out: (0..lanes.len()).map(|_| LaneOut::default()).collect(),
-                            gate,
-                            lane_agents: (0..lanes.len())
-                                .map(|l| lanes[l]..lanes.get(l + 1).copied().unwrap_or(n_agents))
-                                .collect(),
-                            lane_uavs,
-                            agent_ticks: vec![AgentTick { live: false, incarnation: 0 }; n_agents],
-                            uav_ticks: (0..n).map(|i| UavTick { agent: i / k, ..Default::default() }).collect(),
-                            agent_uavs,
-                        };
-                        (ticker, Some((plan, sharding)))
-                    }
-                    _ => (one_thread(&world), None),
+            with_link(&cfg.space, n, n_agents, gate, |link| {
+                let (ticker, shard) = match sharded {
+                    Some((plan, lanes)) => sharded_tick(cfg, &world, &*link, plan, &lanes, lane_uavs)?,
+                    None => (one_thread(&world), None),
                 };
                 fly_over(cfg, set, link, world, ticker, own, stop, t_start, &mut on_tick, shard)
             })
@@ -305,6 +275,40 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
             fly_over(cfg, set, &mut link, world, ticker, own, stop, t_start, &mut on_tick, None)
         }
     }
+}
+
+/// The tick of a sharded host over `link`'s lanes: `lanes` (their first agents) as `plan` has them,
+/// lane `l` with the UAVs `lane_uavs[l]`, every lane but the last served by a pool thread pinned to
+/// its core, which opens its lane there.
+fn sharded_tick(
+    cfg: &HostConfig,
+    world: &World,
+    link: &dyn HostLink,
+    plan: crate::placement::Plan,
+    lanes: &[usize],
+    lane_uavs: Vec<std::ops::Range<usize>>,
+) -> Result<(HostTicker, Option<(crate::placement::Plan, Sharding)>)> {
+    let n = world.n_uavs();
+    let k = cfg.uavs_per_agent.clamp(1, n);
+    let n_agents = n.div_ceil(k);
+    let open = link.lane_opener().ok_or_else(|| anyhow!("the {} transport has no lanes", link.name()))?;
+    let cpus: Vec<usize> = lanes.iter().map(|&a| plan.agent_cpu[a]).collect();
+    // Pool worker `l` serves lane `l - 1`.
+    let pool = Pool::with_state(lanes.len(), "host-shard", move |l| {
+        let _ = crate::placement::pin_self(&[cpus[l - 1]]);
+        open(l - 1).with_context(|| format!("host thread {l}"))
+    })?;
+    let cuts = lane_uavs[1..].iter().map(|r| r.start).collect();
+    let ticker = Ticker::with_pool(world, pool, cuts, false);
+    let sharding = Sharding {
+        out: (0..lanes.len()).map(|_| LaneOut::default()).collect(),
+        lane_agents: (0..lanes.len()).map(|l| lanes[l]..lanes.get(l + 1).copied().unwrap_or(n_agents)).collect(),
+        lane_uavs,
+        agent_ticks: vec![AgentTick { live: false, incarnation: 0 }; n_agents],
+        uav_ticks: (0..n).map(|i| UavTick { agent: i / k, ..Default::default() }).collect(),
+        agent_uavs: (0..n_agents).map(|a| a * k..((a + 1) * k).min(n)).collect(),
+    };
+    Ok((ticker, Some((plan, sharding))))
 }
 
 /// The tick of an unsharded host: every UAV on this thread.
@@ -346,7 +350,7 @@ fn fly_over<'a>(
     stop: Arc<AtomicBool>,
     t_start: Instant,
     on_tick: &mut impl FnMut(&World),
-    shard: Option<(crate::placement::Plan, Sharding<'a>)>,
+    shard: Option<(crate::placement::Plan, Sharding)>,
 ) -> Result<HostReport> {
     let n = cfg.scenario.n_uavs();
     let k = cfg.uavs_per_agent.clamp(1, n);

@@ -7,16 +7,16 @@ impl Host<'_> {
         if self.shard.is_some() {
             // Each host thread publishes the stop views of its UAVs.
             let (pool, _) = ticker.parts_mut();
-            let stop = |ports: &mut PortSet| {
-                for i in ports.uavs() {
-                    let _ = ports.publish(i, &mut |v| {
+            let stop = |lane: &mut Box<dyn LaneLink>| {
+                for i in lane.uavs() {
+                    let _ = lane.publish(i, &mut |v| {
                         v.uav = i as u32;
                         v.tick = columba_model::wire::STOP_TICK;
                     });
                 }
             };
             let mut jobs: Vec<_> = (1..pool.threads()).map(|_| stop).collect();
-            let mut refs: Vec<&mut Job<'_, PortSet>> = jobs.iter_mut().map(|j| j as _).collect();
+            let mut refs: Vec<&mut Job<'_, Box<dyn LaneLink>>> = jobs.iter_mut().map(|j| j as _).collect();
             pool.run_with(&mut refs, &mut || ());
         }
         link!(self).stop_all(self.uavs.len(), self.agents.len());

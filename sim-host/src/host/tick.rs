@@ -229,12 +229,12 @@ impl Host<'_> {
         frozen: Option<&'a Frozen<'a>>,
         lists: Vec<Option<Lists<'a>>>,
         cmds: Vec<&'a mut [Command]>,
-    ) -> Lanes<'a, PortSet> {
+    ) -> Lanes<'a, Box<dyn LaneLink>> {
         let sh = self.shard.as_mut().expect("a sharded host");
         let mut passes = Vec::with_capacity(sh.lane_uavs.len());
         let mut rest = &mut sh.uav_ticks[..];
-        let lanes = lists.into_iter().zip(cmds).zip(sh.taken.iter_mut()).zip(sh.out.iter_mut()).enumerate();
-        for (l, (((lists, cmds), taken), out)) in lanes {
+        let lanes = lists.into_iter().zip(cmds).zip(sh.out.iter_mut()).enumerate();
+        for (l, ((lists, cmds), out)) in lanes {
             let (uavs, r) = std::mem::take(&mut rest).split_at_mut(sh.lane_uavs[l].len());
             rest = r;
             let agents = sh.lane_agents[l].clone();
@@ -253,20 +253,20 @@ impl Host<'_> {
                 own: &self.own,
                 t_h: self.set.t_h,
                 interrupt: &self.reaped,
-                gate: &sh.gate,
                 lane: l,
-                taken,
                 out,
             });
         }
-        let ports = sh.ports;
+        let own = self.link.as_deref_mut().and_then(|l| l.own_lane()).expect("a sharded link has lanes");
         let mut last = passes.pop().expect("a lane");
         Lanes {
             pool: passes
                 .into_iter()
-                .map(|mut p| Box::new(move |ports: &mut PortSet| p.run(ports)) as Box<Job<'a, PortSet>>)
+                .map(|mut p| {
+                    Box::new(move |lane: &mut Box<dyn LaneLink>| p.run(&mut **lane)) as Box<Job<'a, Box<dyn LaneLink>>>
+                })
                 .collect(),
-            here: Box::new(move || last.run(ports)),
+            here: Box::new(move || last.run(own)),
         }
     }
 
@@ -275,7 +275,7 @@ impl Host<'_> {
         &mut self,
         pass: Pass,
         tick: u64,
-        pool: &mut Pool<PortSet>,
+        pool: &mut Pool<Box<dyn LaneLink>>,
         mut cmds: &mut [Command],
     ) -> Result<()> {
         let ranges = self.shard.as_ref().map_or(Vec::new(), |s| s.lane_uavs.clone());
@@ -290,7 +290,7 @@ impl Host<'_> {
         {
             let lists = ranges.iter().map(|_| None).collect();
             let Lanes { pool: mut jobs, mut here } = self.passes(pass, tick, None, lists, slices);
-            let mut refs: Vec<&mut Job<'_, PortSet>> = jobs.iter_mut().map(|j| &mut **j as _).collect();
+            let mut refs: Vec<&mut Job<'_, Box<dyn LaneLink>>> = jobs.iter_mut().map(|j| &mut **j as _).collect();
             pool.run_with(&mut refs, &mut *here);
         }
         self.lane_errors()
@@ -337,7 +337,7 @@ impl Host<'_> {
 }
 
 /// The host's control stage of `world::tick`.
-impl Control<PortSet> for Host<'_> {
+impl Control<Box<dyn LaneLink>> for Host<'_> {
     type Error = anyhow::Error;
 
     fn lanes<'a>(
@@ -345,7 +345,7 @@ impl Control<PortSet> for Host<'_> {
         f: &'a Frozen<'a>,
         lists: Vec<Lists<'a>>,
         mut cmds: Vec<&'a mut [Command]>,
-    ) -> Lanes<'a, PortSet> {
+    ) -> Lanes<'a, Box<dyn LaneLink>> {
         let tick = self.now.tick;
         self.first_pub = mono_ns();
         self.published_ns = self.first_pub;
@@ -376,7 +376,7 @@ impl Control<PortSet> for Host<'_> {
         }
     }
 
-    fn gather(&mut self, world: &mut World, cmds: &mut [Command], pool: &mut Pool<PortSet>) -> Result<()> {
+    fn gather(&mut self, world: &mut World, cmds: &mut [Command], pool: &mut Pool<Box<dyn LaneLink>>) -> Result<()> {
         let tick = self.now.tick;
         if let Some(e) = self.lane_error.take() {
             return Err(e);

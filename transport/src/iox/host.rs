@@ -3,6 +3,7 @@
 use super::wake::{HostEvents, HostGate};
 use crate::gate::Gate;
 use crate::ipc::{RunSpace, Svc};
+use crate::link::{LaneLink, LaneOpener};
 use crate::wake::HostWake;
 use anyhow::{Context, Result};
 use columba_model::wire::{Command, View};
@@ -283,52 +284,105 @@ pub struct IoxLink<'a> {
     pub wake: Box<dyn HostWake + 'a>,
     pub config: iceoryx2::config::Config,
     pub watch: NodeWatch,
+    /// A sharded run's lanes (every lane but the last is opened by a host thread).
+    lanes: Option<LaneSpec>,
 }
 
 impl<'a> IoxLink<'a> {
     /// Also starts the dead-node watch (before the host pins itself: the watch may use any core).
     pub fn new(host: &'a IoxHost, wake: Box<dyn HostWake + 'a>, config: iceoryx2::config::Config) -> Result<Self> {
         let watch = NodeWatch::start(config.clone())?;
-        Ok(IoxLink { host, wake, config, watch })
+        Ok(IoxLink { host, wake, config, watch, lanes: None })
     }
 }
 
 /// The tick gate a run wants: `group` agents per wake word, the host woken every `step` answers,
-/// lanes starting at the agents `lanes` (see [`Gate::create_lanes`]).
+/// lanes starting at the agents `lanes` (see [`Gate::create_lanes`]), lane `l` with the UAVs
+/// `uavs[l]`.
 #[derive(Debug, Clone)]
 pub struct GateSpec {
     pub group: usize,
     pub step: u32,
     pub lanes: Vec<usize>,
+    pub uavs: Vec<std::ops::Range<usize>>,
 }
 
-/// Creates the run's iceoryx2 services (the host's own ports for `own_uavs`), a WaitSet on the
-/// agents' `done` events, and then, when `gate` asks for one, the tick gate (after the services,
-/// so no live run owns the namespace); runs `f` with the link, the services and the gate.
+/// What opens the lanes of a sharded run.
+struct LaneSpec {
+    gate: Arc<Gate>,
+    uavs: Vec<std::ops::Range<usize>>,
+    space: RunSpace,
+}
+
+/// A host thread's lane of a sharded run: the ports of its UAVs on a node of its own, and its
+/// lane of the tick gate.
+struct IoxLane {
+    ports: PortSet,
+    wake: HostGate<'static>,
+}
+
+impl LaneLink for IoxLane {
+    fn uavs(&self) -> std::ops::Range<usize> {
+        self.ports.uavs()
+    }
+    fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
+        self.ports.publish(i, fill)
+    }
+    fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
+        self.ports.drain(i, f)
+    }
+    fn wake(&mut self) -> &mut dyn HostWake {
+        &mut self.wake
+    }
+}
+
+/// The host's own lane, the last (its main thread's).
+impl LaneLink for IoxLink<'_> {
+    fn uavs(&self) -> std::ops::Range<usize> {
+        self.host.ports.uavs()
+    }
+    fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
+        self.host.publish(i, fill)
+    }
+    fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
+        self.host.drain(i, f)
+    }
+    fn wake(&mut self) -> &mut dyn HostWake {
+        &mut *self.wake
+    }
+}
+
+/// Creates the run's iceoryx2 services (the host's own ports: the last lane's UAVs, or all), a
+/// WaitSet on the agents' `done` events, and then, when `gate` asks for one, the tick gate (after
+/// the services, so no live run owns the namespace); runs `f` with the link.
 pub fn with_link<R>(
     space: &RunSpace,
     n_uavs: usize,
     n_agents: usize,
-    own_uavs: std::ops::Range<usize>,
     gate: Option<GateSpec>,
-    f: impl FnOnce(&mut IoxLink<'_>, &IoxHost, Option<Arc<Gate>>) -> Result<R>,
+    f: impl FnOnce(&mut IoxLink<'_>) -> Result<R>,
 ) -> Result<R> {
+    let own_uavs = gate.as_ref().and_then(|g| g.uavs.last().cloned()).unwrap_or(0..n_uavs);
     let iox = IoxHost::create(space, n_uavs, n_agents, own_uavs)?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
     let events = HostEvents { host: &iox, waiter: DoneWaiter::new(&waitset, &iox)? };
-    let gate = match gate {
-        Some(g) => Some(Arc::new(Gate::create_lanes(space, n_agents, g.group, g.step, &g.lanes)?)),
-        None => None,
-    };
-    let wake: Box<dyn HostWake> = match &gate {
-        Some(g) => Box::new(HostGate::new(g.clone(), events, n_agents)),
+    let mut lanes = None;
+    let wake: Box<dyn HostWake> = match gate {
+        Some(g) => {
+            let gate = Arc::new(Gate::create_lanes(space, n_agents, g.group, g.step, &g.lanes)?);
+            if g.lanes.len() > 1 {
+                lanes = Some(LaneSpec { gate: gate.clone(), uavs: g.uavs, space: space.clone() });
+            }
+            Box::new(HostGate::new(gate, g.lanes.len() - 1, Some(events)))
+        }
         None => Box::new(events),
     };
     let mut link = IoxLink::new(&iox, wake, space.config())?;
-    f(&mut link, &iox, gate)
+    link.lanes = lanes;
+    f(&mut link)
 }
 
 /// Agent nodes of the run that iceoryx2 reports dead, each with the instant the listing began.
@@ -449,6 +503,20 @@ impl crate::link::HostLink for IoxLink<'_> {
     }
     fn dead_agents(&mut self, dead: &mut Vec<(usize, Instant)>) {
         self.watch.take(dead);
+    }
+    /// Lane `l`'s UAVs on a node of the calling thread's, `columba-host-shard-{l + 1}`.
+    fn lane_opener(&self) -> Option<LaneOpener> {
+        let LaneSpec { gate, uavs, space } = self.lanes.as_ref()?;
+        let (gate, uavs, space) = (gate.clone(), uavs.clone(), space.clone());
+        Some(Arc::new(move |l| {
+            let range = uavs.get(l).cloned().ok_or_else(|| anyhow::anyhow!("no lane {l}"))?;
+            let lane =
+                IoxLane { ports: PortSet::open(&space, range, l + 1)?, wake: HostGate::new(gate.clone(), l, None) };
+            Ok(Box::new(lane) as Box<dyn LaneLink>)
+        }))
+    }
+    fn own_lane(&mut self) -> Option<&mut dyn LaneLink> {
+        self.lanes.is_some().then_some(self as &mut dyn LaneLink)
     }
     fn cleanup_dead(&mut self) {
         crate::ipc::cleanup_dead_nodes(&self.config);

@@ -35,10 +35,9 @@ impl HostWake for HostEvents<'_> {
 /// The host's wake-ups over its lane of the tick gate.
 pub struct HostGate<'a> {
     gate: Arc<Gate>,
-    /// Hellos come as events.
-    events: HostEvents<'a>,
-    n_agents: usize,
-    /// The gate's lane of this thread's agents (the last; the only one unless sharded).
+    /// Hellos come as events (the main thread's; a host thread polls for them).
+    events: Option<HostEvents<'a>>,
+    /// The gate's lane of this thread's agents.
     lane: usize,
     /// The tick armed on the gate.
     tick: Option<u64>,
@@ -53,21 +52,11 @@ pub struct HostGate<'a> {
 }
 
 impl<'a> HostGate<'a> {
-    /// The main thread's side of `gate`: its last lane.
-    pub fn new(gate: Arc<Gate>, events: HostEvents<'a>, n_agents: usize) -> HostGate<'a> {
+    /// The side of `gate` of the thread that serves `lane` (the main thread's, the last, also
+    /// takes the hellos from `events`).
+    pub fn new(gate: Arc<Gate>, lane: usize, events: Option<HostEvents<'a>>) -> HostGate<'a> {
         let taken = vec![0; gate.answered_words()];
-        let lane = gate.lanes() - 1;
-        HostGate {
-            gate,
-            events,
-            n_agents,
-            lane,
-            tick: None,
-            done_polled: false,
-            wake_pending: None,
-            taken,
-            host_seen: 0,
-        }
+        HostGate { gate, events, lane, tick: None, done_polled: false, wake_pending: None, taken, host_seen: 0 }
     }
 }
 
@@ -100,7 +89,14 @@ impl HostWake for HostGate<'_> {
     fn wait(&mut self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()> {
         let (g, Some(tick)) = (&self.gate, self.tick) else {
             // Hellos come as events.
-            return self.events.wait(timeout, woken);
+            return match &mut self.events {
+                Some(e) => e.wait(timeout, woken),
+                None => {
+                    std::thread::sleep(timeout);
+                    woken.clear();
+                    Ok(())
+                }
+            };
         };
         let mut woke = true;
         if !g.lane_done(self.lane, tick) {
@@ -118,7 +114,7 @@ impl HostWake for HostGate<'_> {
             self.done_polled = done;
             // Complete, or a slice without answers: poll them all. The bits do not tell a
             // restarted agent's hello, nor an agent lost halfway.
-            woken.extend(0..self.n_agents);
+            woken.extend(g.lane_agents(self.lane));
         } else {
             g.take_lane_answered(self.lane, &mut self.taken, woken);
         }
