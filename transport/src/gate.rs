@@ -1,5 +1,6 @@
 //! The tick gate: the wake-ups of a lockstep tick through futexes in a small shared-memory file
 //! of the run (`/dev/shm/cb_<run-id>_gate`), beside the iceoryx2 services that carry the data.
+//! The host creates it exclusively with mode 0600; agents never open it through a link.
 //!
 //! iceoryx2 0.10's inter-process events are Unix datagram sockets: a notify is a `sendto`, and a
 //! listener's wait or drain is a `recvfrom` wrapped in `fcntl` and `setsockopt` calls, about ten
@@ -23,6 +24,7 @@
 //! arms, waits and is woken per lane. The answered bitmap and the agents' wake words are shared.
 use columba_os::SharedMap;
 use columba_os::futex;
+use std::os::unix::fs::OpenOptionsExt;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -133,9 +135,19 @@ impl Gate {
             });
         }
         let io = |source| GateError::Io { path: path.display().to_string(), source };
-        let new = || std::fs::OpenOptions::new().read(true).write(true).create_new(true).open(&path);
+        // Owner-only, and never through a link (`create_new` is O_CREAT | O_EXCL).
+        let new = || std::fs::OpenOptions::new().read(true).write(true).create_new(true).mode(0o600).open(&path);
         let file = match new() {
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                // A stale gate of a run of this id that was killed: this user's only.
+                use std::os::unix::fs::MetadataExt;
+                let owner = std::fs::symlink_metadata(&path).map_err(io)?.uid();
+                if owner != columba_os::euid() {
+                    return Err(GateError::Invalid {
+                        path: path.display().to_string(),
+                        what: format!("a file of uid {owner} where the run's gate goes"),
+                    });
+                }
                 std::fs::remove_file(&path).map_err(io)?;
                 new()
             }
@@ -165,11 +177,12 @@ impl Gate {
     /// Opens the run's gate as agent `agent`; `Ok(None)` when the host made none.
     pub fn open(space: &crate::ipc::RunSpace, agent: usize) -> Result<Option<Gate>, GateError> {
         let path = path_of(space);
-        let file = match std::fs::OpenOptions::new().read(true).write(true).open(&path) {
-            Ok(f) => f,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(source) => return Err(GateError::Io { path: path.display().to_string(), source }),
-        };
+        let file =
+            match std::fs::OpenOptions::new().read(true).write(true).custom_flags(columba_os::O_NOFOLLOW).open(&path) {
+                Ok(f) => f,
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+                Err(source) => return Err(GateError::Io { path: path.display().to_string(), source }),
+            };
         let invalid = |what: String| GateError::Invalid { path: path.display().to_string(), what };
         let len = file.metadata().map_err(|source| GateError::Io { path: path.display().to_string(), source })?.len();
         if (len as usize) < LINE {
@@ -417,6 +430,11 @@ mod tests {
     fn the_last_agent_of_a_tick_wakes_the_host_and_stale_ticks_change_nothing() {
         let space = RunSpace::generate();
         let host = Gate::create(&space, 3, 1, 8).unwrap();
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let mode = std::fs::metadata(path_of(&space)).unwrap().permissions().mode();
+            assert_eq!(mode & 0o777, 0o600, "the gate is its owner's only");
+        }
         assert!(Gate::open(&space, 3).is_err(), "agent 3 of 3");
         let agents: Vec<Gate> = (0..3).map(|a| Gate::open(&space, a).unwrap().unwrap()).collect();
         let mut taken = vec![0; host.answered_words()];

@@ -3,6 +3,7 @@
 //! names, dead-node cleanup and the removal of every file the run created.
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
+use std::os::unix::fs::MetadataExt;
 use std::path::PathBuf;
 
 /// The iceoryx2 service flavour used everywhere (inter-process, single-threaded ports).
@@ -93,12 +94,100 @@ impl RunSpace {
         out
     }
 
-    /// Removes every file of the run. Only call when no process of the run is alive.
+    /// Removes every file of the run that this user owns (a root that is a link or another
+    /// user's is left alone). Only call when no process of the run is alive.
     pub fn remove_files(&self) {
-        let _ = std::fs::remove_dir_all(&self.root);
-        for p in self.leftovers() {
-            let _ = std::fs::remove_file(p);
+        let me = columba_os::euid();
+        let ours = |p: &std::path::Path| std::fs::symlink_metadata(p).is_ok_and(|m| m.uid() == me);
+        let root = self.root_dir();
+        if std::fs::symlink_metadata(&root).is_ok_and(|m| m.is_dir() && m.uid() == me) {
+            let _ = std::fs::remove_dir_all(&root);
         }
+        for p in self.leftovers() {
+            if p != self.root && ours(&p) {
+                let _ = std::fs::remove_file(p);
+            }
+        }
+    }
+
+    /// Whether a host has claimed the run ([`RunSpace::claim`]): its root holds the lock file.
+    pub fn claimed(&self) -> bool {
+        std::fs::symlink_metadata(self.root_dir().join(LOCK_FILE)).is_ok_and(|m| m.is_file())
+    }
+
+    /// The root directory, without the trailing `/` (through which a link would be followed).
+    fn root_dir(&self) -> PathBuf {
+        PathBuf::from(self.root.to_string_lossy().trim_end_matches('/'))
+    }
+
+    /// Claims the run's id for this process: creates the root itself (mode 0700, never through a
+    /// link) or takes over a stale one of this user's, and holds an exclusive lock on the id
+    /// (`run.lock` in the root, `flock`) until the claim is dropped. Refuses, touching nothing, a
+    /// root that is a link, not a directory, another user's or open to others, and an id that a
+    /// live run holds.
+    pub fn claim(&self) -> Result<RunClaim, String> {
+        use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+        let root = self.root_dir();
+        let me = columba_os::euid();
+        for _ in 0..CLAIM_TRIES {
+            match std::fs::DirBuilder::new().mode(0o700).create(&root) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let m = std::fs::symlink_metadata(&root).map_err(|e| format!("{}: {e}", root.display()))?;
+                    let why = if m.file_type().is_symlink() {
+                        Some("is a symbolic link".to_string())
+                    } else if !m.is_dir() {
+                        Some("is not a directory".to_string())
+                    } else if m.uid() != me {
+                        Some(format!("belongs to uid {}", m.uid()))
+                    } else if m.mode() & 0o077 != 0 {
+                        Some(format!("is open to other users (mode {:o})", m.mode() & 0o777))
+                    } else {
+                        None
+                    };
+                    if let Some(why) = why {
+                        return Err(format!(
+                            "the root of run `{}`, {}, {why}: a run creates its root itself; remove it or choose \
+                             another --run-id",
+                            self.run_id,
+                            root.display()
+                        ));
+                    }
+                }
+                Err(e) => return Err(format!("creating {}: {e}", root.display())),
+            }
+            let path = root.join(LOCK_FILE);
+            let lock = columba_os::open_lock_file(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+            if !columba_os::try_lock_exclusive(&lock).map_err(|e| format!("locking {}: {e}", path.display()))? {
+                return Err(format!("run id `{}` is in use by a live run (it holds {})", self.run_id, path.display()));
+            }
+            // A run that ended meanwhile removed the root with its lock file: the lock must be the
+            // file now at the path, or this claim would hold an orphan.
+            let held = lock.metadata().map(|m| (m.dev(), m.ino())).ok();
+            let now = std::fs::symlink_metadata(&path).map(|m| (m.dev(), m.ino())).ok();
+            if held.is_some() && held == now {
+                return Ok(RunClaim { space: self.clone(), _lock: lock });
+            }
+        }
+        Err(format!("run id `{}`: its root kept changing while this run claimed it", self.run_id))
+    }
+}
+
+/// The lock file of a run's id, in its root.
+const LOCK_FILE: &str = "run.lock";
+/// Claims retried when the root went away between creating it and locking it.
+const CLAIM_TRIES: usize = 5;
+
+/// A run's hold on its id ([`RunSpace::claim`]); dropping it releases the id.
+#[derive(Debug)]
+pub struct RunClaim {
+    space: RunSpace,
+    _lock: std::fs::File,
+}
+
+impl RunClaim {
+    pub fn space(&self) -> &RunSpace {
+        &self.space
     }
 }
 
@@ -135,6 +224,46 @@ pub fn node_liveness(cfg: &Config, name: &str) -> (usize, usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    #[test]
+    fn a_claim_creates_an_owner_only_root_and_holds_the_id() {
+        let s = RunSpace::generate();
+        let c = s.claim().unwrap();
+        let m = std::fs::symlink_metadata(s.root_dir()).unwrap();
+        assert!(m.is_dir());
+        assert_eq!(m.permissions().mode() & 0o777, 0o700);
+        let lock = std::fs::symlink_metadata(s.root_dir().join(LOCK_FILE)).unwrap();
+        assert_eq!(lock.permissions().mode() & 0o777, 0o600);
+        let e = s.claim().unwrap_err();
+        assert!(e.contains("in use by a live run"), "{e}");
+        drop(c);
+        // Released: a stale root of this user's is taken over.
+        let c = s.claim().unwrap();
+        drop(c);
+        s.remove_files();
+        assert!(s.leftovers().is_empty(), "{:?}", s.leftovers());
+    }
+
+    #[test]
+    fn a_root_that_is_a_link_or_open_to_others_is_refused_and_left_alone() {
+        let s = RunSpace::generate();
+        let target = std::env::temp_dir().join(format!("columba-target-{}", s.run_id));
+        std::fs::create_dir_all(&target).unwrap();
+        std::fs::write(target.join("keep"), b"x").unwrap();
+        std::os::unix::fs::symlink(&target, s.root_dir()).unwrap();
+        let e = s.claim().unwrap_err();
+        assert!(e.contains("symbolic link"), "{e}");
+        s.remove_files();
+        assert!(target.join("keep").exists(), "the link's target was touched");
+        std::fs::remove_file(s.root_dir()).unwrap();
+        std::fs::create_dir(s.root_dir()).unwrap();
+        std::fs::set_permissions(s.root_dir(), std::fs::Permissions::from_mode(0o777)).unwrap();
+        let e = s.claim().unwrap_err();
+        assert!(e.contains("open to other users"), "{e}");
+        std::fs::remove_dir(s.root_dir()).unwrap();
+        std::fs::remove_dir_all(&target).unwrap();
+    }
 
     #[test]
     fn run_ids_are_validated_and_names_are_namespaced() {

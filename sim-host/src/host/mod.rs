@@ -17,7 +17,7 @@ use columba_model::wire::READY_TICK;
 use columba_os::mono_ns;
 use columba_transport::Wait;
 use columba_transport::iox::host::{GateSpec, with_link};
-use columba_transport::ipc::{RunSpace, cleanup_dead_nodes};
+use columba_transport::ipc::{RunClaim, RunSpace, cleanup_dead_nodes};
 use columba_transport::link::{AgentConfig, HostLink, LaneLink};
 use columba_world::pool::{Job, Pool};
 use columba_world::tick::{Control, Lanes, Ticker};
@@ -102,13 +102,14 @@ struct UavSlot {
     lost_count: usize,
 }
 
-/// Removes the run's shared-memory files when dropped (after every port and process is gone).
-struct FilesGuard(RunSpace);
+/// The run's claim on its id; removes the run's files when dropped (after every port and
+/// process is gone), then releases the id.
+struct FilesGuard(RunClaim);
 
 impl Drop for FilesGuard {
     fn drop(&mut self) {
-        let _ = cleanup_dead_nodes(&self.0.config());
-        self.0.remove_files();
+        let _ = cleanup_dead_nodes(&self.0.space().config());
+        self.0.space().remove_files();
     }
 }
 
@@ -227,9 +228,10 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
     columba_os::raise_fd_limit();
     let world = World::new(&cfg.scenario, cfg.seed, cfg.variant).map_err(|e| anyhow!("{e}"))?;
     let own = (0..n).map(|i| *world.own_params(i)).collect();
+    // The id is this run's alone from here (or the run touches nothing and says why).
+    let _files = FilesGuard(cfg.space.claim().map_err(anyhow::Error::msg)?);
     // Stale resources of dead nodes of this namespace (a previous crashed run with this id).
     cleanup_dead_nodes(&cfg.space.config());
-    let _files = FilesGuard(cfg.space.clone());
     let uav_agent: Vec<usize> = (0..n).map(|i| i / k).collect();
     match cfg.transport {
         Transport::Iceoryx2 => {

@@ -48,6 +48,19 @@ impl IoxAgent {
     pub fn open(cfg: &AgentConfig) -> Result<IoxAgent> {
         // iceoryx2 logs warnings (e.g. harmless config notes while many nodes exit at once) to stderr.
         set_log_level_from_env_or(LogLevel::Error);
+        let deadline = Instant::now() + cfg.open_timeout;
+        // The host creates the run's root (`RunSpace::claim`): an agent started first waits for
+        // it rather than have iceoryx2 create it, which would make the host refuse the run.
+        while !cfg.space.claimed() {
+            if Instant::now() >= deadline {
+                bail!(
+                    "no host has started run {} (its root {} does not exist)",
+                    cfg.space.run_id,
+                    cfg.space.root.display()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
         let icfg = cfg.space.config();
         let node = NodeBuilder::new()
             .name(&NodeName::new(&RunSpace::agent_node(cfg.agent))?)
@@ -61,7 +74,6 @@ impl IoxAgent {
         if doubles::is(cfg.misbehave, Misbehave::IgnoreSigterm) {
             columba_os::ignore_sigterm();
         }
-        let deadline = Instant::now() + cfg.open_timeout;
         let name = |s: String| ServiceName::new(&s).map_err(|e| anyhow::anyhow!("service name {s}: {e:?}"));
         let mut ports = Vec::with_capacity(cfg.uavs.len());
         for &i in &cfg.uavs {
