@@ -65,9 +65,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         "hybrid" => Wait::Hybrid { spin_us: a.spin_us },
         w => return Err(bad(format!("--wait {w}: expected block, spin or hybrid"))),
     };
-    if !(a.open_timeout_s.is_finite() && a.open_timeout_s > 0.0) {
-        return Err(bad("--open-timeout-s must be positive".into()));
-    }
+    let open_timeout = super::wait_s("--open-timeout-s", a.open_timeout_s)?;
     let misbehave = match &a.misbehave {
         Some(m) => Some(m.parse::<columba_transport::doubles::Misbehave>().map_err(bad)?),
         None => None,
@@ -79,7 +77,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         uavs,
         wait,
         incarnation: a.incarnation,
-        open_timeout: Duration::from_secs_f64(a.open_timeout_s),
+        open_timeout,
         watchdog: Duration::from_millis(250),
         spawned: a.spawned,
     };

@@ -51,6 +51,17 @@ enum Command {
     Scenario(scenario::Args),
 }
 
+/// The longest wait any option asks for (s): a day.
+pub const MAX_WAIT_S: f64 = 86_400.0;
+
+/// A wait of `v` seconds given as `flag`: positive and at most [`MAX_WAIT_S`].
+pub fn wait_s(flag: &str, v: f64) -> Result<std::time::Duration, Failure> {
+    if !(v.is_finite() && v > 0.0 && v <= MAX_WAIT_S) {
+        return Err(Failure::bad_input(anyhow::anyhow!("{flag} {v}: must be positive and at most {MAX_WAIT_S} s")));
+    }
+    Ok(std::time::Duration::from_secs_f64(v))
+}
+
 /// A failure with the exit code it maps to.
 #[derive(Debug)]
 pub struct Failure {

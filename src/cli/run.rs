@@ -9,6 +9,9 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
+/// The shortest control period of a realtime run (s).
+const MIN_PERIOD_S: f64 = 1e-3;
+
 #[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq)]
 pub enum ModeArg {
     Lockstep,
@@ -173,8 +176,18 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
     if !(a.realtime_factor.is_finite() && a.realtime_factor > 0.0) {
         return Err(bad("--realtime-factor must be a positive number".into()));
     }
-    if a.tick_timeout_ms == 0 {
-        return Err(bad("--tick-timeout-ms must be positive".into()));
+    // Faster than a control period of MIN_PERIOD_S, no agent process can answer in time.
+    let most = scn.params.dt_ctrl / MIN_PERIOD_S;
+    if a.realtime_factor > most {
+        return Err(bad(format!(
+            "--realtime-factor {}: at most {most} (a control period of {} ms at dt_ctrl = {} s)",
+            a.realtime_factor,
+            MIN_PERIOD_S * 1e3,
+            scn.params.dt_ctrl
+        )));
+    }
+    if a.tick_timeout_ms == 0 || a.tick_timeout_ms as f64 > super::MAX_WAIT_S * 1e3 {
+        return Err(bad(format!("--tick-timeout-ms {}: must be positive and at most a day", a.tick_timeout_ms)));
     }
     let space = match &a.run_id {
         Some(id) => RunSpace::new(id).map_err(bad)?,
@@ -182,15 +195,18 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
     };
     let n_agents = n.div_ceil(a.uavs_per_agent.min(n));
     let ready_default = if h.agents == AgentsArg::External { 600.0 } else { 10.0 + 0.05 * n_agents as f64 };
-    let ready = a.ready_timeout_s.unwrap_or(ready_default);
-    if !(ready.is_finite() && ready > 0.0) {
-        return Err(bad("--ready-timeout-s must be positive".into()));
-    }
+    let ready = super::wait_s("--ready-timeout-s", a.ready_timeout_s.unwrap_or(ready_default))?;
     let mut kills = Vec::new();
     for k in &a.kills {
         let kill: columba_host::Kill = k.parse().map_err(bad)?;
         if kill.uav >= n {
             return Err(bad(format!("--kill {k}: UAV {} out of range (the swarm has {n})", kill.uav)));
+        }
+        if kill.t > scn.mission.t_max {
+            return Err(bad(format!(
+                "--kill {k}: {} s is after the run ends (t_max = {} s)",
+                kill.t, scn.mission.t_max
+            )));
         }
         kills.push(kill);
     }
@@ -255,7 +271,7 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         },
         space: space.clone(),
         tick_timeout: Duration::from_millis(a.tick_timeout_ms),
-        ready_timeout: Duration::from_secs_f64(ready),
+        ready_timeout: ready,
         warmup_ticks: 0,
         placement: match a.placement {
             PlacementArg::Spread => columba_host::placement::PlacementPolicy::Spread,

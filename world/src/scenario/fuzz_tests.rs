@@ -405,6 +405,7 @@ fn rule_positive_times() {
     assert_eq!(refused(|s| s.params.tau_b = 0.0), "params.tau_b");
     assert_eq!(refused(|s| s.params.t_stall = 0.0), "params.t_stall");
     assert_eq!(refused(|s| s.mission.t_max = 0.0), "mission.t_max");
+    assert_eq!(refused(|s| s.mission.t_max = 1e300), "mission.t_max", "a run that cannot end");
     assert_eq!(refused(|s| s.params.t_hold = -1.0), "params.t_hold");
     accepted(|s| s.params.t_hold = 0.0);
 }

@@ -33,12 +33,26 @@ pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
     }
     let p = Path::new(name_or_path);
     if p.exists() {
-        let text = std::fs::read_to_string(p)
-            .map_err(|e| ScenarioError::Io { file: name_or_path.to_string(), reason: e.to_string() })?;
-        return parse_str(&text, name_or_path);
+        return parse_str(&read_bounded(p, name_or_path)?, name_or_path);
     }
     let names: Vec<&str> = super::BUILTIN.iter().map(|(n, _)| *n).collect();
     Err(ScenarioError::Unknown(name_or_path.to_string(), names.join(", ")))
+}
+
+/// The most a scenario file may hold (bytes): far beyond any layout, and read no further.
+pub const MAX_SCENARIO_BYTES: u64 = 4 << 20;
+
+/// The text of the scenario file at `p`, at most [`MAX_SCENARIO_BYTES`] of it.
+fn read_bounded(p: &Path, file: &str) -> Result<String, ScenarioError> {
+    use std::io::Read;
+    let io = |e: std::io::Error| ScenarioError::Io { file: file.to_string(), reason: e.to_string() };
+    let mut bytes = Vec::new();
+    std::fs::File::open(p).map_err(io)?.take(MAX_SCENARIO_BYTES + 1).read_to_end(&mut bytes).map_err(io)?;
+    if bytes.len() as u64 > MAX_SCENARIO_BYTES {
+        let reason = format!("larger than {} MiB, the most a scenario may be", MAX_SCENARIO_BYTES >> 20);
+        return Err(ScenarioError::Io { file: file.to_string(), reason });
+    }
+    String::from_utf8(bytes).map_err(|_| ScenarioError::Io { file: file.to_string(), reason: "not UTF-8 text".into() })
 }
 
 /// Parses and validates scenario text; `file` names it in error messages.

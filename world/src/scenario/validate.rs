@@ -9,6 +9,8 @@ use super::{BoxObstacle, Cylinder, Scenario, Toggle};
 
 /// Wire capacity: neighbours a view carries (`wire::MAX_NEIGHBOURS`), the upper bound of k_max.
 const MAX_NEIGHBOURS: u32 = 32;
+/// The most control ticks a run may have (t_max / dt_ctrl): ten million.
+const MAX_TICKS: f64 = 1e7;
 /// Wire capacity: extra leaders a view carries (`wire::MAX_LEADERS`), the upper bound of max_leaders.
 const MAX_LEADERS: u32 = 64;
 /// Wire capacity: control ticks of the Stalled window (`wire::STALL_SLOTS`), the upper bound of
@@ -85,6 +87,7 @@ pub(crate) fn validate(s: &Scenario) -> Check {
     mission(s)?;
     start(s)?;
     params(s)?;
+    run_length(s)?;
     rules(s)?;
     olfati_saber(s)?;
     types(s)?;
@@ -100,6 +103,15 @@ fn mission(s: &Scenario) -> Check {
     finite_all("mission.target", &m.target)?;
     positive("mission.r_arrive", m.r_arrive)?;
     positive("mission.t_max", m.t_max)
+}
+
+/// At most [`MAX_TICKS`] control ticks: a run that cannot end is a mistake.
+fn run_length(s: &Scenario) -> Check {
+    let ticks = (s.mission.t_max / s.params.dt_ctrl).round();
+    if ticks > MAX_TICKS {
+        return fail("mission.t_max", format!("{} s is {ticks} control ticks: at most {MAX_TICKS}", s.mission.t_max));
+    }
+    Ok(())
 }
 
 fn start(s: &Scenario) -> Check {
