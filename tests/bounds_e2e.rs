@@ -21,6 +21,7 @@ fn waits_factors_and_kills_beyond_their_bounds_exit_2_naming_the_bound() {
     refused(&["run", "--tick-timeout-ms", "999999999999"], "at most a day");
     refused(&["run", "--mode", "realtime", "--realtime-factor", "1e12"], "at most 100");
     refused(&["run", "--kill", "3@1000"], "after the run ends (t_max = 300 s)");
+    refused(&["bench", "--row-budget-s", "1e300"], "at most 86400 s");
     refused(&["agent", "--run", "x", "--agent", "0", "--uavs", "0-0", "--open-timeout-s", "1e300"], "at most 86400 s");
 }
 

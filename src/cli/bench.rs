@@ -158,7 +158,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
                 b.set_message(format!("bench soak: {runs} chaos runs"));
                 b.enable_steady_tick(std::time::Duration::from_millis(200));
             }
-            let r = columba_bench::soak::soak(&exe, &scn, runs, std::time::Duration::from_secs_f64(timeout_s))
+            let r = columba_bench::soak::soak(&exe, &scn, runs, super::wait_s("--timeout-s", timeout_s)?)
                 .map_err(Failure::runtime)?;
             if let Some(b) = bar {
                 b.finish_and_clear();
@@ -478,9 +478,7 @@ fn sweep(a: &Args) -> Result<u8, Failure> {
     if a.ticks == 0 || a.repeats == 0 {
         return Err(Failure::bad_input(anyhow::anyhow!("--ticks and --repeats must be positive")));
     }
-    if !(a.row_budget_s.is_finite() && a.row_budget_s > 0.0) {
-        return Err(Failure::bad_input(anyhow::anyhow!("--row-budget-s must be positive")));
-    }
+    let row_budget = super::wait_s("--row-budget-s", a.row_budget_s)?;
     // SIGINT/SIGTERM: the running host stops its agents and removes its files, then we exit 130.
     let stop = columba_bench::interrupt_flag();
     let interrupted = || {
@@ -498,11 +496,7 @@ fn sweep(a: &Args) -> Result<u8, Failure> {
     let (configs, skipped) = sweep::configs(quick, machine.cores);
     let mut results = Vec::new();
     for (k, c) in configs.iter().enumerate() {
-        let budget = sweep::Budget {
-            warmup: 30,
-            ticks: sweep::ticks_for(c.n, a.ticks, 20_000),
-            wall: std::time::Duration::from_secs_f64(a.row_budget_s),
-        };
+        let budget = sweep::Budget { warmup: 30, ticks: sweep::ticks_for(c.n, a.ticks, 20_000), wall: row_budget };
         if !json {
             eprintln!(
                 "  [{}/{} {:.0} s] {} {} N={} K={} ({} ticks x {}) …",

@@ -47,12 +47,16 @@ impl Host<'_> {
         Ok(self.report(world, t_start, loop_s, period.is_some(), interrupted))
     }
 
-    /// Applies the losses and returns since the last call to `world`, and reads what the host
-    /// needs of it while the tick borrows it.
-    pub(super) fn sync_world(&mut self, world: &mut World) {
+    /// Applies the losses and returns since the last call to `world`.
+    fn apply_lost(&mut self, world: &mut World) {
         for (i, lost) in self.lost_changes.drain(..) {
             world.set_lost(i, lost);
         }
+    }
+
+    /// [`Host::apply_lost`], then reads what the host needs of the world while a tick borrows it.
+    pub(super) fn sync_world(&mut self, world: &mut World) {
+        self.apply_lost(world);
         self.now = Now { tick: world.tick(), t_s: world.time() };
         for (i, z) in self.z.iter_mut().enumerate() {
             *z = world.uav_state(i).pos[2];
@@ -399,7 +403,8 @@ impl Control<Box<dyn LaneLink>> for Host<'_> {
             self.wait_answers(tick, cmds)?;
         }
         self.end_tick(tick);
-        self.sync_world(world);
+        // (The clock and the heights read at the tick's start still hold: nothing has moved.)
+        self.apply_lost(world);
         Ok(())
     }
 
