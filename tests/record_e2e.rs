@@ -197,3 +197,105 @@ fn bad_record_paths_and_files_are_bad_input() {
         assert!(String::from_utf8_lossy(&out.stderr).contains("junk.mcap"), "{cmd}");
     }
 }
+
+/// `paper` with the target 200 km away and a long time limit: a flight that is still under way
+/// when a test signals it.
+fn endless_paper(dir: &Path) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml")).unwrap();
+    let text = edit(&text, "target = [2000.0, 0.0, 100.0]", "target = [200000.0, 0.0, 100.0]");
+    let text = edit(&text, "t_max = 300.0", "t_max = 100000.0");
+    let p = dir.join("endless.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// Starts `columba ARGS --record FILE`, waits until the recording holds some ticks, sends `sig`.
+fn signalled(args: &[&str], scn: &Path, file: &Path, sig: i32) -> Output {
+    use std::time::{Duration, Instant};
+    let child = columba()
+        .args(args)
+        .arg("--scenario")
+        .arg(scn)
+        .arg("--record")
+        .arg(file)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while std::fs::metadata(file).map_or(0, |m| m.len()) < 300_000 {
+        assert!(t0.elapsed() < Duration::from_secs(60), "the recording never grew");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // SAFETY: kill(2) on the child we spawned and have not reaped.
+    unsafe { libc::kill(child.id() as i32, sig) };
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn sim_and_run_stopped_by_sigint_or_sigterm_finish_a_recording_that_replays() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scn = endless_paper(dir.path());
+    for (cmd, sig) in [("sim", libc::SIGINT), ("sim", libc::SIGTERM), ("run", libc::SIGINT), ("run", libc::SIGTERM)] {
+        let file = dir.path().join(format!("{cmd}-{sig}.mcap"));
+        let id = run_id("signalled");
+        let mut args = vec![cmd, "--json"];
+        if cmd == "run" {
+            args.extend(["--run-id", &id]);
+        }
+        let out = signalled(&args, &scn, &file, sig);
+        assert_eq!(out.status.code(), Some(130), "{cmd} {sig}: {}", String::from_utf8_lossy(&out.stderr));
+        let v = json(&out);
+        assert_eq!(v["interrupted"], true, "{cmd} {sig}");
+        let ticks = v["ticks"].as_u64().unwrap_or_else(|| v["summary"]["ticks"].as_u64().unwrap());
+        assert!(ticks > 0);
+        let info = inspect(&file);
+        assert_eq!(count(&info, "/summary"), 1, "{cmd} {sig}: the recording is finished");
+        assert_eq!(count(&info, "/uavs"), ticks, "{cmd} {sig}: every tick flown is recorded");
+        let r = replay(&file);
+        assert_eq!(r.status.code(), Some(0), "{cmd} {sig}: {}", stdout(&r));
+        assert!(stdout(&r).contains(&format!("identical: {ticks} ticks")), "{}", stdout(&r));
+        if cmd == "run" {
+            assert_nothing_left(&id);
+        }
+    }
+}
+
+#[test]
+fn a_recording_that_fails_mid_flight_still_prints_the_result_and_exits_3() {
+    use std::os::unix::process::CommandExt;
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 60.0);
+    for cmd in ["sim", "run"] {
+        let file = dir.path().join(format!("{cmd}-full.mcap"));
+        let id = run_id("full");
+        let mut c = columba();
+        c.args([cmd, "--json", "--scenario"]).arg(&scn).arg("--record").arg(&file);
+        if cmd == "run" {
+            c.args(["--run-id", &id]);
+        }
+        // A disk that fills after 64 kB: writes past it fail (EFBIG) instead of signalling.
+        // SAFETY: setrlimit and signal are async-signal-safe and touch only the child.
+        unsafe {
+            c.pre_exec(|| {
+                let lim = libc::rlimit { rlim_cur: 64 << 10, rlim_max: 64 << 10 };
+                libc::setrlimit(libc::RLIMIT_FSIZE, &lim);
+                libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+                Ok(())
+            });
+        }
+        let out = c.output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(3), "{cmd}: {err}");
+        let v = json(&out);
+        let hash = v["trajectory_hash"].as_str().or_else(|| v["summary"]["trajectory_hash"].as_str()).unwrap();
+        assert_eq!(hash, sim_hash(&scn), "{cmd}: the flight's result is printed");
+        assert!(err.contains("--record") && err.contains("File too large"), "{cmd}: {err}");
+        assert_eq!(err.matches("File too large").count(), 1, "{cmd}: one clause each: {err}");
+        if cmd == "run" {
+            assert_nothing_left(&id);
+        }
+    }
+}

@@ -166,7 +166,7 @@ pub fn iceoryx2_pingpong_until(
             cmd.arg("--spin");
         }
         let placement = cpus.map(|c| columba_os::cpu::Placement::core(c.1));
-        columba_os::ChildSetup { own_group: false, placement }.install(&mut cmd);
+        columba_os::ChildSetup { own_group: false, placement, keep_fd: None }.install(&mut cmd);
         let mut child = cmd.spawn().context("spawning the ping-pong peer")?;
         let _pin = cpus.and_then(|(h, _)| HostPin::pin(h).ok());
         let hello = recv(&sub, &listener, false)?;

@@ -213,14 +213,62 @@ pub mod cpu {
     }
 }
 
+/// Anonymous shared memory (a `memfd`, close-on-exec) of `len` zero bytes whose size is sealed:
+/// no process, not even one that reopens it through `/proc`, can shrink or grow it, so a mapping
+/// of it never faults; there is no path another user could open.
+pub fn sealed_memory(name: &str, len: u64) -> std::io::Result<std::fs::File> {
+    use std::os::fd::FromRawFd;
+    let cname = std::ffi::CString::new(name).map_err(|_| std::io::Error::from(std::io::ErrorKind::InvalidInput))?;
+    // SAFETY: memfd_create with a NUL-terminated name; a non-negative result is a new descriptor
+    // that nothing else owns, handed to the File.
+    let file = unsafe {
+        let fd = libc::memfd_create(cname.as_ptr(), libc::MFD_CLOEXEC | libc::MFD_ALLOW_SEALING);
+        if fd < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        std::fs::File::from_raw_fd(fd)
+    };
+    file.set_len(len)?;
+    let seals = libc::F_SEAL_SHRINK | libc::F_SEAL_GROW | libc::F_SEAL_SEAL;
+    // SAFETY: fcntl on a descriptor `file` owns.
+    if unsafe { libc::fcntl(std::os::fd::AsRawFd::as_raw_fd(&file), libc::F_ADD_SEALS, seals) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(file)
+}
+
+/// The inherited descriptor `fd` if it is memory made by [`sealed_memory`] (its size sealed): a
+/// duplicate the caller owns (close-on-exec). Anything else (closed, a file, unsealed) is refused.
+pub fn inherited_sealed_memory(fd: i32) -> std::io::Result<std::fs::File> {
+    use std::os::fd::FromRawFd;
+    let want = libc::F_SEAL_SHRINK | libc::F_SEAL_GROW;
+    // SAFETY: F_GET_SEALS only reads the descriptor's seals; on a descriptor that is not open it
+    // fails with EBADF, on one that is not a memfd with EINVAL.
+    let seals = unsafe { libc::fcntl(fd, libc::F_GET_SEALS) };
+    if seals < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    if seals & want != want {
+        return Err(std::io::Error::new(std::io::ErrorKind::InvalidInput, "memory whose size is not sealed"));
+    }
+    // SAFETY: F_DUPFD_CLOEXEC makes a new descriptor, owned by nothing else, for the File.
+    let dup = unsafe { libc::fcntl(fd, libc::F_DUPFD_CLOEXEC, 3) };
+    if dup < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    // SAFETY: `dup` is a fresh descriptor we own.
+    Ok(unsafe { std::fs::File::from_raw_fd(dup) })
+}
+
 /// What a spawned child does to itself between fork and exec: death with its parent (even a
 /// SIGKILLed one), none of the parent's descriptors past stderr (iceoryx2 opens files and
 /// sockets without O_CLOEXEC), optionally its own process group (the terminal's Ctrl-C then goes
-/// to the parent alone, which stops it) and a core.
+/// to the parent alone, which stops it), a core, and one descriptor it keeps (`keep_fd`).
 #[derive(Clone, Copy, Default)]
 pub struct ChildSetup {
     pub own_group: bool,
     pub placement: Option<cpu::Placement>,
+    pub keep_fd: Option<i32>,
 }
 
 impl ChildSetup {
@@ -228,7 +276,7 @@ impl ChildSetup {
     pub fn install(self, cmd: &mut std::process::Command) {
         use std::os::unix::process::CommandExt;
         // SAFETY: the closure makes only async-signal-safe system calls (setpgid,
-        // sched_setaffinity, sched_setscheduler, prctl, close_range) and allocates nothing.
+        // sched_setaffinity, sched_setscheduler, prctl, close_range, fcntl) and allocates nothing.
         unsafe {
             cmd.pre_exec(move || {
                 if self.own_group {
@@ -239,6 +287,9 @@ impl ChildSetup {
                 }
                 libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
                 libc::syscall(libc::SYS_close_range, 3u32, u32::MAX, libc::CLOSE_RANGE_CLOEXEC);
+                if let Some(fd) = self.keep_fd {
+                    libc::fcntl(fd, libc::F_SETFD, 0);
+                }
                 Ok(())
             });
         }
@@ -403,6 +454,33 @@ mod tests {
         assert_eq!(b.u64_at(16).load(Ordering::Acquire), 1 << 40);
         assert!(std::panic::catch_unwind(|| a.u32_at(4094).load(Ordering::Relaxed)).is_err());
         std::fs::remove_file(&dir).unwrap();
+    }
+
+    #[test]
+    fn sealed_memory_cannot_be_resized_even_reopened_and_only_it_is_taken_as_inherited() {
+        use std::os::fd::AsRawFd;
+        let f = sealed_memory("columba-os-test", 4096).unwrap();
+        let m = SharedMap::map(&f, 4096).unwrap();
+        m.u32_at(0).store(5, Ordering::Release);
+        // Reopened through /proc as another process of this user could: still no resize.
+        let again = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(format!("/proc/self/fd/{}", f.as_raw_fd()))
+            .unwrap();
+        assert!(again.set_len(0).is_err());
+        assert!(again.set_len(8192).is_err());
+        assert_eq!(again.metadata().unwrap().len(), 4096);
+        assert_eq!(m.u32_at(0).load(Ordering::Acquire), 5);
+        let dup = inherited_sealed_memory(f.as_raw_fd()).unwrap();
+        assert_ne!(dup.as_raw_fd(), f.as_raw_fd());
+        assert_eq!(SharedMap::map(&dup, 4096).unwrap().u32_at(0).load(Ordering::Acquire), 5);
+        // A plain file, an unsealed memfd-like file and a closed descriptor are refused.
+        let plain = std::env::temp_dir().join(format!("columba-os-seal-{}", std::process::id()));
+        let p = std::fs::OpenOptions::new().read(true).write(true).create_new(true).open(&plain).unwrap();
+        assert!(inherited_sealed_memory(p.as_raw_fd()).is_err());
+        std::fs::remove_file(&plain).unwrap();
+        assert!(inherited_sealed_memory(1 << 20).is_err());
     }
 
     #[test]

@@ -72,6 +72,8 @@ pub struct ReplayReport {
     pub recorded_trajectory_hash: Option<String>,
     pub replayed_trajectory_hash: String,
     pub mode: String,
+    /// The recorded flight was ended by a signal: replayed as far as it was recorded.
+    pub interrupted: bool,
 }
 
 fn fmt_err(path: &str, message: impl std::fmt::Display) -> RecordError {
@@ -279,11 +281,25 @@ pub fn replay(rec: &Recording) -> Result<ReplayReport, RecordError> {
         }
         Ok(None)
     };
+    // A flight a signal ended is replayed as far as it was recorded.
+    let mut recorded_hash = None;
+    let (mut interrupted, mut recorded_total) = (false, 0u64);
+    rec.for_each(|topic, _, data| {
+        if topic == TOPIC_SUMMARY {
+            let v: serde_json::Value = rec.parse(topic, data)?;
+            recorded_hash = v["trajectory_hash"].as_str().map(str::to_string);
+            interrupted = v["interrupted"].as_bool().unwrap_or(false);
+        } else if topic == TOPIC_UAVS {
+            recorded_total += 1;
+        }
+        Ok(())
+    })?;
+    let stop = std::sync::atomic::AtomicBool::new(interrupted && recorded_total == 0);
     let (mut matched, mut replayed, mut recorded) = (0u64, 0u64, 0u64);
     let mut first: Option<Difference> = None;
     let mut err = None;
     let losses: Vec<columba_world::compare::Loss> = meta.losses.iter().map(|&l| l.into()).collect();
-    let summary = columba_world::compare::run_one(&scn, meta.seed, meta.controller, &losses, |w| {
+    let summary = columba_world::sim::run_until(&scn, meta.seed, meta.controller, 1, &losses, &stop, |w| {
         replayed += 1;
         if first.is_some() || err.is_some() {
             return;
@@ -294,6 +310,9 @@ pub fn replay(rec: &Recording) -> Result<ReplayReport, RecordError> {
                 match compare_tick(&r, w, point_mass) {
                     Some(d) => first = Some(d),
                     None => matched += 1,
+                }
+                if interrupted && recorded == recorded_total {
+                    stop.store(true, std::sync::atomic::Ordering::Relaxed);
                 }
             }
             Ok(None) => {
@@ -333,14 +352,6 @@ pub fn replay(rec: &Recording) -> Result<ReplayReport, RecordError> {
         recorded += 1;
     }
     recorded += extra.is_some() as u64;
-    let mut recorded_hash = None;
-    rec.for_each(|topic, _, data| {
-        if topic == TOPIC_SUMMARY {
-            let v: serde_json::Value = rec.parse(topic, data)?;
-            recorded_hash = v["trajectory_hash"].as_str().map(str::to_string);
-        }
-        Ok(())
-    })?;
     Ok(ReplayReport {
         identical: first.is_none(),
         recorded_ticks: recorded,
@@ -350,6 +361,7 @@ pub fn replay(rec: &Recording) -> Result<ReplayReport, RecordError> {
         recorded_trajectory_hash: recorded_hash,
         replayed_trajectory_hash: summary.trajectory_hash,
         mode: meta.mode,
+        interrupted,
     })
 }
 

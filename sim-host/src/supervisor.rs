@@ -1,6 +1,6 @@
 //! Agent processes: spawned as `columba agent …` (the same binary), in their own process group so
 //! a terminal's Ctrl-C reaches only the host, with a parent-death signal so they never outlive
-//! it, and with every inherited descriptor closed at exec. Reaped when they exit; stopped with
+//! it, and with every inherited descriptor closed at exec but the one the transport hands down. Reaped when they exit; stopped with
 //! SIGTERM then SIGKILL; never left behind (Drop kills what is still running).
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -23,6 +23,15 @@ impl AgentProc {
     }
 }
 
+/// How an agent process starts besides its argv: its core, the environment it is given, and the
+/// one descriptor it inherits.
+#[derive(Default)]
+pub struct Launch {
+    pub placement: Option<crate::placement::ChildPlacement>,
+    pub env: Vec<(&'static str, String)>,
+    pub keep_fd: Option<i32>,
+}
+
 #[derive(Default)]
 pub struct Supervisor {
     pub agents: Vec<AgentProc>,
@@ -37,11 +46,13 @@ impl Supervisor {
         agent: usize,
         uavs: std::ops::Range<usize>,
         incarnation: u32,
-        placement: Option<crate::placement::ChildPlacement>,
+        launch: Launch,
     ) -> std::io::Result<u32> {
         let mut cmd = Command::new(exe);
         cmd.args(args).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit());
-        columba_os::ChildSetup { own_group: true, placement }.install(&mut cmd);
+        cmd.envs(launch.env);
+        columba_os::ChildSetup { own_group: true, placement: launch.placement, keep_fd: launch.keep_fd }
+            .install(&mut cmd);
         let child = cmd.spawn()?;
         let pid = child.id();
         // The exec has happened (spawn waits for it), so pre_exec's placement is in force.

@@ -514,7 +514,7 @@ fn sweep(a: &Args) -> Result<u8, Failure> {
         match sweep::measure(&exe, *c, budget, a.repeats, &stop) {
             Ok(r) => results.push(r),
             Err(_) if stop.load(Ordering::Relaxed) => return interrupted(),
-            Err(e) => eprintln!("  {} {} N={}: {e:#}", c.transport.name(), c.wait.name(), c.n),
+            Err(e) => eprintln!("  {} {} N={}: {}", c.transport.name(), c.wait.name(), c.n, super::one_clause_each(&e)),
         }
     }
     if !json {
@@ -554,7 +554,7 @@ fn sweep(a: &Args) -> Result<u8, Failure> {
         Some(p) => match sweep::plot_svg(&results, &p) {
             Ok(()) => Some(p),
             Err(e) => {
-                eprintln!("columba bench: no plot: {e:#}");
+                eprintln!("columba bench: no plot: {}", super::one_clause_each(&e));
                 None
             }
         },

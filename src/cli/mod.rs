@@ -19,6 +19,8 @@ pub const EXIT_OK: u8 = 0;
 pub const EXIT_INCOMPLETE: u8 = 1;
 pub const EXIT_BAD_INPUT: u8 = 2;
 pub const EXIT_RUNTIME: u8 = 3;
+/// Stopped by SIGINT or SIGTERM (the result so far printed, recordings finished).
+pub const EXIT_INTERRUPTED: u8 = 130;
 
 #[derive(Parser)]
 #[command(name = "columba", version, about = "Zero-copy shared-memory swarm runtime for pigeon-inspired UAV flocking")]
@@ -105,7 +107,7 @@ pub fn main() -> ExitCode {
     match result {
         Ok(code) => ExitCode::from(code),
         Err(f) => {
-            eprintln!("columba: error: {:#}", f.error);
+            eprintln!("columba: error: {}", one_clause_each(&f.error));
             ExitCode::from(f.code)
         }
     }
@@ -232,18 +234,72 @@ impl TickSinks {
         }
     }
 
-    /// Clears the bar and flushes the trace; the recorder back for its finish, or the first
-    /// trace write error.
-    pub fn close(self) -> Result<Option<columba_record::Recorder>, Failure> {
+    /// Clears the bar, flushes the trace and ends the recording with `end()` (its summary): the
+    /// first error of any of them, which the caller reports after it printed the flight's result,
+    /// so a full disk never loses the result. Every sink is closed whatever the others did.
+    pub fn close(self, end: impl FnOnce() -> anyhow::Result<columba_record::Finish>) -> Option<Failure> {
         if let Some(b) = self.bar {
             b.finish_and_clear();
         }
-        if let Some(e) = self.io_err {
-            return Err(Failure::runtime(e));
+        let mut first: Option<anyhow::Error> =
+            self.io_err.map(|e| anyhow::Error::new(e).context("--out trajectory.csv"));
+        if let Some(t) = self.trace
+            && let Err(e) = t.finish()
+        {
+            first.get_or_insert(anyhow::Error::new(e).context("--out trajectory.csv"));
         }
-        if let Some(t) = self.trace {
-            t.finish().map_err(Failure::runtime)?;
+        if let Some(r) = self.recorder
+            && let Err(e) = end().and_then(|f| r.finish(f).map_err(anyhow::Error::new))
+        {
+            first.get_or_insert(e.context("--record"));
         }
-        Ok(self.recorder)
+        first.map(Failure::runtime)
+    }
+}
+
+/// An error and its causes, each clause once: a cause whose text its context already holds
+/// (an I/O error a message quotes) is not repeated.
+pub fn one_clause_each(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for c in e.chain() {
+        let s = c.to_string();
+        if out.contains(&s) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&s);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An error whose message quotes its source, as many library errors do.
+    #[derive(Debug)]
+    struct Quoting(std::io::Error);
+    impl std::fmt::Display for Quoting {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            write!(f, "opening x: {}", self.0)
+        }
+    }
+    impl std::error::Error for Quoting {
+        fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+            Some(&self.0)
+        }
+    }
+
+    #[test]
+    fn every_clause_of_an_error_is_printed_once() {
+        let io = || std::io::Error::from(std::io::ErrorKind::NotFound);
+        let e = anyhow::Error::new(Quoting(io())).context("--scenario s.toml");
+        let text = one_clause_each(&e);
+        assert_eq!(text, format!("--scenario s.toml: opening x: {}", io()));
+        // Causes that add something are all kept.
+        let e = anyhow::Error::new(io()).context("reading").context("--record f");
+        assert_eq!(one_clause_each(&e), format!("--record f: reading: {}", io()));
     }
 }

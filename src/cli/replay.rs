@@ -20,8 +20,9 @@ pub fn run(a: Args) -> Result<u8, Failure> {
     if a.json {
         println!("{}", serde_json::to_string(&r).map_err(Failure::runtime)?);
     } else if r.identical {
+        let upto = if r.interrupted { ", up to the signal that ended the recorded flight" } else { "" };
         println!(
-            "identical: {} ticks, every UAV bit for bit (trajectory hash {})",
+            "identical: {} ticks{upto}, every UAV bit for bit (trajectory hash {})",
             r.ticks_matched, r.replayed_trajectory_hash
         );
     } else if let Some(d) = &r.first_difference {

@@ -6,7 +6,7 @@ use columba_transport::Wait;
 use columba_transport::ipc::RunSpace;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 /// The shortest control period of a realtime run (s).
@@ -81,9 +81,9 @@ pub struct RunArgs {
     /// How host and agents wait: block (WaitSet), spin (busy poll), hybrid (spin, then block).
     #[arg(long, value_enum, default_value = "block")]
     pub wait: WaitArg,
-    /// iceoryx2, blocking or hybrid waits: wake agents and host through the futex tick gate in the
-    /// run's shared memory (gate), or through iceoryx2 event services (events). Agents started
-    /// by hand always use events.
+    /// iceoryx2, blocking or hybrid waits: wake agents and host through the futex tick gate, a
+    /// sealed shared memory block handed to the agents the host spawns (gate), or through
+    /// iceoryx2 event services (events). Agents started by hand always use events.
     #[arg(long, value_enum, default_value = "gate")]
     pub wake: WakeArg,
     /// Lockstep with spawned agents: spread pins the host to a core and the agents, in blocks,
@@ -301,23 +301,41 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         None => None,
     };
     let mut sinks = super::TickSinks::new(&cfg.scenario, a.json, a.out.as_deref(), recorder)?;
-    let report = columba_host::run(&cfg, stop, |w| sinks.on_tick(w)).map_err(Failure::runtime)?;
-    if let Some(r) = sinks.close()? {
-        let v = serde_json::to_value(&report).map_err(Failure::runtime)?;
-        r.finish(Finish::from_report(v)).map_err(Failure::runtime)?;
-    }
-    let json = serde_json::to_string(&report).map_err(Failure::runtime)?;
+    let report = match columba_host::run(&cfg, stop.clone(), |w| sinks.on_tick(w)) {
+        Ok(r) => r,
+        Err(e) => {
+            // Stopped before the first tick (a signal while agents start): the recording still
+            // ends with a summary that says so, and the exit is 130.
+            let interrupted = stop.load(Ordering::Relaxed);
+            let end = serde_json::json!({ "interrupted": interrupted, "error": super::one_clause_each(&e) });
+            let failed = sinks.close(|| Ok(Finish { summary: end, ..Default::default() }));
+            let code = if interrupted { super::EXIT_INTERRUPTED } else { super::EXIT_RUNTIME };
+            if let Some(f) = failed {
+                eprintln!("columba: error: {}", super::one_clause_each(&f.error));
+            }
+            return Err(Failure { code, error: e });
+        }
+    };
+    let value = serde_json::to_value(&report).map_err(Failure::runtime)?;
+    let mut failed = sinks.close(|| Ok(Finish::from_report(value.clone())));
     if let Some(dir) = &a.out {
-        let pretty = serde_json::to_string_pretty(&report).map_err(Failure::runtime)?;
-        std::fs::write(dir.join("summary.json"), pretty + "\n").map_err(Failure::runtime)?;
+        let written = serde_json::to_string_pretty(&report)
+            .map_err(anyhow::Error::new)
+            .and_then(|pretty| Ok(std::fs::write(dir.join("summary.json"), pretty + "\n")?));
+        if let Err(e) = written {
+            failed.get_or_insert(Failure::runtime(e.context(format!("--out {}", dir.display()))));
+        }
     }
     if a.json {
-        println!("{json}");
+        println!("{}", serde_json::to_string(&report).map_err(Failure::runtime)?);
     } else {
         print_human(&report);
     }
+    if let Some(f) = failed {
+        return Err(f);
+    }
     if report.interrupted {
-        return Ok(130);
+        return Ok(super::EXIT_INTERRUPTED);
     }
     let faulty = !report.faults.losses.is_empty() || report.faults.rejected.values().any(|&v| v > 0);
     Ok(if report.summary.clean && !faulty { EXIT_OK } else { EXIT_INCOMPLETE })

@@ -3,6 +3,8 @@ use super::{EXIT_INCOMPLETE, EXIT_OK, Failure};
 use columba_record::{Finish, Recorder, ScenarioRecord};
 use columba_world::Summary;
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -51,26 +53,59 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         None => None,
     };
     let mut sinks = super::TickSinks::new(&scn, a.json, a.out.as_deref(), recorder)?;
-    let threads = a.threads as usize;
-    let summary = columba_world::sim::run(&scn, seed, a.controller.variant(), threads, &a.lose, |w| sinks.on_tick(w))
-        .map_err(Failure::bad_input)?;
-    if let Some(r) = sinks.close()? {
-        let summary = serde_json::to_value(&summary).map_err(Failure::runtime)?;
-        r.finish(Finish { summary, ..Default::default() }).map_err(Failure::runtime)?;
+    // SIGINT/SIGTERM end the flight after the tick under way; the result so far is printed and
+    // the recording finished, then the exit is 130.
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone()).map_err(Failure::runtime)?;
     }
+    let threads = a.threads as usize;
+    let summary = columba_world::sim::run_until(&scn, seed, a.controller.variant(), threads, &a.lose, &stop, |w| {
+        sinks.on_tick(w)
+    })
+    .map_err(Failure::bad_input)?;
+    let interrupted = stop.load(Ordering::Relaxed);
+    let out = Output { summary: &summary, interrupted };
+    let mut failed = sinks.close(|| Ok(Finish { summary: serde_json::to_value(out)?, ..Default::default() }));
     if let Some(dir) = &a.out {
-        let js = serde_json::to_string_pretty(&summary).map_err(Failure::runtime)?;
-        std::fs::write(dir.join("summary.json"), js + "\n").map_err(Failure::runtime)?;
-        // The scenario as flown (rules applied), so `columba plot DIR` can draw its obstacles.
-        let toml = toml::to_string(&scn).map_err(Failure::runtime)?;
-        std::fs::write(dir.join("scenario.toml"), toml).map_err(Failure::runtime)?;
+        let written = (|| -> anyhow::Result<()> {
+            let js = serde_json::to_string_pretty(&out)?;
+            std::fs::write(dir.join("summary.json"), js + "\n")?;
+            // The scenario as flown (rules applied), so `columba plot DIR` can draw its obstacles.
+            std::fs::write(dir.join("scenario.toml"), toml::to_string(&scn)?)?;
+            Ok(())
+        })();
+        if let Err(e) = written {
+            failed.get_or_insert(Failure::runtime(e.context(format!("--out {}", dir.display()))));
+        }
     }
     if a.json {
-        println!("{}", serde_json::to_string(&summary).map_err(Failure::runtime)?);
+        println!("{}", serde_json::to_string(&out).map_err(Failure::runtime)?);
     } else {
         print_human(&summary);
+        if interrupted {
+            println!("  interrupted");
+        }
     }
-    Ok(if summary.clean { EXIT_OK } else { EXIT_INCOMPLETE })
+    if let Some(f) = failed {
+        return Err(f);
+    }
+    Ok(if interrupted {
+        super::EXIT_INTERRUPTED
+    } else if summary.clean {
+        EXIT_OK
+    } else {
+        EXIT_INCOMPLETE
+    })
+}
+
+/// The `--json` object: the summary, and `interrupted` when a signal ended the flight.
+#[derive(serde::Serialize, Clone, Copy)]
+struct Output<'a> {
+    #[serde(flatten)]
+    summary: &'a Summary,
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    interrupted: bool,
 }
 
 pub fn print_human(s: &Summary) {

@@ -1,6 +1,8 @@
-//! The tick gate: the wake-ups of a lockstep tick through futexes in a small shared-memory file
-//! of the run (`/dev/shm/cb_<run-id>_gate`), beside the iceoryx2 services that carry the data.
-//! The host creates it exclusively with mode 0600; agents never open it through a link.
+//! The tick gate: the wake-ups of a lockstep tick through futexes in a small block of sealed
+//! anonymous shared memory (a `memfd` whose size nobody can change, so a mapping never faults),
+//! beside the iceoryx2 services that carry the data. It has no path: the host hands its
+//! descriptor to the agents it spawns (the number in `COLUMBA_GATE_FD`), and no other process
+//! of another user can open it.
 //!
 //! iceoryx2 0.10's inter-process events are Unix datagram sockets: a notify is a `sendto`, and a
 //! listener's wait or drain is a `recvfrom` wrapped in `fcntl` and `setsockopt` calls, about ten
@@ -15,7 +17,7 @@
 //!   while the others still compute, instead of all of them after the last.
 //!
 //! The host creates the gate only for agents it spawns; agents started by hand (`--agents
-//! external`, other languages) find none and use the iceoryx2 event services of `docs/wire.md`.
+//! external`, other languages) have none and use the iceoryx2 event services of `docs/wire.md`.
 //! Losing an agent only means the countdown stays above zero: the host waits in bounded slices
 //! and its supervision (exit, dead node, deadline) proceeds as with events.
 //!
@@ -24,8 +26,6 @@
 //! arms, waits and is woken per lane. The answered bitmap and the agents' wake words are shared.
 use columba_os::SharedMap;
 use columba_os::futex;
-use std::os::unix::fs::OpenOptionsExt;
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
@@ -47,15 +47,18 @@ pub const MAX_LANES: usize = (LINE - OFF_LANE_START) / 4;
 const OFF_COUNTDOWN: usize = LINE;
 const OFF_HOST: usize = 2 * LINE;
 
+/// The environment variable that names the gate's descriptor in a spawned agent.
+pub const GATE_FD_ENV: &str = "COLUMBA_GATE_FD";
+
 #[derive(Debug, thiserror::Error)]
 pub enum GateError {
-    #[error("tick gate {path}: {source}")]
-    Io { path: String, source: std::io::Error },
-    #[error("tick gate {path}: {what}")]
-    Invalid { path: String, what: String },
+    #[error("tick gate: {0}")]
+    Io(std::io::Error),
+    #[error("tick gate: {0}")]
+    Invalid(String),
 }
 
-/// A mapping of the gate file; the host's (the creator's) removes the file when dropped.
+/// A mapping of the gate, and the descriptor of its memory.
 pub struct Gate {
     map: SharedMap,
     agents: usize,
@@ -68,19 +71,19 @@ pub struct Gate {
     /// The agent this mapping belongs to (none for the host's), and its lane.
     me: Option<usize>,
     my_lane: usize,
-    path: PathBuf,
-    owner: bool,
-}
-
-fn path_of(space: &crate::ipc::RunSpace) -> PathBuf {
-    PathBuf::from(format!("/dev/shm/{}gate", space.prefix))
+    file: std::fs::File,
 }
 
 impl Gate {
-    fn map(path: PathBuf, file: &std::fs::File, len: usize, agents: usize, owner: bool) -> Result<Gate, GateError> {
-        let map =
-            SharedMap::map(file, len).map_err(|source| GateError::Io { path: path.display().to_string(), source })?;
-        Ok(Gate { map, agents, group: 1, step: 1, lane_start: vec![0, agents], me: None, my_lane: 0, path, owner })
+    fn map(file: std::fs::File, len: usize, agents: usize) -> Result<Gate, GateError> {
+        let map = SharedMap::map(&file, len).map_err(GateError::Io)?;
+        Ok(Gate { map, agents, group: 1, step: 1, lane_start: vec![0, agents], me: None, my_lane: 0, file })
+    }
+
+    /// The descriptor of the gate's memory, for the agents the host spawns to inherit (as the
+    /// number in [`GATE_FD_ENV`]).
+    pub fn fd(&self) -> i32 {
+        std::os::fd::AsRawFd::as_raw_fd(&self.file)
     }
 
     fn bitmap_words(agents: usize) -> usize {
@@ -105,58 +108,27 @@ impl Gate {
         self.lane_start.len() - 1
     }
 
-    /// Creates the gate of a run for `agents` agents (the host, after it created the run's
-    /// iceoryx2 services, so no live run owns the namespace), `group` agents per wake word, the
-    /// host woken every `step` answers: a file left by a host that was killed is replaced.
-    pub fn create(space: &crate::ipc::RunSpace, agents: usize, group: usize, step: u32) -> Result<Gate, GateError> {
-        Self::create_lanes(space, agents, group, step, &[0])
+    /// Creates a gate for `agents` agents, `group` agents per wake word, the host woken every
+    /// `step` answers.
+    pub fn create(agents: usize, group: usize, step: u32) -> Result<Gate, GateError> {
+        Self::create_lanes(agents, group, step, &[0])
     }
 
     /// [`Gate::create`] with lanes: lane `l` has agents `starts[l]..starts[l + 1]` (the last up
     /// to `agents`). `starts` begins with 0, increases, and has at most [`MAX_LANES`] entries.
-    pub fn create_lanes(
-        space: &crate::ipc::RunSpace,
-        agents: usize,
-        group: usize,
-        step: u32,
-        starts: &[usize],
-    ) -> Result<Gate, GateError> {
+    pub fn create_lanes(agents: usize, group: usize, step: u32, starts: &[usize]) -> Result<Gate, GateError> {
         let group = group.clamp(1, agents.max(1));
         let step = step.max(1);
-        let path = path_of(space);
         if starts.first() != Some(&0)
             || starts.len() > MAX_LANES
             || starts.windows(2).any(|w| w[0] >= w[1])
             || starts.iter().any(|&a| a > agents || (a == agents && agents > 0))
         {
-            return Err(GateError::Invalid {
-                path: path.display().to_string(),
-                what: format!("lanes {starts:?} of {agents} agents"),
-            });
+            return Err(GateError::Invalid(format!("lanes {starts:?} of {agents} agents")));
         }
-        let io = |source| GateError::Io { path: path.display().to_string(), source };
-        // Owner-only, and never through a link (`create_new` is O_CREAT | O_EXCL).
-        let new = || std::fs::OpenOptions::new().read(true).write(true).create_new(true).mode(0o600).open(&path);
-        let file = match new() {
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                // A stale gate of a run of this id that was killed: this user's only.
-                use std::os::unix::fs::MetadataExt;
-                let owner = std::fs::symlink_metadata(&path).map_err(io)?.uid();
-                if owner != columba_os::euid() {
-                    return Err(GateError::Invalid {
-                        path: path.display().to_string(),
-                        what: format!("a file of uid {owner} where the run's gate goes"),
-                    });
-                }
-                std::fs::remove_file(&path).map_err(io)?;
-                new()
-            }
-            r => r,
-        }
-        .map_err(io)?;
         let len = Self::len_for(agents, starts.len());
-        file.set_len(len as u64).map_err(io)?;
-        let mut g = Self::map(path.clone(), &file, len, agents, true)?;
+        let file = columba_os::sealed_memory("columba-gate", len as u64).map_err(GateError::Io)?;
+        let mut g = Self::map(file, len, agents)?;
         g.group = group;
         g.step = step;
         g.lane_start = starts.iter().copied().chain([agents]).collect();
@@ -174,21 +146,28 @@ impl Gate {
         Ok(g)
     }
 
-    /// Opens the run's gate as agent `agent`; `Ok(None)` when the host made none.
-    pub fn open(space: &crate::ipc::RunSpace, agent: usize) -> Result<Option<Gate>, GateError> {
-        let path = path_of(space);
-        let file =
-            match std::fs::OpenOptions::new().read(true).write(true).custom_flags(columba_os::O_NOFOLLOW).open(&path) {
-                Ok(f) => f,
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-                Err(source) => return Err(GateError::Io { path: path.display().to_string(), source }),
-            };
-        let invalid = |what: String| GateError::Invalid { path: path.display().to_string(), what };
-        let len = file.metadata().map_err(|source| GateError::Io { path: path.display().to_string(), source })?.len();
+    /// Opens, as agent `agent`, the gate its host handed down (the descriptor in
+    /// [`GATE_FD_ENV`]); `Ok(None)` when there is none.
+    pub fn inherited(agent: usize) -> Result<Option<Gate>, GateError> {
+        let Some(v) = std::env::var_os(GATE_FD_ENV) else { return Ok(None) };
+        let fd: i32 = v
+            .to_str()
+            .and_then(|s| s.parse().ok())
+            .filter(|&fd| fd >= 3)
+            .ok_or_else(|| GateError::Invalid(format!("{GATE_FD_ENV}={v:?} is not a descriptor number")))?;
+        let file = columba_os::inherited_sealed_memory(fd)
+            .map_err(|e| GateError::Invalid(format!("descriptor {fd} of {GATE_FD_ENV}: {e}")))?;
+        Self::open(file, agent).map(Some)
+    }
+
+    /// Opens the gate in `file` (a descriptor of a gate's memory) as agent `agent`.
+    pub fn open(file: std::fs::File, agent: usize) -> Result<Gate, GateError> {
+        let invalid = GateError::Invalid;
+        let len = file.metadata().map_err(GateError::Io)?.len();
         if (len as usize) < LINE {
             return Err(invalid(format!("{len} bytes, too short")));
         }
-        let mut g = Self::map(path.clone(), &file, len as usize, 0, false)?;
+        let mut g = Self::map(file, len as usize, 0)?;
         if g.u32_at(OFF_MAGIC).load(Ordering::Acquire) != MAGIC
             || g.u32_at(OFF_VERSION).load(Ordering::Relaxed) != VERSION
         {
@@ -211,7 +190,13 @@ impl Gate {
         }
         g.me = Some(agent);
         g.my_lane = g.lane_of(agent);
-        Ok(Some(g))
+        Ok(g)
+    }
+
+    /// Another mapping of the same gate as agent `agent` (tests; a spawned agent uses
+    /// [`Gate::inherited`]).
+    pub fn open_again(&self, agent: usize) -> Result<Gate, GateError> {
+        Self::open(self.file.try_clone().map_err(GateError::Io)?, agent)
     }
 
     fn u32_at(&self, off: usize) -> &AtomicU32 {
@@ -398,18 +383,9 @@ impl Gate {
     }
 }
 
-impl Drop for Gate {
-    fn drop(&mut self) {
-        if self.owner {
-            let _ = std::fs::remove_file(&self.path);
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ipc::RunSpace;
 
     /// Host: waits until `tick` is answered (the host word changes with every wake-up).
     fn wait_tick(g: &Gate, tick: u64, timeout: Duration) -> bool {
@@ -428,15 +404,9 @@ mod tests {
 
     #[test]
     fn the_last_agent_of_a_tick_wakes_the_host_and_stale_ticks_change_nothing() {
-        let space = RunSpace::generate();
-        let host = Gate::create(&space, 3, 1, 8).unwrap();
-        {
-            use std::os::unix::fs::PermissionsExt;
-            let mode = std::fs::metadata(path_of(&space)).unwrap().permissions().mode();
-            assert_eq!(mode & 0o777, 0o600, "the gate is its owner's only");
-        }
-        assert!(Gate::open(&space, 3).is_err(), "agent 3 of 3");
-        let agents: Vec<Gate> = (0..3).map(|a| Gate::open(&space, a).unwrap().unwrap()).collect();
+        let host = Gate::create(3, 1, 8).unwrap();
+        assert!(host.open_again(3).is_err(), "agent 3 of 3");
+        let agents: Vec<Gate> = (0..3).map(|a| host.open_again(a).unwrap()).collect();
         let mut taken = vec![0; host.answered_words()];
         let mut out = Vec::new();
         host.arm_lane(0, 7, 3);
@@ -466,16 +436,13 @@ mod tests {
         assert!(!host.lane_done(0, 7) && !host.lane_done(0, 8));
         drop(agents);
         drop(host);
-        assert!(space.leftovers().is_empty(), "{:?}", space.leftovers());
-        assert!(Gate::open(&space, 0).unwrap().is_none());
     }
 
     #[test]
     fn the_host_is_woken_every_step_answers_and_every_agent_has_its_own_bit() {
-        let space = RunSpace::generate();
         // 130 agents: a bitmap of three words, the wake words after it.
-        let host = Gate::create(&space, 130, 4, 4).unwrap();
-        let agents: Vec<Gate> = (0..130).map(|a| Gate::open(&space, a).unwrap().unwrap()).collect();
+        let host = Gate::create(130, 4, 4).unwrap();
+        let agents: Vec<Gate> = (0..130).map(|a| host.open_again(a).unwrap()).collect();
         let mut taken = vec![0; host.answered_words()];
         assert_eq!(taken.len(), 3);
         let mut out = Vec::new();
@@ -503,9 +470,8 @@ mod tests {
 
     #[test]
     fn an_agent_sleeps_until_woken_across_threads_and_wakes_are_never_lost() {
-        let space = RunSpace::generate();
-        let host = Gate::create(&space, 1, 1, 1).unwrap();
-        let agent = Gate::open(&space, 0).unwrap().unwrap();
+        let host = Gate::create(1, 1, 1).unwrap();
+        let agent = host.open_again(0).unwrap();
         // Read before the host's first wake, as an agent reads it before looking for views.
         let mut seen = agent.seen(0);
         let t = std::thread::spawn(move || {
@@ -529,9 +495,8 @@ mod tests {
 
     #[test]
     fn an_agent_waits_out_its_timeout_without_a_wake_up_and_not_at_all_after_one() {
-        let space = RunSpace::generate();
-        let host = Gate::create(&space, 1, 1, 1).unwrap();
-        let agent = Gate::open(&space, 0).unwrap().unwrap();
+        let host = Gate::create(1, 1, 1).unwrap();
+        let agent = host.open_again(0).unwrap();
         let seen = agent.seen(0);
         let t0 = Instant::now();
         agent.wait_wake(0, seen, Duration::from_millis(30));
@@ -545,13 +510,12 @@ mod tests {
 
     #[test]
     fn lanes_count_down_and_wake_their_own_host_only() {
-        let space = RunSpace::generate();
-        assert!(Gate::create_lanes(&space, 10, 1, 1, &[1, 5]).is_err(), "lanes start at agent 0");
-        assert!(Gate::create_lanes(&space, 10, 1, 1, &[0, 5, 5]).is_err(), "an empty lane");
-        assert!(Gate::create_lanes(&space, 10, 1, 1, &[0, 10]).is_err(), "a lane past the agents");
+        assert!(Gate::create_lanes(10, 1, 1, &[1, 5]).is_err(), "lanes start at agent 0");
+        assert!(Gate::create_lanes(10, 1, 1, &[0, 5, 5]).is_err(), "an empty lane");
+        assert!(Gate::create_lanes(10, 1, 1, &[0, 10]).is_err(), "a lane past the agents");
         // Lane 0: agents 0..70 (across a bitmap word), lane 1: 70..130.
-        let host = Gate::create_lanes(&space, 130, 4, 1000, &[0, 70]).unwrap();
-        let agents: Vec<Gate> = (0..130).map(|a| Gate::open(&space, a).unwrap().unwrap()).collect();
+        let host = Gate::create_lanes(130, 4, 1000, &[0, 70]).unwrap();
+        let agents: Vec<Gate> = (0..130).map(|a| host.open_again(a).unwrap()).collect();
         assert_eq!((agents[69].my_lane, agents[70].my_lane, agents[129].my_lane), (0, 1, 1));
         assert_eq!((host.lane_of(0), host.lane_of(69), host.lane_of(70), host.lane_of(129)), (0, 0, 1, 1));
         assert_eq!(host.lane_agents(1), 70..130);
@@ -583,17 +547,23 @@ mod tests {
         assert_eq!(out.len(), 60, "lane 1's bits stay until lane 1 is armed");
         drop(agents);
         drop(host);
-        assert!(space.leftovers().is_empty());
     }
 
     #[test]
-    fn a_gate_left_by_a_killed_host_is_replaced() {
-        let space = RunSpace::generate();
-        let stale = Gate::create(&space, 2, 1, 1).unwrap();
-        std::mem::forget(stale); // as if the host died: the file stays
-        let g = Gate::create(&space, 5, 2, 1).unwrap();
-        assert!(Gate::open(&space, 4).unwrap().is_some());
-        drop(g);
-        assert!(space.leftovers().is_empty());
+    fn nobody_can_resize_a_gate_and_only_a_gate_is_opened() {
+        let host = Gate::create(2, 1, 1).unwrap();
+        let agent = host.open_again(1).unwrap();
+        // What an intruder of the same user could do: reopen it through /proc and truncate it.
+        let again =
+            std::fs::OpenOptions::new().read(true).write(true).open(format!("/proc/self/fd/{}", host.fd())).unwrap();
+        assert!(again.set_len(0).is_err(), "the gate's size is sealed");
+        host.arm_lane(0, 5, 1);
+        agent.done(5);
+        assert!(host.lane_done(0, 5), "the gate still works");
+        // Sealed memory that is not a gate, and a gate of another layout, are refused.
+        let blank = columba_os::sealed_memory("not-a-gate", 4096).unwrap();
+        assert!(matches!(Gate::open(blank, 0), Err(GateError::Invalid(_))));
+        let short = columba_os::sealed_memory("short", 16).unwrap();
+        assert!(Gate::open(short, 0).is_err());
     }
 }

@@ -78,12 +78,23 @@ impl RunSpace {
         format!("columba-agent-{agent}")
     }
 
+    /// Whether `/dev/shm/<name>` is a file of this run: its prefix, then an iceoryx2 object (a
+    /// 40-digit hash and its suffix) or the uds socket. (Run `a`'s prefix `cb_a_` also begins
+    /// run `a_b`'s names, which are not its own.)
+    fn is_own_shm_name(&self, name: &str) -> bool {
+        let Some(rest) = name.strip_prefix(&self.prefix) else { return false };
+        let hashed = rest.len() > 40
+            && rest.as_bytes()[..40].iter().all(u8::is_ascii_hexdigit)
+            && !rest.as_bytes()[40].is_ascii_hexdigit();
+        hashed || rest == "uds.sock"
+    }
+
     /// Files of this run still on disk: `/dev/shm/<prefix>*` and the root directory's entries.
     pub fn leftovers(&self) -> Vec<PathBuf> {
         let mut out = Vec::new();
         if let Ok(rd) = std::fs::read_dir("/dev/shm") {
             for e in rd.flatten() {
-                if e.file_name().to_string_lossy().starts_with(&self.prefix) {
+                if self.is_own_shm_name(&e.file_name().to_string_lossy()) {
                     out.push(e.path());
                 }
             }
@@ -108,6 +119,50 @@ impl RunSpace {
                 let _ = std::fs::remove_file(p);
             }
         }
+    }
+
+    /// iceoryx2's management file of the run (`/dev/shm/<prefix><hash>_node.<version>.global_mgmt`),
+    /// which iceoryx2 0.10 opens or creates, writable by everyone, with the first node.
+    fn global_mgmt(&self) -> Vec<PathBuf> {
+        self.leftovers().into_iter().filter(|p| p.to_string_lossy().ends_with(".global_mgmt")).collect()
+    }
+
+    /// Before this process creates a node of the run: refuses a management file that is a link or
+    /// another user's (planted, it would let that user break every node of the run).
+    pub fn check_global_mgmt(&self) -> Result<(), String> {
+        let me = columba_os::euid();
+        for p in self.global_mgmt() {
+            let Ok(m) = std::fs::symlink_metadata(&p) else { continue };
+            if !m.is_file() || m.uid() != me {
+                return Err(format!(
+                    "iceoryx2's management file of run `{}`, {}, is {}: remove it or choose another --run-id",
+                    self.run_id,
+                    p.display(),
+                    if m.is_file() { format!("a file of uid {}", m.uid()) } else { "not a regular file".into() }
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// After the run's first node: restricts the management file to this user (mode 0600;
+    /// iceoryx2 0.10 makes it 0666 and has no setting for it), never through a link.
+    pub fn restrict_global_mgmt(&self) -> Result<(), String> {
+        use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+        self.check_global_mgmt()?;
+        for p in self.global_mgmt() {
+            let f = std::fs::OpenOptions::new()
+                .read(true)
+                .custom_flags(columba_os::O_NOFOLLOW)
+                .open(&p)
+                .map_err(|e| format!("{}: {e}", p.display()))?;
+            let m = f.metadata().map_err(|e| format!("{}: {e}", p.display()))?;
+            if m.uid() == columba_os::euid() && m.mode() & 0o077 != 0 {
+                f.set_permissions(std::fs::Permissions::from_mode(0o600))
+                    .map_err(|e| format!("restricting {}: {e}", p.display()))?;
+            }
+        }
+        Ok(())
     }
 
     /// Whether a host has claimed the run ([`RunSpace::claim`]): its root holds the lock file.
@@ -274,5 +329,45 @@ mod tests {
         assert_eq!(s.view_service(3), "columba/t-1/uav/3/view");
         assert!(s.prefix.starts_with("cb_t-1_"));
         assert_ne!(RunSpace::generate().run_id, "");
+    }
+
+    #[test]
+    fn a_run_counts_as_its_own_only_its_files_not_those_of_an_id_it_begins() {
+        let a = RunSpace::new("a").unwrap();
+        let hash = "9204dd183d1c4d8e1ff592a30766ffa6765aa8b5";
+        assert!(a.is_own_shm_name(&format!("cb_a_{hash}_node.0_10_0.global_mgmt")));
+        assert!(a.is_own_shm_name(&format!("cb_a_{hash}.data")));
+        assert!(a.is_own_shm_name("cb_a_uds.sock"));
+        assert!(!a.is_own_shm_name(&format!("cb_a_b_{hash}.data")), "run `a_b`'s");
+        assert!(!a.is_own_shm_name(&format!("cb_a_{hash}1.data")), "a longer hash is another's");
+        assert!(!a.is_own_shm_name("cb_b_uds.sock"));
+    }
+
+    #[test]
+    fn the_management_file_is_restricted_to_its_user_and_a_foreign_kind_refused() {
+        let s = RunSpace::generate();
+        let claim = s.claim().unwrap();
+        s.check_global_mgmt().unwrap();
+        let node = NodeBuilder::new().config(&s.config()).create::<Svc>().unwrap();
+        let files = s.global_mgmt();
+        assert_eq!(files.len(), 1, "{:?}", s.leftovers());
+        let mode = || std::fs::metadata(&files[0]).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(), 0o666, "as iceoryx2 0.10 makes it");
+        s.restrict_global_mgmt().unwrap();
+        assert_eq!(mode(), 0o600);
+        // Another node of the run still opens it.
+        let again = NodeBuilder::new().config(&s.config()).create::<Svc>().unwrap();
+        drop((again, node));
+        // A link in its place is refused, and not followed.
+        let target = std::env::temp_dir().join(format!("columba-mgmt-{}", s.run_id));
+        std::fs::write(&target, b"keep").unwrap();
+        std::fs::remove_file(&files[0]).unwrap();
+        std::os::unix::fs::symlink(&target, &files[0]).unwrap();
+        assert!(s.check_global_mgmt().unwrap_err().contains("not a regular file"));
+        drop(claim);
+        s.remove_files();
+        assert_eq!(std::fs::read(&target).unwrap(), b"keep");
+        std::fs::remove_file(&target).unwrap();
+        assert!(s.leftovers().is_empty(), "{:?}", s.leftovers());
     }
 }

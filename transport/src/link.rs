@@ -259,6 +259,11 @@ pub trait HostLink {
     fn own_lane(&mut self) -> Option<&mut dyn LaneLink> {
         None
     }
+    /// A descriptor every agent process the host spawns inherits, and the environment variable
+    /// that tells the agent its number (iceoryx2: the tick gate's memory).
+    fn inherited_fd(&self) -> Option<(i32, &'static str)> {
+        None
+    }
     /// Tells every agent to exit.
     fn stop_all(&mut self, n_uavs: usize, n_agents: usize) {
         for i in 0..n_uavs {

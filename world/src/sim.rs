@@ -5,6 +5,7 @@ use crate::tick::Ticker;
 use crate::world::{Summary, Variant, World};
 use serde::Serialize;
 use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// `--lose UAV@T`: UAV `uav` is lost at simulated time `t` (its agent gone: the UAV holds its last
@@ -51,6 +52,20 @@ pub fn run(
     variant: Variant,
     threads: usize,
     losses: &[Loss],
+    on_tick: impl FnMut(&World),
+) -> Result<Summary, ScenarioError> {
+    run_until(scn, seed, variant, threads, losses, &AtomicBool::new(false), on_tick)
+}
+
+/// [`run`] that also ends after the first tick at which `stop` is set (a signal): the summary is
+/// then that of the flight so far, with no outcome yet.
+pub fn run_until(
+    scn: &Scenario,
+    seed: u64,
+    variant: Variant,
+    threads: usize,
+    losses: &[Loss],
+    stop: &AtomicBool,
     mut on_tick: impl FnMut(&World),
 ) -> Result<Summary, ScenarioError> {
     check_losses(scn, losses)?;
@@ -58,7 +73,7 @@ pub fn run(
     let mut world = World::new(scn, seed, variant)?;
     let mut ticker = Ticker::new(&world, threads);
     let eps = 1e-9 * scn.params.dt_ctrl;
-    while world.outcome().is_none() {
+    while world.outcome().is_none() && !stop.load(Ordering::Relaxed) {
         for l in losses {
             if world.time() + eps >= l.t {
                 world.set_lost(l.uav as usize, true);

@@ -93,9 +93,14 @@ impl Host<'_> {
             }
         }
         let placement = self.plan.agent_cpu.get(a).map(|&c| crate::placement::ChildPlacement::new(c));
+        let mut launch = crate::supervisor::Launch { placement, ..Default::default() };
+        if let Some((fd, var)) = link!(self).inherited_fd() {
+            launch.env.push((var, fd.to_string()));
+            launch.keep_fd = Some(fd);
+        }
         let pid = self
             .sup
-            .spawn(&exe, &args, a, r, slot.incarnation, placement)
+            .spawn(&exe, &args, a, r, slot.incarnation, launch)
             .with_context(|| format!("spawning agent {a} ({})", exe.display()))?;
         self.started(a, pid, started);
         Ok(())

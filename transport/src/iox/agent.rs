@@ -62,6 +62,7 @@ impl IoxAgent {
             std::thread::sleep(Duration::from_millis(10));
         }
         let icfg = cfg.space.config();
+        cfg.space.check_global_mgmt().map_err(anyhow::Error::msg)?;
         let node = NodeBuilder::new()
             .name(&NodeName::new(&RunSpace::agent_node(cfg.agent))?)
             .config(&icfg)
@@ -113,7 +114,9 @@ impl IoxAgent {
         }
         notifier.notify()?;
         let events = AgentEvents { listener, notifier };
-        let wake: Box<dyn AgentWake> = match Gate::open(&cfg.space, cfg.agent)? {
+        // Only an agent its host spawned was handed a gate.
+        let gate = if cfg.spawned { Gate::inherited(cfg.agent)? } else { None };
+        let wake: Box<dyn AgentWake> = match gate {
             Some(g) => Box::new(AgentGate::new(g, cfg.agent)),
             None => Box::new(events),
         };

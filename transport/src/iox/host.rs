@@ -145,12 +145,14 @@ impl IoxHost {
         // iceoryx2 logs warnings (e.g. harmless config notes while many nodes exit at once) to stderr.
         iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
         let cfg = space.config();
+        space.check_global_mgmt().map_err(anyhow::Error::msg)?;
         let node = NodeBuilder::new()
             .name(&NodeName::new(crate::ipc::HOST_NODE)?)
             .config(&cfg)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .context("creating the host node")?;
+        space.restrict_global_mgmt().map_err(anyhow::Error::msg)?;
         let name = service_name;
         let mut uavs = Vec::with_capacity(n_uavs);
         let mut ports = Vec::with_capacity(own.len());
@@ -286,13 +288,15 @@ pub struct IoxLink<'a> {
     pub watch: NodeWatch,
     /// A sharded run's lanes (every lane but the last is opened by a host thread).
     lanes: Option<LaneSpec>,
+    /// The tick gate, whose memory the spawned agents inherit.
+    gate: Option<Arc<Gate>>,
 }
 
 impl<'a> IoxLink<'a> {
     /// Also starts the dead-node watch (before the host pins itself: the watch may use any core).
     pub fn new(host: &'a IoxHost, wake: Box<dyn HostWake + 'a>, config: iceoryx2::config::Config) -> Result<Self> {
         let watch = NodeWatch::start(config.clone())?;
-        Ok(IoxLink { host, wake, config, watch, lanes: None })
+        Ok(IoxLink { host, wake, config, watch, lanes: None, gate: None })
     }
 }
 
@@ -370,9 +374,11 @@ pub fn with_link<R>(
         .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
     let events = HostEvents { host: &iox, waiter: DoneWaiter::new(&waitset, &iox)? };
     let mut lanes = None;
+    let mut made = None;
     let wake: Box<dyn HostWake> = match gate {
         Some(g) => {
-            let gate = Arc::new(Gate::create_lanes(space, n_agents, g.group, g.step, &g.lanes)?);
+            let gate = Arc::new(Gate::create_lanes(n_agents, g.group, g.step, &g.lanes)?);
+            made = Some(gate.clone());
             if g.lanes.len() > 1 {
                 lanes = Some(LaneSpec { gate: gate.clone(), uavs: g.uavs, space: space.clone() });
             }
@@ -382,6 +388,7 @@ pub fn with_link<R>(
     };
     let mut link = IoxLink::new(&iox, wake, space.config())?;
     link.lanes = lanes;
+    link.gate = made;
     f(&mut link)
 }
 
@@ -505,6 +512,9 @@ impl crate::link::HostLink for IoxLink<'_> {
         self.watch.take(dead);
     }
     /// Lane `l`'s UAVs on a node of the calling thread's, `columba-host-shard-{l + 1}`.
+    fn inherited_fd(&self) -> Option<(i32, &'static str)> {
+        self.gate.as_ref().map(|g| (g.fd(), crate::gate::GATE_FD_ENV))
+    }
     fn lane_opener(&self) -> Option<LaneOpener> {
         let LaneSpec { gate, uavs, space } = self.lanes.as_ref()?;
         let (gate, uavs, space) = (gate.clone(), uavs.clone(), space.clone());
