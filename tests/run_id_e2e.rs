@@ -156,8 +156,7 @@ fn iceoryx2s_management_file_is_its_users_only_and_a_planted_one_is_refused() {
     let name = loop {
         let mgmt = shm_matching(|f| f.starts_with(&prefix) && f.ends_with(".global_mgmt"));
         let path = mgmt.first().map(|f| format!("/dev/shm/{f}"));
-        if let Some(p) = path.filter(|p| std::fs::metadata(p).is_ok_and(|m| m.permissions().mode() & 0o777 == 0o600))
-        {
+        if let Some(p) = path.filter(|p| std::fs::metadata(p).is_ok_and(|m| m.permissions().mode() & 0o777 == 0o600)) {
             break p;
         }
         assert!(t0.elapsed() < Duration::from_secs(20), "no owner-only management file: {mgmt:?}");

@@ -1,6 +1,7 @@
 //! Benchmarks that print figures (never timed tests). Inputs are generated from seeds outside
 //! the timed region.
 pub mod fanout;
+pub mod intruder;
 pub mod pingpong;
 pub mod record;
 pub mod runtime;

@@ -1,6 +1,8 @@
 //! Soak test of fault handling: many seeded chaos runs (random kills, restarts on), each a real
 //! `columba run` process with a watchdog; counts hangs, orphan processes, leaked shared-memory
-//! files and injected kills that went undetected.
+//! files and injected kills that went undetected. With an intruder ([`crate::intruder`]) beside
+//! every run, every other run is a lockstep flight without faults whose trajectory must be the
+//! in-process simulator's, bit for bit.
 use columba_transport::ipc::RunSpace;
 use serde::Serialize;
 use std::process::{Command, Stdio};
@@ -21,6 +23,12 @@ pub struct SoakReport {
     pub detection_ms_mean: f64,
     pub detection_ms_max: f64,
     pub wall_s: f64,
+    /// Lockstep runs (intruder mode) whose trajectory hash was compared with `sim`'s, and those
+    /// that differed.
+    pub trajectories_compared: usize,
+    pub trajectories_changed: usize,
+    /// What the intruders did, over all runs (intruder mode).
+    pub intruder: Option<crate::intruder::IntruderCounts>,
 }
 
 /// Processes alive with an argument equal to `arg` (e.g. a run id).
@@ -48,6 +56,7 @@ pub fn soak(
     scn: &columba_world::Scenario,
     runs: usize,
     timeout: Duration,
+    intruder: bool,
 ) -> anyhow::Result<SoakReport> {
     let t0 = Instant::now();
     let dir = std::env::temp_dir().join(format!("columba-soak-{}", std::process::id()));
@@ -56,18 +65,24 @@ pub fn soak(
     std::fs::write(&file, toml::to_string(scn)?)?;
     let scenario = file.to_string_lossy().to_string();
     let scenario = scenario.as_str();
-    let mut r = SoakReport { runs, ..Default::default() };
+    let mut r = SoakReport { runs, intruder: intruder.then(Default::default), ..Default::default() };
     let mut det_sum = 0.0;
+    let n = scn.n_uavs();
     for k in 1..=runs {
         let space = RunSpace::new(&format!("soak{}-{k}", std::process::id() % 100_000)).map_err(anyhow::Error::msg)?;
-        let mut child = Command::new(exe)
-            .args(["run", "--json", "--scenario", scenario, "--seed", &k.to_string()])
-            .args(["--mode", "realtime", "--realtime-factor", "10"])
-            .args(["--chaos", &format!("rate=0.15,seed={k},max=3"), "--restart", "on-failure"])
-            .args(["--run-id", &space.run_id])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()?;
+        let lockstep = intruder && k % 2 == 0;
+        let mut cmd = Command::new(exe);
+        cmd.args(["run", "--json", "--scenario", scenario, "--seed", &k.to_string()]);
+        if !lockstep {
+            cmd.args(["--mode", "realtime", "--realtime-factor", "10"]).args([
+                "--chaos",
+                &format!("rate=0.15,seed={k},max=3"),
+                "--restart",
+                "on-failure",
+            ]);
+        }
+        let mut child = cmd.args(["--run-id", &space.run_id]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn()?;
+        let pest = intruder.then(|| crate::intruder::Intruder::start(space.clone(), child.id(), n, n));
         let until = Instant::now() + timeout;
         let mut finished = false;
         while Instant::now() < until {
@@ -82,8 +97,16 @@ pub fn soak(
             let _ = child.kill();
         }
         let out = child.wait_with_output()?;
+        if let (Some(p), Some(total)) = (pest, r.intruder.as_mut()) {
+            *total += p.stop();
+        }
         if finished && let Ok(v) = serde_json::from_slice::<serde_json::Value>(&out.stdout) {
             r.completed += 1;
+            if lockstep {
+                let sim = columba_world::sim::run(scn, k as u64, columba_world::Variant::Pigeon, 1, &[], |_| {})?;
+                r.trajectories_compared += 1;
+                r.trajectories_changed += (v["trajectory_hash"].as_str() != Some(&sim.trajectory_hash)) as usize;
+            }
             let f = &v["faults"];
             r.injected_kills += f["injected_kills"].as_u64().unwrap_or(0);
             for l in f["losses"].as_array().into_iter().flatten() {

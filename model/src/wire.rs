@@ -7,10 +7,14 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// The protocol version in every view and command: bumped whenever a layout below changes (the
 /// type names carry the layout's number) or the meaning of a field does (4: rule bits 11–13 and
-/// bit 2 of `temp_blocked`, the arrival and trap rules, on layouts v3). The host rejects commands of another version.
-pub const WIRE_VERSION: u32 = 4;
+/// bit 2 of `temp_blocked`, the arrival and trap rules, on layouts v3; 5: a hello carries the
+/// run's secret). The host rejects commands and hellos of another version.
+pub const WIRE_VERSION: u32 = 5;
 /// [`Command::tick`] of the hello an agent sends once its ports exist.
 pub const READY_TICK: u64 = u64::MAX;
+/// A run's secret (128 random bits): an agent proves with it in its hello that it belongs to the
+/// run ([`Command::hello`]).
+pub type Secret = [u8; 16];
 /// [`View::tick`] of the view that tells an agent to exit.
 pub const STOP_TICK: u64 = u64::MAX;
 /// Capacity of [`View::neighbours`] (the K_max nearest within R_comm).
@@ -329,6 +333,27 @@ macro_rules! zeroed_ctor {
 }
 zeroed_ctor!(Body, ObstacleWire, OwnParams, OlfatiParams, ControllerParams, ControllerState, View, Command);
 
+impl Command {
+    /// The hello of UAV `uav` from incarnation `incarnation`: `tick` = [`READY_TICK`], and the
+    /// run's `secret` in place of the stamps (bytes 0–7 little-endian in `recv_stamp_ns`, bytes
+    /// 8–15 in `send_stamp_ns`).
+    pub fn hello(uav: u32, incarnation: u32, secret: &Secret) -> Command {
+        let mut c = Command::zeroed();
+        c.version = WIRE_VERSION;
+        c.uav = uav;
+        c.tick = READY_TICK;
+        c.incarnation = incarnation;
+        (c.recv_stamp_ns, c.send_stamp_ns) = stamps_of(secret);
+        c
+    }
+}
+
+/// A secret as the two stamps of a hello ([`Command::hello`]).
+pub fn stamps_of(secret: &Secret) -> (u64, u64) {
+    let half = |k: usize| u64::from_le_bytes(secret[8 * k..8 * k + 8].try_into().expect("8 bytes"));
+    (half(0), half(1))
+}
+
 impl Body {
     pub fn has(&self, flag: u32) -> bool {
         self.flags & flag != 0
@@ -499,6 +524,16 @@ mod tests {
             *id = base as u32 + 1000 + k as u32;
         }
         s
+    }
+
+    #[test]
+    fn a_hello_carries_the_secret_little_endian_in_its_stamps() {
+        let secret: Secret = std::array::from_fn(|k| k as u8 + 1);
+        let c = Command::hello(7, 2, &secret);
+        assert_eq!((c.version, c.uav, c.tick, c.incarnation), (WIRE_VERSION, 7, READY_TICK, 2));
+        assert_eq!(c.recv_stamp_ns, 0x0807_0605_0403_0201);
+        assert_eq!(c.send_stamp_ns, 0x100f_0e0d_0c0b_0a09);
+        assert_eq!(stamps_of(&secret), (c.recv_stamp_ns, c.send_stamp_ns));
     }
 
     #[test]

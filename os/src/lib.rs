@@ -309,6 +309,24 @@ pub fn kill(pid: u32, sig: i32) -> bool {
 /// `open(2)`'s flag that refuses a symbolic link as the last component of the path.
 pub const O_NOFOLLOW: i32 = libc::O_NOFOLLOW;
 
+/// Fills `buf` from the kernel's cryptographically secure random source (`getrandom`).
+pub fn random_bytes(buf: &mut [u8]) -> std::io::Result<()> {
+    let mut done = 0;
+    while done < buf.len() {
+        // SAFETY: getrandom writes at most `buf.len() - done` bytes into the rest of `buf`.
+        let n = unsafe { libc::getrandom(buf[done..].as_mut_ptr().cast(), buf.len() - done, 0) };
+        if n < 0 {
+            let e = std::io::Error::last_os_error();
+            if e.kind() == std::io::ErrorKind::Interrupted {
+                continue;
+            }
+            return Err(e);
+        }
+        done += n as usize;
+    }
+    Ok(())
+}
+
 /// The effective user id of this process.
 pub fn euid() -> u32 {
     // SAFETY: geteuid takes nothing and cannot fail.
@@ -481,6 +499,15 @@ mod tests {
         assert!(inherited_sealed_memory(p.as_raw_fd()).is_err());
         std::fs::remove_file(&plain).unwrap();
         assert!(inherited_sealed_memory(1 << 20).is_err());
+    }
+
+    #[test]
+    fn random_bytes_fill_the_buffer_and_differ() {
+        let (mut a, mut b) = ([0u8; 16], [0u8; 16]);
+        random_bytes(&mut a).unwrap();
+        random_bytes(&mut b).unwrap();
+        assert_ne!(a, b);
+        assert_ne!(a, [0; 16]);
     }
 
     #[test]

@@ -192,6 +192,8 @@ pub struct Faults {
     /// Rejected commands by reason ([`validate::Reject::name`]).
     pub rejected: std::collections::BTreeMap<String, u64>,
     pub outcomes: Vec<Outcome>,
+    /// Dead nodes named like a spawned agent but made by another process: not believed.
+    pub impostor_nodes: u32,
 }
 
 impl Faults {

@@ -22,6 +22,8 @@ pub enum Reject {
     OutOfLimits,
     /// A hello that is not expected (wrong incarnation or UAV, or its agent is not starting).
     StrayHello,
+    /// A hello without the run's secret (a process that is not one of the run's agents).
+    WrongSecret,
     /// For a UAV whose agent is not live.
     NotLive,
     /// For an earlier tick.
@@ -40,6 +42,7 @@ impl Reject {
             Reject::NotFinite => "not-finite",
             Reject::OutOfLimits => "out-of-limits",
             Reject::StrayHello => "stray-hello",
+            Reject::WrongSecret => "wrong-secret",
             Reject::NotLive => "not-live",
             Reject::Late => "late",
         }
@@ -71,6 +74,7 @@ pub fn counts_as_answer(cmd_tick: u64, reason: Option<Reject>, tick: u64) -> boo
 /// the transport into the UAV's command slot, and only if it applies).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Received {
+    pub version: u32,
     pub tick: u64,
     pub uav: u32,
     pub incarnation: u32,
@@ -84,8 +88,14 @@ pub struct Received {
 }
 
 impl Received {
+    /// Whether a hello says the run's `secret` ([`Command::hello`]).
+    pub fn says_secret(&self, secret: &columba_model::wire::Secret) -> bool {
+        (self.recv_stamp_ns, self.send_stamp_ns) == columba_model::wire::stamps_of(secret)
+    }
+
     pub fn of(c: &Command, publisher: u128, recv_ns: u64) -> Received {
         Received {
+            version: c.version,
             tick: c.tick,
             uav: c.uav,
             incarnation: c.incarnation,

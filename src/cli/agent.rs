@@ -2,7 +2,7 @@
 use super::{EXIT_OK, EXIT_RUNTIME, Failure};
 use columba_agent::{AgentConfig, AgentExit};
 use columba_transport::Wait;
-use columba_transport::ipc::RunSpace;
+use columba_transport::ipc::{RunSpace, SECRET_ENV, Secret, parse_secret, read_secret_file};
 use std::time::Duration;
 
 #[derive(clap::Args)]
@@ -34,6 +34,11 @@ pub struct Args {
     /// iceoryx2 (default) or uds (the socket baseline; the host must use the same).
     #[arg(long, default_value = "iceoryx2")]
     pub transport: String,
+    /// The run's secret: a file holding its 32 hex digits, yours and readable by you only
+    /// (default: the host hands it to the agents it spawns; an agent started by hand reads
+    /// `secret` in the run's root, `/dev/shm/cb-RUN/secret`).
+    #[arg(long, value_name = "FILE")]
+    pub secret_file: Option<std::path::PathBuf>,
     /// Started by the host (internal).
     #[arg(long, hide = true)]
     pub spawned: bool,
@@ -70,6 +75,11 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         Some(m) => Some(m.parse::<columba_transport::doubles::Misbehave>().map_err(bad)?),
         None => None,
     };
+    let secret = match (&a.secret_file, std::env::var(SECRET_ENV)) {
+        (Some(f), _) => read_secret_file(f).map_err(bad)?,
+        (None, Ok(hex)) => parse_secret(&hex).ok_or_else(|| bad(format!("{SECRET_ENV}: not a run secret")))?,
+        (None, Err(_)) => secret_of_root(&space, open_timeout)?,
+    };
     let cfg = AgentConfig {
         misbehave,
         space,
@@ -80,6 +90,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         open_timeout,
         watchdog: Duration::from_millis(250),
         spawned: a.spawned,
+        secret,
     };
     let result = match a.transport.as_str() {
         "iceoryx2" => columba_agent::run(&cfg),
@@ -92,6 +103,29 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             eprintln!("columba agent {}: host gone, exiting", cfg.agent);
             Ok(EXIT_RUNTIME)
         }
+        Err(e) if e.is::<columba_transport::link::PortsTaken>() => {
+            eprintln!("columba agent {}: {e:#}", cfg.agent);
+            Ok(columba_transport::link::EXIT_PORTS_TAKEN as u8)
+        }
         Err(e) => Err(Failure::runtime(e)),
+    }
+}
+
+/// The secret in the run's root, waiting up to `timeout` for a host to start the run.
+fn secret_of_root(space: &RunSpace, timeout: Duration) -> Result<Secret, Failure> {
+    let deadline = std::time::Instant::now() + timeout;
+    let path = space.root.join(columba_transport::ipc::SECRET_FILE);
+    loop {
+        if space.claimed() && std::fs::symlink_metadata(&path).is_ok() {
+            return space.read_secret().map_err(|e| Failure::runtime(anyhow::anyhow!(e)));
+        }
+        if std::time::Instant::now() >= deadline {
+            return Err(Failure::runtime(anyhow::anyhow!(
+                "no host has started run {} (no secret at {} after {timeout:?})",
+                space.run_id,
+                path.display()
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(10));
     }
 }

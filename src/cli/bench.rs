@@ -102,6 +102,12 @@ pub enum What {
         /// A run that takes longer than this (s) counts as a hang.
         #[arg(long, default_value_t = 120.0)]
         timeout_s: f64,
+        /// Beside every run, an intruder of the same user without the run's secret takes what
+        /// ports it can, notifies every event service and wakes every agent through the tick
+        /// gate; every other run is then a lockstep flight without faults whose trajectory must
+        /// be `sim`'s.
+        #[arg(long)]
+        intruder: bool,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -145,7 +151,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             runtime(configs, ticks, &wait, &wake, &placement, host_threads, json)
         }
         What::Record { n, ticks, repeats, json } => record(n, ticks, repeats, json),
-        What::Soak { runs, scenario, t_max, timeout_s, json } => {
+        What::Soak { runs, scenario, t_max, timeout_s, intruder, json } => {
             let positive = |v: f64| v.is_finite() && v > 0.0;
             if runs == 0 || !positive(timeout_s) || !positive(t_max) {
                 return Err(Failure::bad_input(anyhow::anyhow!("--runs, --t-max and --timeout-s must be positive")));
@@ -158,7 +164,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
                 b.set_message(format!("bench soak: {runs} chaos runs"));
                 b.enable_steady_tick(std::time::Duration::from_millis(200));
             }
-            let r = columba_bench::soak::soak(&exe, &scn, runs, super::wait_s("--timeout-s", timeout_s)?)
+            let r = columba_bench::soak::soak(&exe, &scn, runs, super::wait_s("--timeout-s", timeout_s)?, intruder)
                 .map_err(Failure::runtime)?;
             if let Some(b) = bar {
                 b.finish_and_clear();
@@ -183,6 +189,16 @@ pub fn run(a: Args) -> Result<u8, Failure> {
                     "  detection mean {:.1} ms  max {:.1} ms  ({:.0} s wall)",
                     r.detection_ms_mean, r.detection_ms_max, r.wall_s
                 );
+                if let Some(i) = &r.intruder {
+                    println!(
+                        "  intruder: {} passes, {} ports refused, {} taken and let go, {} notifies, {} gate wake-ups",
+                        i.passes, i.ports_refused, i.ports_taken, i.notifies, i.gate_wakes
+                    );
+                    println!(
+                        "  lockstep runs beside it: {} compared with sim, {} trajectories changed",
+                        r.trajectories_compared, r.trajectories_changed
+                    );
+                }
             }
             Ok(EXIT_OK)
         }

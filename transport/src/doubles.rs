@@ -39,6 +39,13 @@ pub enum Misbehave {
     /// Ignores SIGTERM and the host's stop: proves the host escalates to SIGKILL and leaves no
     /// process behind.
     IgnoreSigterm,
+    /// An impostor (started by hand, not by the host): creates its node, named like the agent's,
+    /// and SIGKILLs itself, leaving a dead node: proves the host does not take that for the
+    /// agent's death (iceoryx2).
+    DieAfterNode,
+    /// A squatter (started by hand): retries its ports until another process frees them, then
+    /// holds them: proves a restart that finds its ports taken says so and is retried (iceoryx2).
+    Squat,
 }
 
 impl FromStr for Misbehave {
@@ -58,10 +65,12 @@ impl FromStr for Misbehave {
             "wrong-tick" => Misbehave::WrongTick,
             "other-uav-service" => Misbehave::OtherUavService,
             "ignore-sigterm" => Misbehave::IgnoreSigterm,
+            "die-after-node" => Misbehave::DieAfterNode,
+            "squat" => Misbehave::Squat,
             _ => {
                 return Err(format!(
                     "unknown misbehaviour `{s}` (crash-at-start, hang-after-first-tick, late, nan, out-of-limits, \
-                     wrong-tick, other-uav-service, ignore-sigterm)"
+                     wrong-tick, other-uav-service, ignore-sigterm, die-after-node, squat)"
                 ));
             }
         })

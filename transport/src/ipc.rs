@@ -1,6 +1,7 @@
 //! The iceoryx2 namespace of one run, shared by the host and its agents: the configuration
 //! (a prefix and a root path unique to the run, so two runs never meet), the service and node
 //! names, dead-node cleanup and the removal of every file the run created.
+pub use columba_model::wire::Secret;
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use std::os::unix::fs::MetadataExt;
@@ -165,6 +166,37 @@ impl RunSpace {
         Ok(())
     }
 
+    /// Draws the run's secret and writes it to its root (mode 0600, created exclusively: a stale
+    /// one of this user's is replaced). Only under the claim.
+    fn write_secret(&self) -> Result<Secret, String> {
+        use std::io::Write;
+        use std::os::unix::fs::OpenOptionsExt;
+        let mut secret = Secret::default();
+        columba_os::random_bytes(&mut secret).map_err(|e| format!("drawing the run's secret: {e}"))?;
+        let path = self.root_dir().join(SECRET_FILE);
+        match std::fs::symlink_metadata(&path) {
+            Ok(m) if m.uid() == columba_os::euid() => {
+                std::fs::remove_file(&path).map_err(|e| format!("{}: {e}", path.display()))?
+            }
+            Ok(m) => return Err(format!("{}: a file of uid {} in the run's root", path.display(), m.uid())),
+            Err(_) => {}
+        }
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .custom_flags(columba_os::O_NOFOLLOW)
+            .open(&path)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        writeln!(f, "{}", secret_hex(&secret)).map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(secret)
+    }
+
+    /// The secret of the run that claimed this id (its [`SECRET_FILE`]), once its host wrote it.
+    pub fn read_secret(&self) -> Result<Secret, String> {
+        read_secret_file(&self.root_dir().join(SECRET_FILE))
+    }
+
     /// Whether a host has claimed the run ([`RunSpace::claim`]): its root holds the lock file.
     pub fn claimed(&self) -> bool {
         std::fs::symlink_metadata(self.root_dir().join(LOCK_FILE)).is_ok_and(|m| m.is_file())
@@ -221,7 +253,8 @@ impl RunSpace {
             let held = lock.metadata().map(|m| (m.dev(), m.ino())).ok();
             let now = std::fs::symlink_metadata(&path).map(|m| (m.dev(), m.ino())).ok();
             if held.is_some() && held == now {
-                return Ok(RunClaim { space: self.clone(), _lock: lock });
+                let secret = self.write_secret()?;
+                return Ok(RunClaim { space: self.clone(), _lock: lock, secret });
             }
         }
         Err(format!("run id `{}`: its root kept changing while this run claimed it", self.run_id))
@@ -230,6 +263,52 @@ impl RunSpace {
 
 /// The lock file of a run's id, in its root.
 const LOCK_FILE: &str = "run.lock";
+/// The run's secret, in its root: 32 hex digits, readable by the run's user only.
+pub const SECRET_FILE: &str = "secret";
+/// The environment variable in which the host hands the secret to the agents it spawns.
+pub const SECRET_ENV: &str = "COLUMBA_RUN_SECRET";
+
+/// A secret as 32 lowercase hex digits.
+pub fn secret_hex(s: &Secret) -> String {
+    s.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A secret from its 32 hex digits (surrounding white space ignored).
+pub fn parse_secret(text: &str) -> Option<Secret> {
+    let t = text.trim();
+    if t.len() != 32 || !t.is_ascii() {
+        return None;
+    }
+    let mut s = Secret::default();
+    for (k, b) in s.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&t[2 * k..2 * k + 2], 16).ok()?;
+    }
+    Some(s)
+}
+
+/// Reads a secret file: never through a link, this user's, readable by nobody else, at most a
+/// line long.
+pub fn read_secret_file(path: &std::path::Path) -> Result<Secret, String> {
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+    let f = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(columba_os::O_NOFOLLOW)
+        .open(path)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let m = f.metadata().map_err(|e| format!("{}: {e}", path.display()))?;
+    if m.uid() != columba_os::euid() || m.mode() & 0o077 != 0 {
+        return Err(format!(
+            "{}: a secret must be yours and readable by you only (uid {}, mode {:o})",
+            path.display(),
+            m.uid(),
+            m.mode() & 0o777
+        ));
+    }
+    let mut text = String::new();
+    f.take(128).read_to_string(&mut text).map_err(|e| format!("{}: {e}", path.display()))?;
+    parse_secret(&text).ok_or_else(|| format!("{}: not a run secret (32 hex digits)", path.display()))
+}
 /// Claims retried when the root went away between creating it and locking it.
 const CLAIM_TRIES: usize = 5;
 
@@ -238,11 +317,16 @@ const CLAIM_TRIES: usize = 5;
 pub struct RunClaim {
     space: RunSpace,
     _lock: std::fs::File,
+    secret: Secret,
 }
 
 impl RunClaim {
     pub fn space(&self) -> &RunSpace {
         &self.space
+    }
+    /// The run's secret (also in [`SECRET_FILE`] in its root).
+    pub fn secret(&self) -> &Secret {
+        &self.secret
     }
 }
 
@@ -290,11 +374,18 @@ mod tests {
         assert_eq!(m.permissions().mode() & 0o777, 0o700);
         let lock = std::fs::symlink_metadata(s.root_dir().join(LOCK_FILE)).unwrap();
         assert_eq!(lock.permissions().mode() & 0o777, 0o600);
+        // The secret: owner-only, the claim's, different for every claim.
+        let secret = std::fs::symlink_metadata(s.root_dir().join(SECRET_FILE)).unwrap();
+        assert_eq!(secret.permissions().mode() & 0o777, 0o600);
+        assert_eq!(s.read_secret().unwrap(), *c.secret());
         let e = s.claim().unwrap_err();
         assert!(e.contains("in use by a live run"), "{e}");
+        let first = *c.secret();
         drop(c);
-        // Released: a stale root of this user's is taken over.
+        // Released: a stale root of this user's is taken over, with a new secret.
         let c = s.claim().unwrap();
+        assert_ne!(*c.secret(), first);
+        assert_eq!(s.read_secret().unwrap(), *c.secret());
         drop(c);
         s.remove_files();
         assert!(s.leftovers().is_empty(), "{:?}", s.leftovers());
@@ -318,6 +409,23 @@ mod tests {
         assert!(e.contains("open to other users"), "{e}");
         std::fs::remove_dir(s.root_dir()).unwrap();
         std::fs::remove_dir_all(&target).unwrap();
+    }
+
+    #[test]
+    fn secrets_read_back_and_a_readable_or_malformed_file_is_refused() {
+        let s: Secret = std::array::from_fn(|k| (k * 17) as u8);
+        assert_eq!(parse_secret(&format!(" {}\n", secret_hex(&s))), Some(s));
+        assert_eq!(parse_secret("00"), None);
+        assert_eq!(parse_secret(&"zz".repeat(16)), None);
+        let p = std::env::temp_dir().join(format!("columba-secret-{}", std::process::id()));
+        std::fs::write(&p, secret_hex(&s)).unwrap();
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o644)).unwrap();
+        assert!(read_secret_file(&p).unwrap_err().contains("readable by you only"));
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).unwrap();
+        assert_eq!(read_secret_file(&p), Ok(s));
+        std::fs::write(&p, "x".repeat(1 << 20)).unwrap();
+        assert!(read_secret_file(&p).unwrap_err().contains("not a run secret"));
+        std::fs::remove_file(&p).unwrap();
     }
 
     #[test]

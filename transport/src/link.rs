@@ -26,6 +26,19 @@ pub enum LossPath {
     ThreadExit,
     /// It sent invalid commands several times in a row.
     Faulty,
+    /// It exited at start because another process held its ports ([`PortsTaken`]).
+    PortsTaken,
+}
+
+/// An agent's exit status when another process holds one of its ports (an iceoryx2 service
+/// admits one agent per UAV): it cannot serve, and says which port.
+pub const EXIT_PORTS_TAKEN: i32 = 4;
+
+/// The error an agent ends with when another process holds one of its ports.
+#[derive(Debug, thiserror::Error)]
+#[error("{port} is held by another process (a second agent of this UAV, or a process that is not the run's)")]
+pub struct PortsTaken {
+    pub port: String,
 }
 
 impl LossPath {
@@ -37,6 +50,7 @@ impl LossPath {
             LossPath::Disconnected => "disconnected",
             LossPath::ThreadExit => "thread-exit",
             LossPath::Faulty => "faulty",
+            LossPath::PortsTaken => "ports-taken",
         }
     }
 }
@@ -127,6 +141,8 @@ pub struct AgentConfig {
     /// Started by the host (`--spawned`): the host is our parent, so its death is seen by the
     /// parent-death signal and the parent id, without listing the run's nodes.
     pub spawned: bool,
+    /// The run's secret, said in every hello.
+    pub secret: crate::ipc::Secret,
 }
 
 /// What [`AgentLink::serve_ready`] found.
@@ -185,6 +201,17 @@ pub trait LaneLink {
     fn wake(&mut self) -> &mut dyn crate::wake::HostWake;
 }
 
+/// An agent a transport found dead.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DeadAgent {
+    pub agent: usize,
+    /// When the observation began (an agent restarted since is not the dead one).
+    pub seen_at: std::time::Instant,
+    /// The process that was the agent, when the transport knows it (iceoryx2: the dead node's
+    /// creator): a host checks it against the process it spawned before it believes the report.
+    pub pid: Option<u32>,
+}
+
 /// Opens lane `l` of a sharded transport on the calling thread (a host thread's).
 pub type LaneOpener = std::sync::Arc<dyn Fn(usize) -> Result<Box<dyn LaneLink>> + Send + Sync>;
 
@@ -228,9 +255,8 @@ pub trait HostLink {
     fn poll_unanswered_only(&self) -> bool {
         false
     }
-    /// Agents the transport knows to be dead (iceoryx2: dead nodes; uds: closed sockets), each
-    /// with the instant the observation began (an agent restarted since is not the dead one).
-    fn dead_agents(&mut self, dead: &mut Vec<(usize, std::time::Instant)>);
+    /// Agents the transport knows to be dead (iceoryx2: dead nodes; uds: closed sockets).
+    fn dead_agents(&mut self, dead: &mut Vec<DeadAgent>);
     /// The loss path reported for [`HostLink::dead_agents`].
     fn dead_path(&self) -> LossPath {
         LossPath::NodeDead

@@ -82,7 +82,18 @@ impl Host<'_> {
         let a = self.uavs[i].agent;
         let agent = &mut self.agents[a];
         if m.tick == READY_TICK {
-            if m.incarnation == agent.incarnation && m.uav as usize == i && agent.status == Status::Starting {
+            if m.version != WIRE_VERSION {
+                if !self.faults.rejected.contains_key(Reject::Version.name()) {
+                    eprintln!(
+                        "columba host: refused a hello for UAV {i} of protocol version {} (this host speaks {WIRE_VERSION}): \
+                         the agent is of another columba release",
+                        m.version
+                    );
+                }
+                self.faults.count_rejected(Reject::Version);
+            } else if !m.says_secret(&self.set.secret) {
+                self.faults.count_rejected(Reject::WrongSecret);
+            } else if m.incarnation == agent.incarnation && m.uav as usize == i && agent.status == Status::Starting {
                 self.uavs[i].publisher = Some(m.publisher);
                 agent.hello_missing = agent.hello_missing.saturating_sub(1);
                 agent.last_seen = Instant::now();

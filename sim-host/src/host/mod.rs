@@ -13,7 +13,7 @@ use crate::{
 };
 use anyhow::{Context, Result, anyhow};
 use columba_model::wire::Command;
-use columba_model::wire::READY_TICK;
+use columba_model::wire::{READY_TICK, WIRE_VERSION};
 use columba_os::mono_ns;
 use columba_transport::Wait;
 use columba_transport::iox::host::{GateSpec, with_link};
@@ -224,12 +224,13 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
     let n = cfg.scenario.n_uavs();
     let k = cfg.uavs_per_agent.clamp(1, n);
     let n_agents = n.div_ceil(k);
-    let set = settings::Settings::resolve(cfg, n_agents, k)?;
+    let mut set = settings::Settings::resolve(cfg, n_agents, k)?;
     columba_os::raise_fd_limit();
     let world = World::new(&cfg.scenario, cfg.seed, cfg.variant).map_err(|e| anyhow!("{e}"))?;
     let own = (0..n).map(|i| *world.own_params(i)).collect();
     // The id is this run's alone from here (or the run touches nothing and says why).
     let _files = FilesGuard(cfg.space.claim().map_err(anyhow::Error::msg)?);
+    set.secret = *_files.0.secret();
     // Stale resources of dead nodes of this namespace (a previous crashed run with this id).
     cleanup_dead_nodes(&cfg.space.config());
     let uav_agent: Vec<usize> = (0..n).map(|i| i / k).collect();
@@ -271,7 +272,7 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
             fly_over(cfg, set, &mut link, world, ticker, own, stop, t_start, &mut on_tick, None)
         }
         Transport::Inproc => {
-            let agents = inproc_agents(cfg, n, k)?;
+            let agents = inproc_agents(cfg, n, k, &set.secret)?;
             let mut link = columba_transport::inproc::host::InprocHost::new(agents, n, columba_agent::inproc_thread);
             let ticker = one_thread(&world);
             fly_over(cfg, set, &mut link, world, ticker, own, stop, t_start, &mut on_tick, None)
@@ -319,7 +320,12 @@ fn one_thread(world: &World) -> HostTicker {
 }
 
 /// The configurations of the in-process agents (threads) of `cfg`: `k` UAVs each.
-fn inproc_agents(cfg: &HostConfig, n: usize, k: usize) -> Result<Vec<AgentConfig>> {
+fn inproc_agents(
+    cfg: &HostConfig,
+    n: usize,
+    k: usize,
+    secret: &columba_model::wire::Secret,
+) -> Result<Vec<AgentConfig>> {
     (0..n.div_ceil(k))
         .map(|a| {
             let misbehave = match cfg.misbehave.iter().find(|(ma, _)| *ma == a) {
@@ -336,6 +342,7 @@ fn inproc_agents(cfg: &HostConfig, n: usize, k: usize) -> Result<Vec<AgentConfig
                 watchdog: Duration::from_millis(250),
                 misbehave,
                 spawned: true,
+                secret: *secret,
             })
         })
         .collect()

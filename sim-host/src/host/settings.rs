@@ -32,6 +32,8 @@ pub(super) struct Settings {
     pub restart: Restart,
     pub misbehave: Vec<(usize, String)>,
     pub space: RunSpace,
+    /// The run's secret, which every hello must say (set once the run claimed its id).
+    pub secret: columba_model::wire::Secret,
     /// The mission's target and arrival radius (the lost UAVs' outcomes).
     pub target: Vec3,
     pub r_arrive: f64,
@@ -72,6 +74,7 @@ impl Settings {
             restart: cfg.restart,
             misbehave: cfg.misbehave.clone(),
             space: cfg.space.clone(),
+            secret: Default::default(),
             target: columba_model::math::v3(cfg.scenario.mission.target),
             r_arrive: cfg.scenario.mission.r_arrive,
         })

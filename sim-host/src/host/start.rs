@@ -44,7 +44,17 @@ impl Host<'_> {
             if Instant::now() >= ready_deadline {
                 let missing: Vec<usize> =
                     (0..self.agents.len()).filter(|&a| self.agents[a].status != Status::Live).take(10).collect();
-                anyhow::bail!("agents {missing:?} not ready after {:?}", self.set.ready_timeout);
+                // Why hellos may be missing: those the host refused, by reason.
+                let refused: Vec<String> = [Reject::WrongSecret, Reject::Version, Reject::StrayHello]
+                    .iter()
+                    .filter_map(|r| self.faults.rejected.get(r.name()).map(|n| format!("{n} {r}")))
+                    .collect();
+                let why = if refused.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (hellos refused: {})", refused.join(", "))
+                };
+                anyhow::bail!("agents {missing:?} not ready after {:?}{why}", self.set.ready_timeout);
             }
             link!(self).wait(Duration::from_millis(10), &mut self.woken)?;
             self.poll_all(u64::MAX, ticker)?;
@@ -94,6 +104,8 @@ impl Host<'_> {
         }
         let placement = self.plan.agent_cpu.get(a).map(|&c| crate::placement::ChildPlacement::new(c));
         let mut launch = crate::supervisor::Launch { placement, ..Default::default() };
+        // The secret by environment, never on the command line.
+        launch.env.push((columba_transport::ipc::SECRET_ENV, columba_transport::ipc::secret_hex(&self.set.secret)));
         if let Some((fd, var)) = link!(self).inherited_fd() {
             launch.env.push((var, fd.to_string()));
             launch.keep_fd = Some(fd);

@@ -92,7 +92,22 @@ impl Host<'_> {
             for k in self.sup.reap() {
                 let a = self.sup.agents[k].agent;
                 if matches!(self.agents[a].status, Status::Live | Status::Starting) {
-                    self.lose(a, LossPath::Exit);
+                    let exit = self.sup.agents[k].exit.and_then(|e| e.code());
+                    if exit == Some(columba_transport::link::EXIT_PORTS_TAKEN) {
+                        self.lose(a, LossPath::PortsTaken);
+                        let next = match self.agents[a].status {
+                            Status::Restarting(at) => {
+                                format!("restart retried in {:?}", at.saturating_duration_since(Instant::now()))
+                            }
+                            _ => "no restart left: its UAVs stay lost".into(),
+                        };
+                        eprintln!(
+                            "columba host: agent {a} (incarnation {}) found its ports held by another process; {next}",
+                            self.agents[a].incarnation
+                        );
+                    } else {
+                        self.lose(a, LossPath::Exit);
+                    }
                 }
             }
         }
@@ -102,14 +117,22 @@ impl Host<'_> {
             link!(self).dead_agents(&mut dead);
             let any = !dead.is_empty();
             let path = link!(self).dead_path();
-            for (a, seen_at) in dead {
+            for d in dead {
+                let a = d.agent;
                 // Seen before the current incarnation started: that was the one before.
-                if a < self.agents.len()
-                    && seen_at >= self.agents[a].started
-                    && matches!(self.agents[a].status, Status::Live | Status::Starting)
+                if a >= self.agents.len()
+                    || d.seen_at < self.agents[a].started
+                    || !matches!(self.agents[a].status, Status::Live | Status::Starting)
                 {
-                    self.lose(a, path);
+                    continue;
                 }
+                // A node that died in a process the host did not spawn as this agent says
+                // nothing about the agent (an impostor's, named like it): nobody is killed.
+                if self.set.spawns() && d.pid.is_some_and(|p| p != self.agents[a].pid) {
+                    self.faults.impostor_nodes += 1;
+                    continue;
+                }
+                self.lose(a, path);
             }
             if any {
                 // Free the dead nodes' ports so a restarted agent can open them again.

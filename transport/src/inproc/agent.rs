@@ -59,12 +59,7 @@ impl InprocAgent {
         self.misbehave = cfg.misbehave;
         for &u in &cfg.uavs {
             let mut c = self.command_box();
-            *c = Command::zeroed();
-            c.version = columba_model::wire::WIRE_VERSION;
-            c.uav = u as u32;
-            c.tick = columba_model::wire::READY_TICK;
-            c.incarnation = cfg.incarnation;
-            c.send_stamp_ns = mono_ns();
+            *c = Command::hello(u as u32, cfg.incarnation, &cfg.secret);
             if self.tx.send(FromAgent { agent: self.agent, cmd: c, view: None }).is_err() {
                 self.gone = true;
             }

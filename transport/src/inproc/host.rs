@@ -232,14 +232,14 @@ impl HostLink for InprocHost {
     fn dead_path(&self) -> LossPath {
         LossPath::ThreadExit
     }
-    fn dead_agents(&mut self, dead: &mut Vec<(usize, std::time::Instant)>) {
+    fn dead_agents(&mut self, dead: &mut Vec<crate::link::DeadAgent>) {
         let at = std::time::Instant::now();
         for (a, t) in self.agents.iter_mut().enumerate() {
             if t.handle.is_some() && t.finished() {
                 t.join_if_finished();
-                dead.push((a, at));
+                dead.push(crate::link::DeadAgent { agent: a, seen_at: at, pid: None });
             } else if t.handle.is_none() && t.exit.is_some() {
-                dead.push((a, at));
+                dead.push(crate::link::DeadAgent { agent: a, seen_at: at, pid: None });
             }
         }
     }

@@ -4,14 +4,16 @@ use super::wake::{AgentEvents, AgentGate};
 use crate::doubles::{self, Misbehave};
 use crate::gate::Gate;
 use crate::ipc::{HOST_NODE, RunSpace, Svc, node_liveness};
-use crate::link::{AgentConfig, AgentLink, Served, stamped};
+use crate::link::{AgentConfig, AgentLink, PortsTaken, Served, stamped};
 use crate::wake::AgentWake;
 use anyhow::{Context, Result, bail};
-use columba_model::wire::{Command, View, WIRE_VERSION};
-use columba_model::wire::{READY_TICK, STOP_TICK};
+use columba_model::wire::STOP_TICK;
+use columba_model::wire::{Command, View};
 use columba_os::mono_ns;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::listener::ListenerCreateError;
+use iceoryx2::port::notifier::NotifierCreateError;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
 
@@ -72,6 +74,9 @@ impl IoxAgent {
         if doubles::is(cfg.misbehave, Misbehave::CrashAtStart) {
             std::process::exit(1);
         }
+        if doubles::is(cfg.misbehave, Misbehave::DieAfterNode) {
+            columba_os::kill(std::process::id(), columba_os::SIGKILL);
+        }
         if doubles::is(cfg.misbehave, Misbehave::IgnoreSigterm) {
             columba_os::ignore_sigterm();
         }
@@ -84,14 +89,24 @@ impl IoxAgent {
                 .with_context(|| format!("opening the view service of UAV {i} of run {}", cfg.space.run_id))?;
             let cmd = retry_open(deadline, || node.service_builder(&cn).publish_subscribe::<Command>().open())
                 .with_context(|| format!("opening the command service of UAV {i}"))?;
-            ports.push(Port {
-                uav: i,
-                view: view.subscriber_builder().create().context("view subscriber")?,
-                cmd: cmd
-                    .publisher_builder()
-                    .create()
-                    .context("command publisher (is another agent running this UAV?)")?,
-            });
+            let taken = |port: &str| PortsTaken { port: format!("the {port} of UAV {i}") };
+            let sub = squat(cfg, deadline, || {
+                view.subscriber_builder().create().map_err(|e| match e {
+                    SubscriberCreateError::ExceedsMaxSupportedSubscribers => {
+                        anyhow::Error::new(taken("view subscriber"))
+                    }
+                    e => anyhow::anyhow!("view subscriber of UAV {i}: {e:?}"),
+                })
+            })?;
+            let publisher = squat(cfg, deadline, || {
+                cmd.publisher_builder().create().map_err(|e| match e {
+                    PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                        anyhow::Error::new(taken("command publisher"))
+                    }
+                    e => anyhow::anyhow!("command publisher of UAV {i}: {e:?}"),
+                })
+            })?;
+            ports.push(Port { uav: i, view: sub, cmd: publisher });
         }
         let wn = name(cfg.space.wake_service(cfg.agent))?;
         let dn = name(cfg.space.done_service(cfg.agent))?;
@@ -99,18 +114,22 @@ impl IoxAgent {
             retry_open(deadline, || node.service_builder(&wn).event().open()).context("opening the wake-up service")?;
         let done =
             retry_open(deadline, || node.service_builder(&dn).event().open()).context("opening the done service")?;
-        let listener = wake.listener_builder().create().context("wake-up listener")?;
-        let notifier = done.notifier_builder().create().context("done notifier")?;
+        let taken = |port: &str| PortsTaken { port: format!("the {port} of agent {}", cfg.agent) };
+        let listener = squat(cfg, deadline, || {
+            wake.listener_builder().create().map_err(|e| match e {
+                ListenerCreateError::ExceedsMaxSupportedListeners => anyhow::Error::new(taken("wake-up listener")),
+                e => anyhow::anyhow!("wake-up listener: {e:?}"),
+            })
+        })?;
+        let notifier = squat(cfg, deadline, || {
+            done.notifier_builder().create().map_err(|e| match e {
+                NotifierCreateError::ExceedsMaxSupportedNotifiers => anyhow::Error::new(taken("done notifier")),
+                e => anyhow::anyhow!("done notifier: {e:?}"),
+            })
+        })?;
         // Hello: one per UAV, so the host knows every subscriber exists before tick 0.
         for p in &ports {
-            send_cmd(&p.cmd, |c| {
-                *c = Command::zeroed();
-                c.version = WIRE_VERSION;
-                c.uav = p.uav as u32;
-                c.tick = READY_TICK;
-                c.incarnation = cfg.incarnation;
-                c.send_stamp_ns = mono_ns();
-            })?;
+            send_cmd(&p.cmd, |c| *c = Command::hello(p.uav as u32, cfg.incarnation, &cfg.secret))?;
         }
         notifier.notify()?;
         let events = AgentEvents { listener, notifier };
@@ -135,6 +154,23 @@ impl IoxAgent {
             tried_foreign: false,
             node,
         })
+    }
+}
+
+/// Creates a port with `create`; the squatter test double retries while another process holds
+/// it (until `deadline`), every other agent fails at once.
+fn squat<T>(cfg: &AgentConfig, deadline: Instant, mut create: impl FnMut() -> Result<T>) -> Result<T> {
+    loop {
+        match create() {
+            Err(e)
+                if doubles::is(cfg.misbehave, Misbehave::Squat)
+                    && e.is::<PortsTaken>()
+                    && Instant::now() < deadline =>
+            {
+                std::thread::sleep(Duration::from_micros(200));
+            }
+            r => return r,
+        }
     }
 }
 

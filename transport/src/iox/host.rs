@@ -3,7 +3,7 @@
 use super::wake::{HostEvents, HostGate};
 use crate::gate::Gate;
 use crate::ipc::{RunSpace, Svc};
-use crate::link::{LaneLink, LaneOpener};
+use crate::link::{DeadAgent, LaneLink, LaneOpener};
 use crate::wake::HostWake;
 use anyhow::{Context, Result};
 use columba_model::wire::{Command, View};
@@ -392,19 +392,30 @@ pub fn with_link<R>(
     f(&mut link)
 }
 
-/// Agent nodes of the run that iceoryx2 reports dead, each with the instant the listing began.
-pub fn dead_agent_nodes(config: &iceoryx2::config::Config, dead: &mut Vec<(usize, Instant)>) {
+/// Agent nodes of the run that iceoryx2 reports dead, each with the instant the listing began
+/// and the pid of the node's creator; a dead node whose agent has a live node of the same name
+/// is not reported (an earlier incarnation, or a node of a process that is not the agent).
+pub fn dead_agent_nodes(config: &iceoryx2::config::Config, dead: &mut Vec<DeadAgent>) {
     use iceoryx2::node::NodeView;
     let at = Instant::now();
+    let agent_of = |d: &Option<iceoryx2::node::NodeDetails>| {
+        d.as_ref().and_then(|d| d.name().as_str().strip_prefix("columba-agent-").and_then(|s| s.parse().ok()))
+    };
+    let (mut found, mut alive) = (Vec::new(), Vec::new());
     let _ = Node::<Svc>::list(config, |st| {
-        if let NodeState::Dead(v) = &st
-            && let Some(d) = v.details()
-            && let Some(a) = d.name().as_str().strip_prefix("columba-agent-").and_then(|s| s.parse().ok())
-        {
-            dead.push((a, at));
+        match &st {
+            NodeState::Dead(v) => {
+                if let Some(agent) = agent_of(v.details()) {
+                    let pid = v.id().pid::<Svc>().ok().map(|p| p.value() as u32);
+                    found.push(DeadAgent { agent, seen_at: at, pid });
+                }
+            }
+            NodeState::Alive(v) => alive.extend(agent_of(v.details())),
+            _ => {}
         }
         CallbackProgression::Continue
     });
+    dead.extend(found.into_iter().filter(|d| !alive.contains(&d.agent)));
 }
 
 /// The dead-node check on a thread of its own. Listing the run's nodes reads and parses a file per
@@ -415,7 +426,7 @@ pub fn dead_agent_nodes(config: &iceoryx2::config::Config, dead: &mut Vec<(usize
 /// is still seen by its exit, and any agent's by the tick deadline); the host only takes what it
 /// found.
 pub struct NodeWatch {
-    found: Arc<Mutex<Vec<(usize, Instant)>>>,
+    found: Arc<Mutex<Vec<DeadAgent>>>,
     /// Dropping it ends the thread's pause, and the thread.
     stop: Option<mpsc::Sender<()>>,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -453,7 +464,7 @@ impl NodeWatch {
     }
 
     /// Moves what the watch found since the last call onto `dead`.
-    pub fn take(&self, dead: &mut Vec<(usize, Instant)>) {
+    pub fn take(&self, dead: &mut Vec<DeadAgent>) {
         dead.append(&mut self.found.lock().unwrap_or_else(|e| e.into_inner()));
     }
 }
@@ -508,13 +519,13 @@ impl crate::link::HostLink for IoxLink<'_> {
     fn answered_early(&mut self, out: &mut Vec<usize>) {
         self.wake.answered_early(out);
     }
-    fn dead_agents(&mut self, dead: &mut Vec<(usize, Instant)>) {
+    fn dead_agents(&mut self, dead: &mut Vec<DeadAgent>) {
         self.watch.take(dead);
     }
-    /// Lane `l`'s UAVs on a node of the calling thread's, `columba-host-shard-{l + 1}`.
     fn inherited_fd(&self) -> Option<(i32, &'static str)> {
         self.gate.as_ref().map(|g| (g.fd(), crate::gate::GATE_FD_ENV))
     }
+    /// Lane `l`'s UAVs on a node of the calling thread's, `columba-host-shard-{l + 1}`.
     fn lane_opener(&self) -> Option<LaneOpener> {
         let LaneSpec { gate, uavs, space } = self.lanes.as_ref()?;
         let (gate, uavs, space) = (gate.clone(), uavs.clone(), space.clone());

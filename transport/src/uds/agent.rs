@@ -52,7 +52,12 @@ impl UdsAgent {
             misbehave: cfg.misbehave,
         };
         for &u in &cfg.uavs {
-            let hello = Frame::Hello { agent: cfg.agent as u32, uav: u as u32, incarnation: cfg.incarnation };
+            let hello = Frame::Hello {
+                agent: cfg.agent as u32,
+                uav: u as u32,
+                incarnation: cfg.incarnation,
+                secret: cfg.secret,
+            };
             write_frame(&hello, &mut a.outbuf);
         }
         a.flush()?;

@@ -9,7 +9,7 @@ use std::mem::{offset_of, size_of};
 #[derive(Debug, Serialize, Deserialize, PartialEq)]
 pub enum Frame {
     /// Agent → host once per UAV after connecting.
-    Hello { agent: u32, uav: u32, incarnation: u32 },
+    Hello { agent: u32, uav: u32, incarnation: u32, secret: [u8; 16] },
     /// Host → agent: a view (compact bytes, see [`encode_view`]).
     View(#[serde(with = "serde_bytes")] Vec<u8>),
     /// Agent → host: a command (its bytes).

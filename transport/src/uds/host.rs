@@ -146,15 +146,10 @@ fn flush(c: &mut Conn) {
 /// stream not yet identified sets it.
 fn push_frame(f: Frame, inbox: &mut [VecDeque<(Command, u128)>], agent: &mut Option<usize>) {
     match f {
-        Frame::Hello { agent: a, uav, incarnation } => {
+        Frame::Hello { agent: a, uav, incarnation, secret } => {
             let from = *agent.get_or_insert(a as usize);
             if let Some(q) = inbox.get_mut(uav as usize) {
-                let mut c = Command::zeroed();
-                c.version = columba_model::wire::WIRE_VERSION;
-                c.uav = uav;
-                c.tick = columba_model::wire::READY_TICK;
-                c.incarnation = incarnation;
-                q.push_back((c, from as u128));
+                q.push_back((Command::hello(uav, incarnation, &secret), from as u128));
             }
         }
         Frame::Command(b) => {
@@ -248,10 +243,10 @@ impl HostLink for UdsHost {
     fn dead_path(&self) -> crate::link::LossPath {
         crate::link::LossPath::Disconnected
     }
-    fn dead_agents(&mut self, dead: &mut Vec<(usize, std::time::Instant)>) {
+    fn dead_agents(&mut self, dead: &mut Vec<crate::link::DeadAgent>) {
         let at = std::time::Instant::now();
         self.pump();
-        dead.extend(self.dead.drain(..).map(|a| (a, at)));
+        dead.extend(self.dead.drain(..).map(|agent| crate::link::DeadAgent { agent, seen_at: at, pid: None }));
     }
     fn stop_all(&mut self, _n_uavs: usize, _n_agents: usize) {
         for c in self.conns.iter_mut().flatten() {
