@@ -173,7 +173,8 @@ fn a_restart_that_finds_its_ports_taken_says_so_and_is_retried() {
 #[test]
 fn the_soak_with_an_intruder_finds_nothing_broken() {
     let _g = serial();
-    let out = columba().args(["bench", "soak", "--runs", "4", "--t-max", "8", "--intruder", "--json"]).output().unwrap();
+    let out =
+        columba().args(["bench", "soak", "--runs", "4", "--t-max", "8", "--intruder", "--json"]).output().unwrap();
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let r = json(&out);
     for k in ["hangs", "orphan_processes", "leaked_files", "trajectories_changed"] {
