@@ -16,6 +16,7 @@ const KEYS: &[&str] = &[
     "collision_runs",
     "min_separation_m",
     "penetration_runs",
+    "unarrived_runs",
     "min_clearance_m",
     "order_mean",
     "order_min",

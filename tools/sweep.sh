@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Clean runs of 20 per scenario: every shipped scenario, then 10 generated forests and 10
-# generated traps (generator seeds 1..10). Usage:
+# generated traps (generator seeds 1..10), and 10 traps of each shape in SHAPES (e.g.
+# SHAPES="u v l canyon"; none by default). Usage:
 #   tools/sweep.sh OUTDIR [CONTROLLERS] [extra compare args, e.g. --without target_turn]
 # Writes OUTDIR/<scenario>.json (the compare rows) and prints a table (tools/table.py OUTDIR).
 set -euo pipefail
@@ -16,6 +17,12 @@ for k in $gen; do
   for g in $(seq 1 ${GEN_SEEDS:-10}); do
     "$bin" scenario generate "$k" --seed "$g" --out "$out/gen/$k-$g.toml"
     list+=("$out/gen/$k-$g.toml")
+  done
+done
+for sh in ${SHAPES-}; do
+  for g in $(seq 1 ${GEN_SEEDS:-10}); do
+    "$bin" scenario generate trap --shape "$sh" --seed "$g" --out "$out/gen/trap-$sh-$g.toml"
+    list+=("$out/gen/trap-$sh-$g.toml")
   done
 done
 for s in "${list[@]}"; do

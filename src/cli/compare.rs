@@ -85,13 +85,14 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         let without = if a.without.is_empty() { String::new() } else { format!(" without {}", a.without.join(", ")) };
         println!("{} ({} rules{without}), seeds 1..{}{lost}", scn.name, rules.name(), a.seeds);
         println!(
-            "{:<16} {:>6} {:>7} {:>9} {:>9} {:>9} {:>8} {:>8} {:>7} {:>7} {:>7}",
+            "{:<16} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>7} {:>7} {:>7}",
             "controller",
             "clean",
             "arrive",
             "t_arr s",
             "pen.runs",
             "col.runs",
+            "unarr.runs",
             "min sep",
             "min clr",
             "order",
@@ -100,7 +101,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         );
         for r in &rows {
             println!(
-                "{:<16} {:>3}/{:<2} {:>6.0}% {:>9} {:>9} {:>9} {:>8.1} {:>8.1} {:>7.3} {:>7.2} {:>7.2}",
+                "{:<16} {:>3}/{:<2} {:>6.0}% {:>9} {:>9} {:>9} {:>9} {:>8.1} {:>8.1} {:>7.3} {:>7.2} {:>7.2}",
                 r.controller,
                 r.clean_runs,
                 r.runs,
@@ -108,6 +109,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
                 r.arrival_time_mean_s.map_or("-".into(), |t| format!("{t:.1}")),
                 r.penetration_runs,
                 r.collision_runs,
+                r.unarrived_runs,
                 r.min_separation_m,
                 r.min_clearance_m,
                 r.order_mean,

@@ -67,6 +67,8 @@ pub struct Row {
     pub collision_runs: usize,
     pub min_separation_m: f64,
     pub penetration_runs: usize,
+    /// Runs in which not every UAV that is not lost arrived by t_max.
+    pub unarrived_runs: usize,
     pub min_clearance_m: f64,
     pub order_mean: f64,
     pub order_min: f64,
@@ -147,6 +149,7 @@ pub fn aggregate_with(controller: Variant, rules: Rules, runs: &[Summary], losse
         collision_runs: runs.iter().filter(|r| r.collisions > 0).count(),
         min_separation_m: runs.iter().map(|r| r.min_separation_m).fold(f64::INFINITY, f64::min),
         penetration_runs: runs.iter().filter(|r| r.penetrations > 0).count(),
+        unarrived_runs: runs.iter().filter(|r| !r.arrived).count(),
         min_clearance_m: runs.iter().map(|r| r.min_clearance_m).fold(f64::INFINITY, f64::min),
         order_mean: runs.iter().map(|r| r.order_mean).sum::<f64>() / n,
         order_min: runs.iter().map(|r| r.order_min).fold(f64::INFINITY, f64::min),
@@ -174,7 +177,14 @@ mod tests {
         let row = aggregate(Variant::Pigeon, Rules::Scale, &par);
         assert_eq!(row.runs, 3);
         assert_eq!(row.clean_runs, 0, "15 s is too short to arrive");
+        assert_eq!(row.unarrived_runs, 3);
         assert_eq!(row.failed_seeds, vec![1, 2, 3]);
+        // Arrivals count apart from penetrations and collisions.
+        let mut mixed = par.clone();
+        mixed[0].arrived = true;
+        mixed[1].penetrations = 2;
+        let row = aggregate(Variant::Pigeon, Rules::Scale, &mixed);
+        assert_eq!((row.unarrived_runs, row.penetration_runs, row.collision_runs), (2, 1, 0));
     }
 
     #[test]
