@@ -12,9 +12,9 @@ pub fn scaled_swarm(n: usize, ticks: u64) -> Result<Scenario, ScenarioError> {
     s.name = format!("scaled-{n}");
     let informed = (n / 20).max(1);
     s.swarm.informed = (0..informed as u32).collect();
-    s.swarm.groups = vec![Group { count: informed as u32, types: vec!["A".into()] }];
+    s.swarm.groups = vec![Group { count: informed as u32, types: vec!["A".into()], start: None }];
     if n > informed {
-        s.swarm.groups.push(Group { count: (n - informed) as u32, types: vec!["B".into(), "C".into()] });
+        s.swarm.groups.push(Group { count: (n - informed) as u32, types: vec!["B".into(), "C".into()], start: None });
     }
     let side = (4000.0 * n as f64).sqrt();
     s.start.x = [-side, 0.0];

@@ -43,6 +43,32 @@ pub struct Scenario {
     pub cylinders: Vec<Cylinder>,
     #[serde(default, rename = "box")]
     pub boxes: Vec<BoxObstacle>,
+    /// UAVs whose start is given, not drawn (`[[uav]]`).
+    #[serde(default, rename = "uav", skip_serializing_if = "Vec::is_empty")]
+    pub pinned: Vec<PinnedUav>,
+}
+
+/// A UAV's start state given in the scenario (`[[uav]] id = 3, pos = [x, y, z], speed = 16.0,
+/// heading = 0.0`): the draw of the others keeps min_spacing from it.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PinnedUav {
+    pub id: u32,
+    pub pos: [f64; 3],
+    /// m/s.
+    pub speed: f64,
+    /// rad.
+    pub heading: f64,
+}
+
+/// A group's own start box: its UAVs' positions are drawn in it instead of `[start]` (speeds and
+/// headings still from `[start]`'s ranges).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct GroupStart {
+    pub x: [f64; 2],
+    pub y: [f64; 2],
+    pub z: [f64; 2],
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
@@ -80,6 +106,9 @@ pub struct Group {
     pub count: u32,
     /// Type names, cycled over the group's ids (`["B", "C"]` gives B, C, B, …).
     pub types: Vec<String>,
+    /// The group's own start box (default: `[start]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<GroupStart>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -360,6 +389,19 @@ pub struct BoxObstacle {
 }
 
 impl Scenario {
+    /// The group of every UAV, by id.
+    pub fn group_of_uavs(&self) -> Vec<usize> {
+        self.swarm.groups.iter().enumerate().flat_map(|(k, g)| std::iter::repeat_n(k, g.count as usize)).collect()
+    }
+
+    /// The box UAV positions of group `k` are drawn in (its own, else `[start]`'s).
+    pub fn start_box_of_group(&self, k: usize) -> ([f64; 2], [f64; 2], [f64; 2]) {
+        match &self.swarm.groups[k].start {
+            Some(g) => (g.x, g.y, g.z),
+            None => (self.start.x, self.start.y, self.start.z),
+        }
+    }
+
     pub fn n_uavs(&self) -> usize {
         self.swarm.groups.iter().map(|g| g.count as usize).sum()
     }

@@ -1,5 +1,7 @@
 //! Seeded start states (docs/model.md §8): positions by sequential rejection in the start box with a
 //! minimum 3-D spacing, then speeds, then headings, all from one ChaCha8 stream.
+#[cfg(test)]
+use super::PinnedUav;
 use super::{Scenario, ScenarioError};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -11,37 +13,63 @@ pub struct StartState {
     pub heading: f64,
 }
 
-/// Draws the start states of every UAV for `seed`.
+/// Draws the start states of every UAV for `seed`: positions in id order, each in its group's
+/// box (or `[start]`), at least min_spacing from every UAV placed or pinned before; then every
+/// speed, then every heading. A pinned UAV (`[[uav]]`) takes its given state, and its draws are
+/// skipped, so a scenario without group boxes and pins draws exactly as it always did.
 pub fn generate_starts(s: &Scenario, seed: u64) -> Result<Vec<StartState>, ScenarioError> {
     let n = s.n_uavs();
     let b = &s.start;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let spacing2 = b.min_spacing * b.min_spacing;
+    let pin_of = |i: usize| s.pinned.iter().find(|p| p.id as usize == i);
+    let group = s.group_of_uavs();
+    // Pinned positions first: every drawn one keeps its distance from them.
+    let mut placed: Vec<[f64; 3]> = s.pinned.iter().map(|p| p.pos).collect();
     let mut pos: Vec<[f64; 3]> = Vec::with_capacity(n);
     let max_tries = 2000 * n as u64 + 10_000;
     let mut tries = 0u64;
     let draw = |rng: &mut ChaCha8Rng, r: [f64; 2]| if r[1] > r[0] { rng.random_range(r[0]..r[1]) } else { r[0] };
-    while pos.len() < n {
-        tries += 1;
-        if tries > max_tries {
-            return Err(ScenarioError::invalid(
-                &s.name,
-                "start",
-                format!("could not place {n} UAVs {} m apart in the start box (placed {})", b.min_spacing, pos.len()),
-            ));
+    for (i, &k) in group.iter().enumerate() {
+        if let Some(p) = pin_of(i) {
+            pos.push(p.pos);
+            continue;
         }
-        let p = [draw(&mut rng, b.x), draw(&mut rng, b.y), draw(&mut rng, b.z)];
-        let ok = pos.iter().all(|q| {
-            let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
-            d[0] * d[0] + d[1] * d[1] + d[2] * d[2] >= spacing2
-        });
-        if ok {
-            pos.push(p);
+        let (bx, by, bz) = s.start_box_of_group(k);
+        loop {
+            tries += 1;
+            if tries > max_tries {
+                let place = if s.swarm.groups[k].start.is_some() {
+                    format!("its group's box (swarm.groups[{k}].start)")
+                } else {
+                    "the start box".to_string()
+                };
+                return Err(ScenarioError::invalid(
+                    &s.name,
+                    &format!("swarm.groups[{k}]"),
+                    format!("could not place UAV {i} {} m from the others in {place}", b.min_spacing),
+                ));
+            }
+            let p = [draw(&mut rng, bx), draw(&mut rng, by), draw(&mut rng, bz)];
+            let ok = placed.iter().all(|q| {
+                let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+                d[0] * d[0] + d[1] * d[1] + d[2] * d[2] >= spacing2
+            });
+            if ok {
+                placed.push(p);
+                pos.push(p);
+                break;
+            }
         }
     }
     let speeds: Vec<f64> = (0..n).map(|_| draw(&mut rng, b.speed)).collect();
     let headings: Vec<f64> = (0..n).map(|_| draw(&mut rng, b.heading)).collect();
-    Ok((0..n).map(|i| StartState { pos: pos[i], speed: speeds[i], heading: headings[i] }).collect())
+    Ok((0..n)
+        .map(|i| match pin_of(i) {
+            Some(p) => StartState { pos: p.pos, speed: p.speed, heading: p.heading },
+            None => StartState { pos: pos[i], speed: speeds[i], heading: headings[i] },
+        })
+        .collect())
 }
 
 #[cfg(test)]
@@ -65,5 +93,88 @@ mod tests {
                 assert!(d >= s.start.min_spacing);
             }
         }
+    }
+
+    fn with_pins_and_a_group_box() -> Scenario {
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper.toml")).unwrap();
+        let text = text.replacen(
+            "{ count = 2, types = [\"A\"] },",
+            "{ count = 2, types = [\"A\"], start = { x = [-600.0, -500.0], y = [300.0, 400.0], z = [90.0, 110.0] } },",
+            1,
+        );
+        assert!(text.contains("start = { x = [-600.0"), "the group edit matched");
+        let text = text + "\n[[uav]]\nid = 5\npos = [10.0, -20.0, 100.0]\nspeed = 16.0\nheading = 0.5\n";
+        crate::scenario::parse_str(&text, "pinned.toml").unwrap()
+    }
+
+    #[test]
+    fn a_group_draws_in_its_own_box_and_a_pinned_uav_starts_where_it_is_told() {
+        let s = with_pins_and_a_group_box();
+        let a = generate_starts(&s, 3).unwrap();
+        assert_eq!(a, generate_starts(&s, 3).unwrap());
+        let group = s.group_of_uavs();
+        for (i, p) in a.iter().enumerate() {
+            if i == 5 {
+                assert_eq!(*p, StartState { pos: [10.0, -20.0, 100.0], speed: 16.0, heading: 0.5 });
+                continue;
+            }
+            let (x, y, z) = s.start_box_of_group(group[i]);
+            assert!((x[0]..=x[1]).contains(&p.pos[0]) && (y[0]..=y[1]).contains(&p.pos[1]), "UAV {i}: {p:?}");
+            assert!((z[0]..=z[1]).contains(&p.pos[2]));
+            for q in &a[..i] {
+                let d = (0..3).map(|k| (p.pos[k] - q.pos[k]).powi(2)).sum::<f64>().sqrt();
+                assert!(d >= s.start.min_spacing, "UAV {i}");
+            }
+        }
+        assert!(a[0].pos[0] <= -500.0 && a[1].pos[0] <= -500.0, "the informed group starts behind");
+        // Without them, the draw is the one it always was.
+        let plain = crate::scenario::load("paper").unwrap();
+        let mut edited = s.clone();
+        edited.pinned.clear();
+        edited.swarm.groups[0].start = None;
+        assert_eq!(generate_starts(&edited, 3).unwrap(), generate_starts(&plain, 3).unwrap());
+    }
+
+    #[test]
+    fn validation_names_the_offending_group_or_pinned_uav() {
+        let err = |s: &Scenario| crate::scenario::validate::validate(s).unwrap_err();
+        let base = with_pins_and_a_group_box();
+        crate::scenario::validate::validate(&base).unwrap();
+        let mut s = base.clone();
+        s.pinned.push(PinnedUav { id: 6, pos: [12.0, -20.0, 100.0], speed: 16.0, heading: 0.0 });
+        let (field, msg) = err(&s);
+        assert_eq!(field, "uav[1].pos");
+        assert!(msg.contains("UAV 6 is 2.0 m from UAV 5"), "{msg}");
+        let mut s = base.clone();
+        s.pinned[0].id = 99;
+        assert_eq!(err(&s).0, "uav[0].id");
+        let mut s = base.clone();
+        s.pinned.push(s.pinned[0].clone());
+        assert!(err(&s).1.contains("pinned twice"));
+        let mut s = base.clone();
+        s.pinned[0].speed = 100.0;
+        assert_eq!(err(&s).0, "uav[0].speed");
+        let mut s = base.clone();
+        let c = s.cylinders[0].clone();
+        s.pinned[0].pos = [c.x, c.y, 50.0];
+        let (field, msg) = err(&s);
+        assert_eq!(field, "uav[0].pos");
+        assert!(msg.contains("inside cylinder[0]"), "{msg}");
+        let mut s = base.clone();
+        s.swarm.groups[0].start.as_mut().unwrap().x = [-600.0, -600.0];
+        s.swarm.groups[0].start.as_mut().unwrap().y = [300.0, 300.0];
+        s.swarm.groups[0].start.as_mut().unwrap().z = [100.0, 100.0];
+        let (field, msg) = err(&s);
+        assert_eq!(field, "swarm.groups[0].start");
+        assert!(msg.contains("too small for its 2 UAVs"), "{msg}");
+        let mut s = base.clone();
+        s.swarm.groups[0].start.as_mut().unwrap().z = [120.0, 80.0];
+        assert_eq!(err(&s).0, "swarm.groups[0].start.z");
+        let mut s = base.clone();
+        s.cylinders[0].x = -550.0;
+        s.cylinders[0].y = 350.0;
+        let (field, msg) = err(&s);
+        assert_eq!(field, "cylinder[0]");
+        assert!(msg.contains("start box of swarm.groups[0]"), "{msg}");
     }
 }

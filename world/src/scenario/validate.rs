@@ -94,6 +94,7 @@ pub(crate) fn validate(s: &Scenario) -> Check {
     comm(s)?;
     obstacles(s)?;
     swarm(s)?;
+    pinned(s)?;
     start_room(s)?;
     obstacle_placement(s)
 }
@@ -311,6 +312,11 @@ fn swarm(s: &Scenario) -> Check {
         if g.count == 0 {
             return fail(format!("swarm.groups[{k}].count"), "a group must have at least one UAV");
         }
+        if let Some(b) = &g.start {
+            range(&format!("swarm.groups[{k}].start.x"), b.x)?;
+            range(&format!("swarm.groups[{k}].start.y"), b.y)?;
+            range(&format!("swarm.groups[{k}].start.z"), b.z)?;
+        }
         if g.types.is_empty() {
             return fail(format!("swarm.groups[{k}].types"), "empty type list");
         }
@@ -338,29 +344,91 @@ fn swarm(s: &Scenario) -> Check {
     Ok(())
 }
 
-/// The start box must hold the swarm at min_spacing: N·(π/6)·s³ ≤ 0.3·(dx+s)(dy+s)(dz+s).
-/// Computed divided by s³ so that huge values do not overflow into inf ≤ inf.
+/// Every start box must hold the UAVs drawn in it at min_spacing: N·(π/6)·s³ ≤
+/// 0.3·(dx+s)(dy+s)(dz+s), for `[start]` (the UAVs of groups without a box of their own) and for
+/// each group's box. Computed divided by s³ so that huge values do not overflow into inf ≤ inf.
 fn start_room(s: &Scenario) -> Check {
+    let sp = s.start.min_spacing;
+    if sp == 0.0 {
+        return Ok(());
+    }
+    let group = s.group_of_uavs();
+    let drawn = |k: Option<usize>| {
+        (0..s.n_uavs())
+            .filter(|&i| !s.pinned.iter().any(|p| p.id as usize == i))
+            .filter(|&i| match k {
+                Some(k) => group[i] == k,
+                None => s.swarm.groups[group[i]].start.is_none(),
+            })
+            .count()
+    };
     let b = &s.start;
+    let boxes = std::iter::once(("start".to_string(), (b.x, b.y, b.z), drawn(None))).chain(
+        s.swarm.groups.iter().enumerate().filter_map(|(k, g)| {
+            g.start.as_ref().map(|gs| (format!("swarm.groups[{k}].start"), (gs.x, gs.y, gs.z), drawn(Some(k))))
+        }),
+    );
+    for (field, (x, y, z), n) in boxes {
+        if n < 2 {
+            continue;
+        }
+        let grown = |r: [f64; 2]| (r[1] - r[0]) / sp + 1.0;
+        let room = START_PACKING * grown(x) * grown(y) * grown(z);
+        let need = n as f64 * std::f64::consts::PI / 6.0;
+        if need > room {
+            return fail(
+                field,
+                format!(
+                    "the box is too small for its {n} UAVs {sp} m apart (their spheres would fill {:.0}% of it, at most {:.0}%)",
+                    100.0 * START_PACKING * need / room,
+                    100.0 * START_PACKING
+                ),
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Pinned UAVs (`[[uav]]`): an id of the swarm, once; a finite position outside every obstacle and
+/// min_spacing from every other pinned UAV; a speed within its type's limits; a finite heading.
+fn pinned(s: &Scenario) -> Check {
     let n = s.n_uavs();
-    let sp = b.min_spacing;
-    if n < 2 || sp == 0.0 {
-        return Ok(());
+    let types = s.uav_types();
+    for (k, p) in s.pinned.iter().enumerate() {
+        let f = |what: &str| format!("uav[{k}].{what}");
+        if p.id as usize >= n {
+            return fail(f("id"), format!("{} out of range (the swarm has {n} UAVs, ids 0..{n})", p.id));
+        }
+        if let Some(j) = s.pinned[..k].iter().position(|q| q.id == p.id) {
+            return fail(f("id"), format!("UAV {} is pinned twice (also uav[{j}])", p.id));
+        }
+        finite_all(&f("pos"), &p.pos)?;
+        finite(&f("heading"), p.heading)?;
+        let t = &s.types[types[p.id as usize]];
+        finite(&f("speed"), p.speed)?;
+        if !(t.v_min..=t.v_max).contains(&p.speed) {
+            return fail(f("speed"), format!("{} m/s is outside its type's {}..={} m/s", p.speed, t.v_min, t.v_max));
+        }
+        for (j, q) in s.pinned[..k].iter().enumerate() {
+            let d = (0..3).map(|a| (p.pos[a] - q.pos[a]).powi(2)).sum::<f64>().sqrt();
+            if d < s.start.min_spacing {
+                return fail(
+                    f("pos"),
+                    format!(
+                        "UAV {} is {d:.1} m from UAV {} (uav[{j}]), closer than start.min_spacing = {} m",
+                        p.id, q.id, s.start.min_spacing
+                    ),
+                );
+            }
+        }
+        if let Some(c) = s.cylinders.iter().position(|c| cylinder_distance(c, p.pos) <= 0.0) {
+            return fail(f("pos"), format!("UAV {} starts inside cylinder[{c}]", p.id));
+        }
+        if let Some(b) = s.boxes.iter().position(|b| box_distance(b, p.pos) <= 0.0) {
+            return fail(f("pos"), format!("UAV {} starts inside box[{b}]", p.id));
+        }
     }
-    let grown = |r: [f64; 2]| (r[1] - r[0]) / sp + 1.0;
-    let room = START_PACKING * grown(b.x) * grown(b.y) * grown(b.z);
-    let need = n as f64 * std::f64::consts::PI / 6.0;
-    if need <= room {
-        return Ok(());
-    }
-    fail(
-        "start",
-        format!(
-            "the start box is too small for {n} UAVs {sp} m apart (their spheres would fill {:.0}% of it, at most {:.0}%)",
-            100.0 * START_PACKING * need / room,
-            100.0 * START_PACKING
-        ),
-    )
+    Ok(())
 }
 
 /// Horizontal distance from (x, y) to the rectangle `[x0, x1] × [y0, y1]` (0 inside).
@@ -399,15 +467,25 @@ fn obstacle_placement(s: &Scenario) -> Check {
             Ok(())
         }
     };
+    let group_boxes: Vec<(usize, [f64; 2], [f64; 2])> =
+        s.swarm.groups.iter().enumerate().filter_map(|(k, g)| g.start.as_ref().map(|b| (k, b.x, b.y))).collect();
     for (k, c) in s.cylinders.iter().enumerate() {
         if rect_distance(c.x, c.y, sx, sy) < c.radius {
             return fail(format!("cylinder[{k}]"), "overlaps the start box (horizontal footprints)");
         }
+        if let Some(&(g, _, _)) = group_boxes.iter().find(|(_, x, y)| rect_distance(c.x, c.y, *x, *y) < c.radius) {
+            return fail(format!("cylinder[{k}]"), format!("overlaps the start box of swarm.groups[{g}]"));
+        }
         near_target(format!("cylinder[{k}]"), cylinder_distance(c, t))?;
     }
     for (k, b) in s.boxes.iter().enumerate() {
-        if b.min[0] < sx[1] && b.max[0] > sx[0] && b.min[1] < sy[1] && b.max[1] > sy[0] {
+        let overlaps =
+            |x: [f64; 2], y: [f64; 2]| b.min[0] < x[1] && b.max[0] > x[0] && b.min[1] < y[1] && b.max[1] > y[0];
+        if overlaps(sx, sy) {
             return fail(format!("box[{k}]"), "overlaps the start box (horizontal footprints)");
+        }
+        if let Some(&(g, _, _)) = group_boxes.iter().find(|(_, x, y)| overlaps(*x, *y)) {
+            return fail(format!("box[{k}]"), format!("overlaps the start box of swarm.groups[{g}]"));
         }
         near_target(format!("box[{k}]"), box_distance(b, t))?;
     }
