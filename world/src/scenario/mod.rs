@@ -394,6 +394,26 @@ impl Scenario {
         self.swarm.groups.iter().enumerate().flat_map(|(k, g)| std::iter::repeat_n(k, g.count as usize)).collect()
     }
 
+    /// The group of UAV `id` (none past the swarm), without a table of every UAV.
+    pub fn group_of(&self, id: usize) -> Option<usize> {
+        let mut end = 0usize;
+        for (k, g) in self.swarm.groups.iter().enumerate() {
+            end = end.saturating_add(g.count as usize);
+            if id < end {
+                return Some(k);
+            }
+        }
+        None
+    }
+
+    /// The type name of UAV `id` (none past the swarm).
+    pub fn type_of(&self, id: usize) -> Option<&str> {
+        let k = self.group_of(id)?;
+        let first: usize = self.swarm.groups[..k].iter().map(|g| g.count as usize).sum();
+        let g = &self.swarm.groups[k];
+        g.types.get((id - first) % g.types.len().max(1)).map(String::as_str)
+    }
+
     /// The box UAV positions of group `k` are drawn in (its own, else `[start]`'s).
     pub fn start_box_of_group(&self, k: usize) -> ([f64; 2], [f64; 2], [f64; 2]) {
         match &self.swarm.groups[k].start {

@@ -139,6 +139,12 @@ mod tests {
     fn validation_names_the_offending_group_or_pinned_uav() {
         let err = |s: &Scenario| crate::scenario::validate::validate(s).unwrap_err();
         let base = with_pins_and_a_group_box();
+        let types = base.uav_types();
+        let groups = base.group_of_uavs();
+        for i in 0..base.n_uavs() {
+            assert_eq!((base.type_of(i), base.group_of(i)), (Some(types[i]), Some(groups[i])));
+        }
+        assert_eq!((base.type_of(10), base.group_of(10)), (None, None));
         crate::scenario::validate::validate(&base).unwrap();
         let mut s = base.clone();
         s.pinned.push(PinnedUav { id: 6, pos: [12.0, -20.0, 100.0], speed: 16.0, heading: 0.0 });
@@ -176,5 +182,46 @@ mod tests {
         let (field, msg) = err(&s);
         assert_eq!(field, "cylinder[0]");
         assert!(msg.contains("start box of swarm.groups[0]"), "{msg}");
+    }
+
+    #[test]
+    fn the_shipped_variants_load_and_start_as_they_say() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/variants");
+        let mut names = Vec::new();
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            let s = crate::scenario::load(p.to_str().unwrap()).unwrap();
+            let types = s.uav_types();
+            let informed: Vec<usize> = s.swarm.informed.iter().map(|&i| i as usize).collect();
+            if s.name.ends_with("one-informed") {
+                assert_eq!(informed, [0], "{}", s.name);
+            }
+            if s.name.ends_with("slow-informed") {
+                assert!(informed.iter().all(|&i| types[i] == "C"), "{}: the slowest type", s.name);
+                assert!(types.iter().enumerate().all(|(i, t)| informed.contains(&i) || *t != "C"));
+            }
+            for seed in 1..=5 {
+                let st = generate_starts(&s, seed).unwrap();
+                if s.name.ends_with("informed-behind") {
+                    let last_informed = informed.iter().map(|&i| st[i].pos[0]).fold(f64::MIN, f64::max);
+                    let first_other =
+                        (0..st.len()).filter(|i| !informed.contains(i)).map(|i| st[i].pos[0]).fold(f64::MAX, f64::min);
+                    assert!(last_informed + 100.0 <= first_other, "{} seed {seed}: the informed start behind", s.name);
+                }
+            }
+            names.push(s.name);
+        }
+        names.sort();
+        assert_eq!(names.len(), 9, "{names:?}");
+    }
+
+    #[test]
+    fn a_huge_swarm_is_refused_by_counting_not_by_listing_its_uavs() {
+        let mut s = with_pins_and_a_group_box();
+        s.swarm.groups[2].count = u32::MAX;
+        let (field, msg) = crate::scenario::validate::validate(&s).unwrap_err();
+        assert_eq!(field, "start", "{msg}");
+        s.swarm.groups[0].count = u32::MAX;
+        assert_eq!(crate::scenario::validate::validate(&s).unwrap_err().0, "start");
     }
 }

@@ -352,15 +352,17 @@ fn start_room(s: &Scenario) -> Check {
     if sp == 0.0 {
         return Ok(());
     }
-    let group = s.group_of_uavs();
+    // UAVs drawn in group k's box (Some) or in [start] (None): counted, never listed (a swarm's
+    // size is not bounded here).
+    let in_box = |g: usize, k: Option<usize>| match k {
+        Some(k) => g == k,
+        None => s.swarm.groups[g].start.is_none(),
+    };
     let drawn = |k: Option<usize>| {
-        (0..s.n_uavs())
-            .filter(|&i| !s.pinned.iter().any(|p| p.id as usize == i))
-            .filter(|&i| match k {
-                Some(k) => group[i] == k,
-                None => s.swarm.groups[group[i]].start.is_none(),
-            })
-            .count()
+        let all: usize =
+            (0..s.swarm.groups.len()).filter(|&g| in_box(g, k)).map(|g| s.swarm.groups[g].count as usize).sum();
+        let pinned = s.pinned.iter().filter(|p| s.group_of(p.id as usize).is_some_and(|g| in_box(g, k))).count();
+        all.saturating_sub(pinned)
     };
     let b = &s.start;
     let boxes = std::iter::once(("start".to_string(), (b.x, b.y, b.z), drawn(None))).chain(
@@ -393,7 +395,6 @@ fn start_room(s: &Scenario) -> Check {
 /// min_spacing from every other pinned UAV; a speed within its type's limits; a finite heading.
 fn pinned(s: &Scenario) -> Check {
     let n = s.n_uavs();
-    let types = s.uav_types();
     for (k, p) in s.pinned.iter().enumerate() {
         let f = |what: &str| format!("uav[{k}].{what}");
         if p.id as usize >= n {
@@ -404,7 +405,7 @@ fn pinned(s: &Scenario) -> Check {
         }
         finite_all(&f("pos"), &p.pos)?;
         finite(&f("heading"), p.heading)?;
-        let t = &s.types[types[p.id as usize]];
+        let t = &s.types[s.type_of(p.id as usize).expect("an id of the swarm")];
         finite(&f("speed"), p.speed)?;
         if !(t.v_min..=t.v_max).contains(&p.speed) {
             return fail(f("speed"), format!("{} m/s is outside its type's {}..={} m/s", p.speed, t.v_min, t.v_max));
