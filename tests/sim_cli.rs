@@ -213,3 +213,18 @@ fn generated_traps_of_every_shape_are_files_that_sim_flies() {
     let out = columba().args(["scenario", "generate", "forest", "--shape", "u", "--seed", "1"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
 }
+
+#[test]
+fn output_into_a_closed_pipe_ends_quietly_with_141() {
+    let mut child = columba()
+        .args(["sim", "--scenario", "paper", "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader goes away before anything is printed.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(141), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
+}

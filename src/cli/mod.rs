@@ -83,7 +83,24 @@ impl Failure {
     }
 }
 
+/// Output piped into a reader that stopped (`columba sim --json | head -c 10`) ends the process
+/// quietly with 141 (128 + SIGPIPE), as a shell tool killed by SIGPIPE would, instead of a panic.
+/// The standard library ignores SIGPIPE (the uds transport needs EPIPE as an error), so a print
+/// to a closed stdout panics; the hook turns exactly that panic into the exit.
+fn quiet_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let p = info.payload();
+        let msg = p.downcast_ref::<String>().map(String::as_str).or_else(|| p.downcast_ref::<&str>().copied());
+        if msg.is_some_and(|m| m.starts_with("failed printing to stdout") && m.contains("Broken pipe")) {
+            std::process::exit(141);
+        }
+        default(info)
+    }));
+}
+
 pub fn main() -> ExitCode {
+    quiet_broken_pipe();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
