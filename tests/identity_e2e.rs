@@ -17,30 +17,14 @@ fn intruder(id: &str, a: usize, extra: &[&str]) -> Child {
         .unwrap()
 }
 
-/// Waits until the run's host has claimed its id.
-fn claimed(id: &str) {
-    let lock = std::path::PathBuf::from(format!("/dev/shm/cb-{id}/run.lock"));
-    let t0 = Instant::now();
-    while !lock.exists() {
-        assert!(t0.elapsed() < Duration::from_secs(20), "the run never claimed its id");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
-
 #[test]
 fn a_spawned_agents_secret_is_in_its_environment_not_its_command_line() {
     let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 20.0);
     let id = run_id("secret-env");
-    let run = columba()
-        .args(["run", "--json", "--mode", "realtime", "--realtime-factor", "10", "--run-id", &id, "--scenario"])
-        .arg(&scn)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    claimed(&id);
+    let run = spawn_on(&["run", "--json", "--mode", "realtime", "--realtime-factor", "10", "--run-id", &id], &scn);
+    wait_claimed(&id);
     let secret = std::fs::read_to_string(format!("/dev/shm/cb-{id}/secret")).unwrap();
     let secret = secret.trim();
     assert_eq!(secret.len(), 32);
@@ -70,14 +54,8 @@ fn a_dead_node_named_like_a_live_agent_kills_nobody() {
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 30.0);
     let id = run_id("impostor");
-    let run = columba()
-        .args(["run", "--json", "--mode", "realtime", "--realtime-factor", "10", "--run-id", &id, "--scenario"])
-        .arg(&scn)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    claimed(&id);
+    let run = spawn_on(&["run", "--json", "--mode", "realtime", "--realtime-factor", "10", "--run-id", &id], &scn);
+    wait_claimed(&id);
     std::thread::sleep(Duration::from_millis(800));
     // A process of the user makes a node named like agent 3's and dies (SIGKILL) with it.
     let out = intruder(&id, 3, &["--misbehave", "die-after-node"]).wait_with_output().unwrap();
@@ -101,14 +79,8 @@ fn a_hello_without_the_runs_secret_is_refused_and_counted() {
         use std::os::unix::fs::PermissionsExt;
         std::fs::set_permissions(&wrong, std::fs::Permissions::from_mode(0o600)).unwrap();
     }
-    let host = columba()
-        .args(["host", "--agents", "external", "--json", "--ready-timeout-s", "3", "--run-id", &id, "--scenario"])
-        .arg(&scn)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    claimed(&id);
+    let host = spawn_on(&["host", "--agents", "external", "--json", "--ready-timeout-s", "3", "--run-id", &id], &scn);
+    wait_claimed(&id);
     // It says hello for UAV 3 before the agent of UAV 3, with a secret that is not the run's.
     let mut squatter = intruder(&id, 3, &["--secret-file", wrong.to_str().unwrap(), "--open-timeout-s", "20"]);
     std::thread::sleep(Duration::from_millis(500));
@@ -136,16 +108,10 @@ fn a_restart_that_finds_its_ports_taken_says_so_and_is_retried() {
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 30.0);
     let id = run_id("squat-rst");
-    let run = columba()
-        .args(["run", "--json", "--mode", "realtime", "--realtime-factor", "10", "--kill", "3@15"])
-        .args(["--restart", "on-failure", "--max-restarts", "2", "--restart-backoff-ms", "200"])
-        .args(["--run-id", &id, "--scenario"])
-        .arg(&scn)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    claimed(&id);
+    let args = ["run", "--json", "--mode", "realtime", "--realtime-factor", "10", "--kill", "3@15", "--restart"];
+    let more = ["on-failure", "--max-restarts", "2", "--restart-backoff-ms", "200", "--run-id", &id];
+    let run = spawn_on(&[&args[..], &more[..]].concat(), &scn);
+    wait_claimed(&id);
     // Once agent 3 has its ports (its process is up and the run flies), the squatter waits for
     // them to be free (after the kill at 1.5 s of wall time), and takes them.
     let t0 = Instant::now();

@@ -212,16 +212,7 @@ fn endless_paper(dir: &Path) -> std::path::PathBuf {
 /// Starts `columba ARGS --record FILE`, waits until the recording holds some ticks, sends `sig`.
 fn signalled(args: &[&str], scn: &Path, file: &Path, sig: i32) -> Output {
     use std::time::{Duration, Instant};
-    let child = columba()
-        .args(args)
-        .arg("--scenario")
-        .arg(scn)
-        .arg("--record")
-        .arg(file)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn_on(&[args, &["--record", file.to_str().unwrap()]].concat(), scn);
     let t0 = Instant::now();
     while std::fs::metadata(file).map_or(0, |m| m.len()) < 300_000 {
         assert!(t0.elapsed() < Duration::from_secs(60), "the recording never grew");

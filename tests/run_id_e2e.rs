@@ -6,7 +6,6 @@ mod common;
 use common::*;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 const NOBODY: u32 = 65534;
@@ -31,19 +30,8 @@ fn a_second_run_with_a_live_runs_id_refuses_and_touches_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 30.0);
     let id = run_id("same-id");
-    let first = columba()
-        .args(["run", "--json", "--run-id", &id, "--scenario"])
-        .arg(&scn)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let lock = Path::new(&root_of(&id)).join("run.lock");
-    let t0 = Instant::now();
-    while !lock.exists() {
-        assert!(t0.elapsed() < Duration::from_secs(20), "the first run never claimed its id");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let first = spawn_on(&["run", "--json", "--run-id", &id], &scn);
+    wait_claimed(&id);
     let second = columba().args(["run", "--json", "--run-id", &id, "--scenario"]).arg(&scn).output().unwrap();
     assert_eq!(second.status.code(), Some(3));
     let err = String::from_utf8_lossy(&second.stderr);
@@ -110,13 +98,7 @@ fn the_tick_gate_has_no_file_and_cannot_be_truncated_under_the_host() {
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 30.0);
     let id = run_id("sealed");
-    let run = columba()
-        .args(["run", "--json", "--wake", "gate", "--run-id", &id, "--scenario"])
-        .arg(&scn)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let run = spawn_on(&["run", "--json", "--wake", "gate", "--run-id", &id], &scn);
     let gate = gate_fd_of(run.id(), Duration::from_secs(20)).expect("the host made a tick gate");
     assert!(shm_matching(|f| f.contains(&id) && f.contains("gate")).is_empty(), "the gate is not a file");
     // Truncated or grown through /proc by this user (root in CI): refused by the seals.
@@ -144,13 +126,7 @@ fn iceoryx2s_management_file_is_its_users_only_and_a_planted_one_is_refused() {
     let scn = short_paper(dir.path(), 30.0);
     let id = run_id("mgmt");
     let prefix = format!("cb_{id}_");
-    let run = columba()
-        .args(["run", "--json", "--run-id", &id, "--scenario"])
-        .arg(&scn)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let run = spawn_on(&["run", "--json", "--run-id", &id], &scn);
     // While the run flies, its management file (iceoryx2 makes it 0666) is the user's only.
     let t0 = Instant::now();
     let name = loop {

@@ -18,6 +18,29 @@ pub fn columba() -> Command {
     Command::new(env!("CARGO_BIN_EXE_columba"))
 }
 
+/// Starts `columba ARGS --scenario SCENARIO` with stdout and stderr piped, for a test that acts
+/// while it runs.
+pub fn spawn_on(args: &[&str], scenario: &Path) -> std::process::Child {
+    columba()
+        .args(args)
+        .arg("--scenario")
+        .arg(scenario)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits (at most 20 s) until the host of run `id` has claimed the id (its lock file exists).
+pub fn wait_claimed(id: &str) {
+    let lock = PathBuf::from(format!("/dev/shm/cb-{id}/run.lock"));
+    let t0 = std::time::Instant::now();
+    while !lock.exists() {
+        assert!(t0.elapsed() < std::time::Duration::from_secs(20), "the run never claimed its id");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
 /// A run id unique to this test process and `name` (run ids are at most 24 characters).
 pub fn run_id(name: &str) -> String {
     let id = format!("t{}-{name}", std::process::id());
@@ -25,7 +48,6 @@ pub fn run_id(name: &str) -> String {
     id
 }
 
-/// `paper` with a shorter time limit, as a file in `dir`.
 /// `text` with the first `from` replaced by `to`; panics when `from` is not in it (a scenario
 /// edit that silently matched nothing would test the unedited file).
 pub fn edit(text: &str, from: &str, to: &str) -> String {
@@ -33,6 +55,7 @@ pub fn edit(text: &str, from: &str, to: &str) -> String {
     text.replacen(from, to, 1)
 }
 
+/// `paper` with a shorter time limit, as a file in `dir`.
 pub fn short_paper(dir: &Path, t_max: f64) -> PathBuf {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml")).unwrap();
     let text = edit(&text, "t_max = 300.0", &format!("t_max = {t_max:.1}"));
