@@ -22,6 +22,7 @@ const KEYS: &[&str] = &[
     "order_min",
     "hierarchical_share",
     "temp_target_activations",
+    "safety_overrides",
     "control_effort_mean",
 ];
 
@@ -54,6 +55,38 @@ fn compare_json_has_every_key_for_pigeon_and_olfati_saber() {
         .output()
         .unwrap();
     assert_eq!(json(&again), v);
+}
+
+#[test]
+fn compare_with_safety_turns_the_rule_on_and_counts_its_overrides() {
+    let _g = serial();
+    // A generated U in which the defaults fly into the wall on two of seeds 1..3.
+    let dir = tempfile::tempdir().unwrap();
+    let u = dir.path().join("u.toml");
+    let out = columba()
+        .args(["scenario", "generate", "trap", "--shape", "u", "--seed", "6", "--out", u.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let run = |extra: &[&str]| {
+        let mut args = vec!["compare", "--scenario", u.to_str().unwrap(), "--seeds", "3", "--controllers", "pigeon"];
+        args.push("--json");
+        args.extend_from_slice(extra);
+        let out = columba().args(&args).output().unwrap();
+        assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+        json(&out)[0].clone()
+    };
+    let off = run(&[]);
+    assert_eq!(off["safety_overrides"], 0.0, "off by default");
+    assert!(off["penetration_runs"].as_u64().unwrap() > 0, "{off}");
+    let on = run(&["--with", "safety"]);
+    assert_eq!(on["rules"], "scale-with-safety");
+    assert!(on["safety_overrides"].as_f64().unwrap() > 0.0, "{on}");
+    assert_eq!(on["penetration_runs"], 0, "{on}");
+    let out = columba().args(["compare", "--seeds", "1", "--with", "warp_drive"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--with: unknown rule `warp_drive` (one of safety)"), "{err}");
 }
 
 #[test]

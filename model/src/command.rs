@@ -71,7 +71,7 @@ pub fn command_from_force(view: &View, force: Vec3, cmd: &mut Command, adjust_sp
     cmd.kind = p.dynamics;
     cmd.recv_stamp_ns = 0;
     cmd.send_stamp_ns = 0;
-    cmd._pad = 0;
+    cmd.overridden = 0;
     cmd.force = [force.x, force.y, force.z];
     if p.dynamics == DYNAMICS_POINT_MASS {
         let u = point_mass_input(force, v, p.damping);

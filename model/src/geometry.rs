@@ -109,6 +109,34 @@ impl Obstacle {
         }
     }
 
+    /// How far the ray X + s·ĥ (s ≥ 0, ĥ a unit vector) runs before it comes within `margin` of
+    /// the footprint: 0 if X already is that close, `len` if it never does before `len`. A box's
+    /// footprint is grown by `margin` to a rectangle (its corners square, so the answer is at
+    /// most the exact one).
+    pub fn ray_clear_length(&self, x: Vec2, h: Vec2, margin: f64, len: f64) -> f64 {
+        match *self {
+            Obstacle::Cylinder { center, radius, .. } => {
+                let q = x - center;
+                let rho = radius + margin;
+                let c = q.norm_squared() - rho * rho;
+                if c <= 0.0 {
+                    return 0.0;
+                }
+                let b = q.dot(&h);
+                let disc = b * b - c;
+                if b >= 0.0 || disc <= 0.0 {
+                    return len;
+                }
+                (-b - disc.sqrt()).min(len)
+            }
+            Obstacle::Box { .. } => {
+                let (lo, hi) = self.footprint_rect();
+                let m = Vec2::new(margin, margin);
+                ray_rect_entry(x, h, len, lo - m, hi + m).unwrap_or(len)
+            }
+        }
+    }
+
     /// The horizontal point of the obstacle a look-ahead normal starts from: a cylinder's
     /// axis, a box's nearest point to `q`.
     pub fn anchor_h(&self, q: Vec2) -> Vec2 {
@@ -278,6 +306,26 @@ mod tests {
         // Diagonal segment moving away from the corner (10, 0): the closest point is its start.
         let d = b.segment_footprint_distance(Vec2::new(12.0, -2.0), Vec2::new(20.0, 6.0));
         assert!((d - 8.0_f64.sqrt()).abs() < 1e-9, "{d}");
+    }
+
+    #[test]
+    fn clear_length_of_a_ray() {
+        // Cylinder at (10, 0), r = 5, margin 2: the ray along x enters the grown circle at 3.
+        let c = cyl();
+        let x = Vec2::new(1.0, 0.0);
+        assert!((c.ray_clear_length(Vec2::zeros(), x, 2.0, 50.0) - 3.0).abs() < 1e-12);
+        // Passing 6 m beside the axis: clear with margin 0.5, not with margin 2.
+        assert_eq!(c.ray_clear_length(Vec2::new(0.0, 6.0), x, 0.5, 50.0), 50.0);
+        let s = c.ray_clear_length(Vec2::new(0.0, 6.0), x, 2.0, 50.0);
+        assert!((s - (10.0 - (49.0f64 - 36.0).sqrt())).abs() < 1e-12, "{s}");
+        // Moving away, and starting within the margin.
+        assert_eq!(c.ray_clear_length(Vec2::zeros(), -x, 2.0, 50.0), 50.0);
+        assert_eq!(c.ray_clear_length(Vec2::new(4.0, 0.0), x, 2.0, 50.0), 0.0);
+        // A box grown by the margin; capped at the length.
+        let b = Obstacle::Box { min: Vec3::new(20.0, -5.0, 0.0), max: Vec3::new(30.0, 5.0, 50.0) };
+        assert!((b.ray_clear_length(Vec2::zeros(), x, 3.0, 50.0) - 17.0).abs() < 1e-12);
+        assert_eq!(b.ray_clear_length(Vec2::zeros(), x, 3.0, 10.0), 10.0);
+        assert_eq!(b.ray_clear_length(Vec2::new(0.0, 9.0), x, 3.0, 50.0), 50.0);
     }
 
     #[test]

@@ -16,6 +16,7 @@ pub mod geometry;
 pub mod math;
 pub mod mode;
 pub mod olfati;
+pub mod safety;
 pub mod temp_target;
 pub mod trig;
 pub mod wire;

@@ -9,7 +9,7 @@ use iceoryx2::prelude::ZeroCopySend;
 /// type names carry the layout's number) or the meaning of a field does (4: rule bits 11–13 and
 /// bit 2 of `temp_blocked`, the arrival and trap rules, on layouts v3; 5: a hello carries the
 /// run's secret). The host rejects commands and hellos of another version.
-pub const WIRE_VERSION: u32 = 5;
+pub const WIRE_VERSION: u32 = 6;
 /// [`Command::tick`] of the hello an agent sends once its ports exist.
 pub const READY_TICK: u64 = u64::MAX;
 /// A run's secret (128 random bits): an agent proves with it in its hello that it belongs to the
@@ -112,6 +112,9 @@ pub mod rule {
     pub const TEMP_TARGET_WALK: u32 = 1 << 12;
     /// docs/scale.md: the speed command is the desired velocity along the heading, not its magnitude.
     pub const SPEED_ALONG_HEADING: u32 = 1 << 13;
+    /// docs/scale.md: a fixed-wing command that leaves no way out of the sensed obstacles is
+    /// replaced by the escape (`model::safety`).
+    pub const SAFETY: u32 = 1 << 14;
 }
 
 /// [`ControllerParams::variant`]: the full pigeon model (mode switch and temporary targets).
@@ -133,7 +136,7 @@ pub const DYNAMICS_POINT_MASS: u32 = 1;
 /// The swarm-wide model parameters (docs/model.md §7), as the controller uses them (angles in rad).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.ControllerParams.v3"))]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.ControllerParams.v4"))]
 pub struct ControllerParams {
     pub mass: f64,
     pub damping: f64,
@@ -180,6 +183,15 @@ pub struct ControllerParams {
     pub target_turn_gain: f64,
     pub rejoin_horizon: f64,
     pub rejoin_course_time: f64,
+    /// The safety rule (docs/scale.md): the clearance a way out keeps (m), its longest straight
+    /// part (s) and the turn it must fly clear (rad).
+    pub safety_margin: f64,
+    pub safety_horizon: f64,
+    pub safety_turn: f64,
+    /// The autopilot's speed and heading time constants τ_V, τ_ψ (s) of docs/model.md §5, which
+    /// the safety rule predicts the UAV's turns with.
+    pub tau_v: f64,
+    pub tau_psi: f64,
     /// `rule::*` bits.
     pub rules: u32,
     /// `VARIANT_*`.
@@ -227,7 +239,7 @@ pub struct OlfatiParams {
 /// host echoes it in the next view, so an agent is a pure function of its view.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.ControllerState.v2"))]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.ControllerState.v3"))]
 pub struct ControllerState {
     /// 1 when in hierarchical mode.
     pub mode_h: u32,
@@ -250,6 +262,9 @@ pub struct ControllerState {
     pub lead_mem_t: f64,
     pub lead_mem_pos: [f64; 2],
     pub lead_mem_vel: [f64; 2],
+    /// The safety rule's committed escape side when no way out is left: +1 left, −1 right, 0 none.
+    pub escape_side: i32,
+    pub _pad: u32,
     /// Distance to T at tick k in slot k mod stall_ticks.
     pub stall_hist: [f64; STALL_SLOTS],
     /// Ids of the obstacles sensed at the previous tick (for "newly sensed").
@@ -259,7 +274,7 @@ pub struct ControllerState {
 /// Host → agent, one per UAV per tick: everything the controller may know.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.View.v3"))]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.View.v4"))]
 pub struct View {
     /// WIRE_VERSION.
     pub version: u32,
@@ -292,7 +307,7 @@ pub struct View {
 /// Agent → host, one per UAV per tick.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.Command.v3"))]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.Command.v4"))]
 pub struct Command {
     pub version: u32,
     pub uav: u32,
@@ -313,7 +328,8 @@ pub struct Command {
     pub send_stamp_ns: u64,
     /// 1 when a temporary target was chosen at this tick (counted as an activation).
     pub activated: u32,
-    pub _pad: u32,
+    /// 1 when the safety rule replaced the controller's setpoints (counted as an override).
+    pub overridden: u32,
     pub state: ControllerState,
     /// The commanded force Σf (N) the controller computed, before the mapping to setpoints
     /// (control effort, a metric; the host does not act on it).
@@ -392,6 +408,8 @@ impl ControllerState {
             lead_mem_t,
             lead_mem_pos,
             lead_mem_vel,
+            escape_side,
+            _pad,
             stall_hist: _,
             sensed_prev: _,
         } = *src;
@@ -405,6 +423,8 @@ impl ControllerState {
         self.lead_mem_t = lead_mem_t;
         self.lead_mem_pos = lead_mem_pos;
         self.lead_mem_vel = lead_mem_vel;
+        self.escape_side = escape_side;
+        self._pad = _pad;
     }
 
     /// Copies `src`, its tail only if `tail` ([`ControllerState::copy_head_from`] otherwise).
@@ -436,7 +456,7 @@ impl Command {
             recv_stamp_ns,
             send_stamp_ns,
             activated,
-            _pad,
+            overridden,
             ref state,
             force,
         } = *src;
@@ -452,7 +472,7 @@ impl Command {
         self.recv_stamp_ns = recv_stamp_ns;
         self.send_stamp_ns = send_stamp_ns;
         self.activated = activated;
-        self._pad = _pad;
+        self.overridden = overridden;
         self.force = force;
         self.state.copy_from(state, tail);
     }
@@ -517,6 +537,8 @@ mod tests {
         s.lead_mem_t = base + 5.0;
         s.lead_mem_pos = [base + 6.0, base + 7.0];
         s.lead_mem_vel = [base + 8.0, base + 9.0];
+        s.escape_side = base as i32 - 1;
+        s._pad = base as u32 + 2;
         for (k, d) in s.stall_hist.iter_mut().enumerate() {
             *d = base + 100.0 + k as f64;
         }
@@ -550,7 +572,7 @@ mod tests {
         let mut a = Command::zeroed();
         (a.version, a.uav, a.tick, a.incarnation, a.kind) = (4, 7, 99, 2, 1);
         (a.v_c, a.psi_c, a.h_c, a.u) = (20.0, 0.5, 100.0, [1.0, 2.0, 3.0]);
-        (a.recv_stamp_ns, a.send_stamp_ns, a.activated, a._pad) = (10, 20, 1, 9);
+        (a.recv_stamp_ns, a.send_stamp_ns, a.activated, a.overridden) = (10, 20, 1, 9);
         (a.state, a.force) = (src, [4.0, 5.0, 6.0]);
         let mut b = Command::zeroed();
         b.state = numbered_state(50.0);
@@ -568,24 +590,24 @@ mod tests {
         assert_eq!(size_of::<Body>(), 80);
         assert_eq!(size_of::<ObstacleWire>(), 56);
         assert_eq!(size_of::<OwnParams>(), 72);
-        assert_eq!(size_of::<ControllerState>(), 88 + 8 * STALL_SLOTS + 4 * MAX_OBSTACLES);
+        assert_eq!(size_of::<ControllerState>(), 96 + 8 * STALL_SLOTS + 4 * MAX_OBSTACLES);
         assert_eq!(align_of::<View>(), 8);
         assert_eq!(offset_of!(View, own), 48);
         assert_eq!(offset_of!(Command, v_c), 24);
         assert_eq!(offset_of!(Command, state), 96);
         assert_eq!(size_of::<OlfatiParams>(), 120);
-        assert_eq!(size_of::<ControllerParams>(), 488);
-        assert_eq!(offset_of!(ControllerParams, olfati), 368);
-        assert_eq!(size_of::<View>(), 13320);
-        assert_eq!(size_of::<Command>(), 1488);
-        assert_eq!(offset_of!(Command, force), 1464);
+        assert_eq!(size_of::<ControllerParams>(), 528);
+        assert_eq!(offset_of!(ControllerParams, olfati), 408);
+        assert_eq!(size_of::<View>(), 13368);
+        assert_eq!(size_of::<Command>(), 1496);
+        assert_eq!(offset_of!(Command, force), 1472);
         assert_eq!(offset_of!(View, params), 200);
-        assert_eq!(offset_of!(View, state), 688);
-        assert_eq!(offset_of!(View, neighbours), 2056);
-        assert_eq!(offset_of!(View, extra_leaders), 4616);
-        assert_eq!(offset_of!(View, obstacles), 9736);
-        assert_eq!(offset_of!(ControllerState, stall_hist), 88);
-        assert_eq!(offset_of!(ControllerState, sensed_prev), 1112);
-        assert_eq!(offset_of!(ControllerParams, rules), 352);
+        assert_eq!(offset_of!(View, state), 728);
+        assert_eq!(offset_of!(View, neighbours), 2104);
+        assert_eq!(offset_of!(View, extra_leaders), 4664);
+        assert_eq!(offset_of!(View, obstacles), 9784);
+        assert_eq!(offset_of!(ControllerState, stall_hist), 96);
+        assert_eq!(offset_of!(ControllerState, sensed_prev), 1120);
+        assert_eq!(offset_of!(ControllerParams, rules), 392);
     }
 }

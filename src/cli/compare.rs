@@ -31,12 +31,19 @@ pub struct Args {
     /// the table's `rules` column then reads `scale-without-NAME`.
     #[arg(long, value_delimiter = ',', value_name = "RULE")]
     pub without: Vec<String>,
+    /// Turn these rules on with their default values where the scenario has them off
+    /// (comma-separated names: `safety`); the `rules` column then reads `scale-with-NAME`.
+    #[arg(long, value_delimiter = ',', value_name = "RULE")]
+    pub with: Vec<String>,
 }
 
 pub fn run(a: Args) -> Result<u8, Failure> {
     let mut scn = a.scenario.load()?;
     for name in &a.without {
         scn.rule_off(name).map_err(|e| Failure::bad_input(anyhow::anyhow!("--without: {e}")))?;
+    }
+    for name in &a.with {
+        scn.rule_on(name).map_err(|e| Failure::bad_input(anyhow::anyhow!("--with: {e}")))?;
     }
     if a.seeds == 0 {
         return Err(Failure::bad_input(anyhow::anyhow!("--seeds must be at least 1")));
@@ -61,8 +68,11 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         };
         let runs = run_seeds_with(&scn, c.variant(), &seeds, threads, &a.lose, tick).map_err(Failure::bad_input)?;
         let mut row = aggregate_with(c.variant(), rules, &runs, &a.lose);
+        if !a.with.is_empty() {
+            row.rules = format!("{}-with-{}", row.rules, a.with.join("+"));
+        }
         if !a.without.is_empty() {
-            row.rules = format!("{}-without-{}", rules.name(), a.without.join("+"));
+            row.rules = format!("{}-without-{}", row.rules, a.without.join("+"));
         }
         rows.push(row);
         all_runs.extend(runs);

@@ -74,6 +74,8 @@ pub struct Row {
     pub order_min: f64,
     pub hierarchical_share: f64,
     pub temp_target_activations: f64,
+    /// Commands the safety rule replaced, per run.
+    pub safety_overrides: f64,
     /// Mean |Σf| per UAV per tick (N), averaged over the runs.
     pub control_effort_mean: f64,
     /// UAVs lost in every run (`--lose`), as `UAV@T`.
@@ -155,6 +157,7 @@ pub fn aggregate_with(controller: Variant, rules: Rules, runs: &[Summary], losse
         order_min: runs.iter().map(|r| r.order_min).fold(f64::INFINITY, f64::min),
         hierarchical_share: runs.iter().map(|r| r.hierarchical_share).sum::<f64>() / n,
         temp_target_activations: runs.iter().map(|r| r.temp_target_activations as f64).sum::<f64>() / n,
+        safety_overrides: runs.iter().map(|r| r.safety_overrides as f64).sum::<f64>() / n,
         control_effort_mean: runs.iter().map(|r| r.control_effort_mean).sum::<f64>() / n,
         lost: losses.iter().map(|l| format!("{}@{}", l.uav, l.t)).collect(),
         failed_seeds: runs.iter().filter(|r| !r.clean).map(|r| r.seed).collect(),

@@ -92,7 +92,7 @@ pub struct CsvTrace<W: Write> {
 
 impl<W: Write> CsvTrace<W> {
     pub fn new(mut out: W) -> std::io::Result<Self> {
-        writeln!(out, "tick,t,uav,x,y,z,speed,heading,zdot,mode,informed,rank,lost,temp_active,temp_x,temp_y")?;
+        writeln!(out, "tick,t,uav,x,y,z,speed,heading,zdot,mode,informed,rank,lost,temp_active,temp_x,temp_y,safety")?;
         Ok(CsvTrace { out })
     }
 
@@ -104,7 +104,7 @@ impl<W: Write> CsvTrace<W> {
             let c = w.controller_state(i);
             writeln!(
                 self.out,
-                "{},{:.2},{},{:.3},{:.3},{:.3},{:.3},{:.5},{:.3},{},{},{},{},{},{:.2},{:.2}",
+                "{},{:.2},{},{:.3},{:.3},{:.3},{:.3},{:.5},{:.3},{},{},{},{},{},{:.2},{:.2},{}",
                 w.tick(),
                 t,
                 i,
@@ -121,6 +121,7 @@ impl<W: Write> CsvTrace<W> {
                 c.temp_active,
                 c.temp_target[0],
                 c.temp_target[1],
+                w.safety_active(i) as u8,
             )?;
         }
         Ok(())

@@ -393,6 +393,11 @@ fn rule_positive_ranges_and_radii() {
     assert_eq!(refused(|s| s.mission.r_arrive = 0.0), "mission.r_arrive");
     assert_eq!(refused(|s| s.rules.obstacle_lookahead_range = 0.0), "rules.obstacle_lookahead_range");
     assert_eq!(refused(|s| s.rules.collision_lookahead_floor = 0.0), "rules.collision_lookahead_floor");
+    assert_eq!(refused(|s| s.rules.safety_margin = Toggle::On(-1.0)), "rules.safety_margin");
+    assert_eq!(refused(|s| s.rules.safety_horizon = 0.0), "rules.safety_horizon");
+    assert_eq!(refused(|s| s.rules.safety_turn_deg = 0.0), "rules.safety_turn_deg");
+    assert_eq!(refused(|s| s.rules.safety_turn_deg = 361.0), "rules.safety_turn_deg");
+    accepted(|s| s.rules.safety_margin = Toggle::On(0.0));
 }
 
 #[test]

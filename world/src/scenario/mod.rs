@@ -197,7 +197,14 @@ pub const SCALE_RULE_NAMES: &[&str] = &[
     "obstacle_lookahead_one_side",
     "temp_target_walk",
     "speed_along_heading",
+    "safety",
 ];
+
+/// The names [`Scenario::rule_on`] takes: rules that are off unless a scenario turns them on.
+pub const OPTIONAL_RULE_NAMES: &[&str] = &["safety"];
+
+/// The clearance `safety` keeps when `--with safety` turns it on (m).
+pub const DEFAULT_SAFETY_MARGIN: f64 = 10.0;
 
 /// A [SCALE] rule's number, or `"off"`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -299,6 +306,29 @@ pub struct ScaleRules {
     /// docs/scale.md: the speed command is the desired velocity's component along the heading
     /// (docs/model.md §6 step 5 takes its magnitude), so a hard turn slows the UAV and tightens it.
     pub speed_along_heading: bool,
+    /// docs/scale.md: a fixed-wing command is kept only while it leaves the UAV a way out (a
+    /// straight part, then a turn within its limits) that keeps this clearance (m) from every
+    /// sensed obstacle; otherwise the escape replaces it. Absent: off.
+    #[serde(default = "default_safety_margin")]
+    pub safety_margin: Toggle,
+    /// The longest straight part of a way out (s). Absent: 8.
+    #[serde(default = "default_safety_horizon")]
+    pub safety_horizon: f64,
+    /// The turn a way out must fly clear (degrees, up to 360: a full circle). Absent: 360.
+    #[serde(default = "default_safety_turn_deg")]
+    pub safety_turn_deg: f64,
+}
+
+fn default_safety_margin() -> Toggle {
+    Toggle::Off
+}
+
+fn default_safety_horizon() -> f64 {
+    8.0
+}
+
+fn default_safety_turn_deg() -> f64 {
+    360.0
 }
 
 /// The Olfati-Saber (2006) flocking baseline, algorithm 3 (src/model/olfati.rs). Lengths in m.
@@ -455,6 +485,7 @@ impl Scenario {
         r.obstacle_lookahead_one_side = false;
         r.temp_target_walk = false;
         r.speed_along_heading = false;
+        r.safety_margin = Toggle::Off;
         self.params.target_floor = self.params.spec_target_floor;
         self.params.w_h = self.params.spec_w_h;
     }
@@ -479,7 +510,22 @@ impl Scenario {
             "obstacle_lookahead_one_side" => r.obstacle_lookahead_one_side = false,
             "temp_target_walk" => r.temp_target_walk = false,
             "speed_along_heading" => r.speed_along_heading = false,
+            "safety" => r.safety_margin = Toggle::Off,
             _ => return Err(format!("unknown rule `{name}` (one of {})", SCALE_RULE_NAMES.join(", "))),
+        }
+        Ok(())
+    }
+
+    /// Turns a rule that is off by default on with its default value (`columba compare --with
+    /// NAME`); the names are [`OPTIONAL_RULE_NAMES`]. A rule already on keeps its value.
+    pub fn rule_on(&mut self, name: &str) -> Result<(), String> {
+        match name {
+            "safety" => {
+                if self.rules.safety_margin == Toggle::Off {
+                    self.rules.safety_margin = Toggle::On(DEFAULT_SAFETY_MARGIN);
+                }
+            }
+            _ => return Err(format!("unknown rule `{name}` (one of {})", OPTIONAL_RULE_NAMES.join(", "))),
         }
         Ok(())
     }

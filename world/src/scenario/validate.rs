@@ -211,7 +211,14 @@ fn rules(s: &Scenario) -> Check {
     positive("rules.collision_lookahead_floor", r.collision_lookahead_floor)?;
     toggle("rules.target_turn_gain", r.target_turn_gain, non_negative)?;
     toggle("rules.rejoin_horizon", r.rejoin_horizon, non_negative)?;
-    positive("rules.rejoin_course_time", r.rejoin_course_time)
+    positive("rules.rejoin_course_time", r.rejoin_course_time)?;
+    toggle("rules.safety_margin", r.safety_margin, non_negative)?;
+    positive("rules.safety_horizon", r.safety_horizon)?;
+    positive("rules.safety_turn_deg", r.safety_turn_deg)?;
+    if r.safety_turn_deg > 360.0 {
+        return fail("rules.safety_turn_deg", format!("must be <= 360, not {}", r.safety_turn_deg));
+    }
+    Ok(())
 }
 
 fn olfati_saber(s: &Scenario) -> Check {

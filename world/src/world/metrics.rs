@@ -14,6 +14,8 @@ pub struct Metrics {
     pub order_min: f64,
     pub h_share_sum: f64,
     pub activations: u64,
+    /// Commands the safety rule replaced.
+    pub safety_overrides: u64,
     pub mean_distance_sum: f64,
     pub components_max: u32,
     pub components_last: u32,
@@ -36,6 +38,7 @@ impl Default for Metrics {
             order_min: 1.0,
             h_share_sum: 0.0,
             activations: 0,
+            safety_overrides: 0,
             mean_distance_sum: 0.0,
             components_max: 0,
             components_last: 0,
@@ -84,6 +87,9 @@ pub struct Summary {
     pub order_min: f64,
     pub hierarchical_share: f64,
     pub temp_target_activations: u64,
+    /// Commands the safety rule replaced (docs/scale.md), over all UAVs and ticks.
+    #[serde(default)]
+    pub safety_overrides: u64,
     /// Control effort: mean |Σf| (N, the commanded force per UAV per tick, every controller).
     #[serde(default)]
     pub control_effort_mean: f64,

@@ -64,6 +64,8 @@ pub struct World {
     held: Vec<Held>,
     ctrl: Vec<ControllerState>,
     mode_h: Vec<bool>,
+    /// The safety rule replaced UAV i's last command.
+    safety: Vec<bool>,
     lost: Vec<bool>,
     obstacles: Vec<Obstacle>,
     obstacle_wire: Vec<ObstacleWire>,
@@ -190,6 +192,7 @@ impl World {
             held,
             ctrl: vec![ControllerState::initial(); n],
             mode_h: vec![false; n],
+            safety: vec![false; n],
             lost: vec![false; n],
             obstacles,
             obstacle_wire,
@@ -243,6 +246,10 @@ impl World {
     }
     pub fn mode_h(&self, i: usize) -> bool {
         self.mode_h[i]
+    }
+    /// Whether the safety rule replaced UAV i's last command.
+    pub fn safety_active(&self, i: usize) -> bool {
+        self.safety[i]
     }
     pub fn rank(&self, i: usize) -> u32 {
         self.rank[i]
@@ -380,7 +387,9 @@ impl World {
         }
         self.ctrl[i].copy_from(&c.state, tail);
         self.mode_h[i] = c.state.mode_h != 0;
+        self.safety[i] = c.overridden != 0;
         self.metrics.activations += c.activated as u64;
+        self.metrics.safety_overrides += (c.overridden != 0) as u64;
         self.metrics.add_effort(c.force);
     }
 
@@ -627,6 +636,7 @@ impl World {
             order_min: m.order_min,
             hierarchical_share: m.h_share_sum / ticks,
             temp_target_activations: m.activations,
+            safety_overrides: m.safety_overrides,
             control_effort_mean: m.effort_mean(),
             mean_distance_m: m.mean_distance_sum / ticks,
             components_max: m.components_max,

@@ -62,6 +62,7 @@ pub fn controller_params(s: &Scenario, variant: Variant) -> ControllerParams {
     let collision_lookahead = on(r.collision_lookahead, rule::COLLISION_LOOKAHEAD);
     let target_turn_gain = on(r.target_turn_gain, rule::TARGET_TURN);
     let rejoin_horizon = on(r.rejoin_horizon, rule::REJOIN);
+    let safety_margin = on(r.safety_margin, rule::SAFETY);
     if r.formation_includes_leaders {
         rules |= rule::FORMATION_INCLUDES_LEADERS;
     }
@@ -122,6 +123,11 @@ pub fn controller_params(s: &Scenario, variant: Variant) -> ControllerParams {
         target_turn_gain,
         rejoin_horizon,
         rejoin_course_time: r.rejoin_course_time,
+        safety_margin,
+        safety_horizon: r.safety_horizon,
+        safety_turn: r.safety_turn_deg.to_radians(),
+        tau_v: p.tau_v,
+        tau_psi: p.tau_psi,
         rules,
         variant: variant.wire(),
         dynamics: match s.dynamics {

@@ -1,0 +1,464 @@
+//! The [SCALE] `safety` rule (docs/scale.md): a fixed-wing command is kept only if it leaves the
+//! UAV a way out of every sensed obstacle, and otherwise replaced by the escape.
+//!
+//! A *way out* from a state (position X, heading ψ, speed V) is a manoeuvre within the UAV's own
+//! limits: hold ψ for t_s ∈ {0, T/16, …, T} while slowing to V_min (V_c = V_min), then turn at
+//! ψ̇_max to one side, still slowing, for `turn` (360° by default: the UAV could circle there).
+//! It is free when the straight part and the turn, sampled every 10°, keep `margin` from every
+//! sensed obstacle's footprint.
+//!
+//! [`guard`], in order: keeps the controller's command when one control tick after it a way out
+//! is still free; else the same command at V_min when that keeps one; else, while the present
+//! state still has one, flies the earliest (turning now, or holding the heading and slowing),
+//! preferring one that also keeps clear of the neighbours on their present course ([`Traffic`]);
+//! and when none is left, turns to the side of the last way out while 30° of it is clear, else to
+//! the side with more free arc.
+use crate::geometry::Obstacle;
+use crate::math::{Vec2, heading_unit, left_normal, wrap_angle};
+use std::f64::consts::{FRAC_PI_2, TAU};
+
+/// The turning limits of one UAV and the autopilot time constants (docs/model.md §5).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Turning {
+    pub v_min: f64,
+    pub v_max: f64,
+    /// ψ̇_max (rad/s).
+    pub omega: f64,
+    pub tau_v: f64,
+    pub tau_psi: f64,
+}
+
+/// The rule's parameters (scenario `[rules]`: `safety_margin`, `safety_horizon`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Safety {
+    /// Clearance a way out keeps from every obstacle's footprint (m).
+    pub margin: f64,
+    /// T: the longest straight part of a way out (s).
+    pub horizon: f64,
+    /// The turn a way out must fly clear (rad).
+    pub turn: f64,
+    /// The control period: a command is held this long before the next (s).
+    pub dt: f64,
+}
+
+/// Straight parts tried: t_s = k·T/STEPS, k = 0..=STEPS.
+pub const STEPS: usize = 16;
+
+/// The horizontal state the check needs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Craft {
+    pub pos: Vec2,
+    pub heading: f64,
+    pub speed: f64,
+}
+
+/// The part of a fixed-wing command the rule may change.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Setpoint {
+    pub v_c: f64,
+    pub psi_c: f64,
+}
+
+/// A way out: the straight time t_s and the side of the turn (+1 left, −1 right).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WayOut {
+    pub t_s: f64,
+    pub side: f64,
+}
+
+/// The state one control tick `dt` after `c` under setpoint `sp` (docs/model.md §5's heading and
+/// speed loops, two half steps).
+pub fn predict(c: Craft, sp: Setpoint, t: &Turning, dt: f64) -> Craft {
+    let h = 0.5 * dt;
+    let mut out = c;
+    for _ in 0..2 {
+        let rate = (wrap_angle(sp.psi_c - out.heading) / t.tau_psi).clamp(-t.omega, t.omega);
+        out.heading = wrap_angle(out.heading + rate * h);
+        out.speed = (out.speed + (sp.v_c - out.speed) * (h / t.tau_v)).clamp(t.v_min, t.v_max);
+        out.pos += heading_unit(out.heading) * (out.speed * h);
+    }
+    out
+}
+
+/// The disk a turn to `side` starting at `p` with heading unit `h` and speed `v` stays in.
+#[inline]
+pub fn turn_disk(p: Vec2, h: Vec2, v: f64, side: f64, omega: f64) -> (Vec2, f64) {
+    let r = v / omega;
+    (p + left_normal(h) * (side * r), r)
+}
+
+/// Turn steps of [`turn_clear`] and [`free_arc`]: 10°.
+const ARC_STEP: f64 = TAU / 36.0;
+
+/// Whether a turn to `side` from `p` (heading unit `h`, speed `v`) at ψ̇_max, slowing to V_min
+/// as V_c = V_min makes it, keeps `margin` from every obstacle for `angle` rad (sampled every
+/// 10°, each step flown along its chord at the step's mean speed).
+#[allow(clippy::too_many_arguments)]
+pub fn turn_clear(
+    obstacles: &[Obstacle],
+    traffic: Option<(&Traffic, f64)>,
+    p: Vec2,
+    h: Vec2,
+    v: f64,
+    side: f64,
+    t: &Turning,
+    angle: f64,
+    margin: f64,
+) -> bool {
+    let dt = ARC_STEP / t.omega;
+    let q = (2.0 * t.tau_v - dt) / (2.0 * t.tau_v + dt);
+    let half = heading_unit(0.5 * side * ARC_STEP);
+    let full = heading_unit(side * ARC_STEP);
+    let rot = |a: Vec2, r: Vec2| Vec2::new(a.x * r.x - a.y * r.y, a.x * r.y + a.y * r.x);
+    let (mut pos, mut dir, mut v) = (p, h, v);
+    let chord = 2.0 * crate::trig::sin_cos(0.5 * ARC_STEP).0;
+    let mut turned = 0.0;
+    while turned < angle {
+        let v_next = t.v_min + (v - t.v_min) * q;
+        let r = 0.5 * (v + v_next) / t.omega;
+        pos += rot(dir, half) * (r * chord);
+        dir = rot(dir, full);
+        v = v_next;
+        turned += ARC_STEP;
+        if obstacles.iter().any(|o| o.footprint_distance(pos) < margin) {
+            return false;
+        }
+        if let Some((tr, t0)) = traffic
+            && tr.meets(pos, t0 + turned / t.omega)
+        {
+            return false;
+        }
+    }
+    true
+}
+
+/// The neighbours a way out must also keep clear of, each flown on at its present velocity for
+/// the first `window` seconds ("where two turning circles meet").
+#[derive(Debug, Clone, Copy)]
+pub struct Traffic<'a> {
+    /// Position and velocity of each neighbour (horizontal).
+    pub others: &'a [(Vec2, Vec2)],
+    /// The distance a way out keeps from each (m).
+    pub separation: f64,
+    pub window: f64,
+}
+
+impl Traffic<'_> {
+    /// Whether a way out at `pos`, `at` seconds from now, comes within the separation of one.
+    pub fn meets(&self, pos: Vec2, at: f64) -> bool {
+        at <= self.window
+            && self.others.iter().any(|&(p, v)| (p + v * at - pos).norm_squared() < self.separation * self.separation)
+    }
+}
+
+/// The earliest free way out from `c`, trying `prefer`'s side first at each t_s; None if none is.
+/// With `traffic`, a way out must also keep clear of the neighbours.
+pub fn way_out(
+    obstacles: &[Obstacle],
+    traffic: Option<&Traffic>,
+    c: Craft,
+    t: &Turning,
+    s: &Safety,
+    prefer: f64,
+) -> Option<WayOut> {
+    let h = heading_unit(c.heading);
+    let dt = s.horizon / STEPS as f64;
+    // Speed decay per step, e^(−Δ/τ_V) by its (1,1) Padé approximant (+, −, ×, ÷ only).
+    let q = (2.0 * t.tau_v - dt) / (2.0 * t.tau_v + dt);
+    let reach = c.speed * s.horizon;
+    let straight = obstacles.iter().map(|o| o.ray_clear_length(c.pos, h, s.margin, reach)).fold(reach, f64::min);
+    let (mut d, mut v) = (0.0, c.speed.max(t.v_min));
+    for k in 0..=STEPS {
+        if d > straight {
+            break;
+        }
+        let p = c.pos + h * d;
+        let at = k as f64 * dt;
+        if let Some(tr) = traffic
+            && tr.meets(p, at)
+        {
+            break;
+        }
+        for side in [prefer, -prefer] {
+            if turn_clear(obstacles, traffic.map(|tr| (tr, at)), p, h, v, side, t, s.turn, s.margin) {
+                return Some(WayOut { t_s: k as f64 * dt, side });
+            }
+        }
+        let excess = v - t.v_min;
+        d += t.v_min * dt + excess * (1.0 - q) * t.tau_v;
+        v = t.v_min + excess * q;
+    }
+    None
+}
+
+/// Free arc of a turn to `side` at the present speed: the turn angle (≤ 2π, in steps of 10°)
+/// before the circle comes closer to an obstacle than `floor`.
+pub fn free_arc(obstacles: &[Obstacle], traffic: Option<&Traffic>, c: Craft, omega: f64, side: f64, floor: f64) -> f64 {
+    const ARC_STEPS: usize = 36;
+    let h = heading_unit(c.heading);
+    let (center, _) = turn_disk(c.pos, h, c.speed, side, omega);
+    let from = c.pos - center;
+    let step = TAU / ARC_STEPS as f64;
+    for k in 1..=ARC_STEPS {
+        let a = heading_unit(side * step * k as f64);
+        // `from` turned by side·k·step.
+        let p = center + Vec2::new(from.x * a.x - from.y * a.y, from.x * a.y + from.y * a.x);
+        let blocked = obstacles.iter().any(|o| o.footprint_distance(p) < floor)
+            || traffic.is_some_and(|tr| tr.meets(p, step * k as f64 / omega));
+        if blocked {
+            return step * (k - 1) as f64;
+        }
+    }
+    TAU
+}
+
+/// The escape command of a way out from `c`: turn now at ψ̇_max (ψ_c = ψ ± π/2, which keeps the
+/// heading loop saturated for a whole control tick), or hold the heading; V_c = V_min.
+pub fn escape(c: Craft, w: WayOut, t: &Turning) -> Setpoint {
+    let psi_c = if w.t_s == 0.0 { wrap_angle(c.heading + w.side * FRAC_PI_2) } else { c.heading };
+    Setpoint { v_c: t.v_min, psi_c }
+}
+
+/// What the rule decided: the setpoint (None keeps the controller's) and the side of the way out
+/// it relied on ([`LEFT`] or [`RIGHT`]; 0 with no obstacle in reach), which the next tick tries
+/// first and turns to if no way out is left then.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    pub setpoint: Option<Setpoint>,
+    pub committed: i32,
+}
+
+/// The rule. `obstacles` are the sensed ones at the UAV's altitude; `committed` is the side of
+/// the previous tick's decision.
+pub fn guard(
+    obstacles: &[Obstacle],
+    traffic: &Traffic,
+    c: Craft,
+    cand: Setpoint,
+    committed: i32,
+    t: &Turning,
+    s: &Safety,
+) -> Decision {
+    let dt = s.dt;
+    // Only obstacles a way out can reach count.
+    let reach = c.speed * s.horizon + 2.0 * t.v_max / t.omega + s.margin + c.speed * dt;
+    let mut buf = [Obstacle::Cylinder { center: Vec2::zeros(), radius: 0.0, height: 0.0 }; crate::wire::MAX_OBSTACLES];
+    let mut n = 0;
+    for o in obstacles.iter().take(buf.len()) {
+        if o.footprint_distance(c.pos) < reach {
+            buf[n] = *o;
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return Decision { setpoint: None, committed: 0 };
+    }
+    let near = &buf[..n];
+    let turn = wrap_angle(cand.psi_c - c.heading);
+    let prefer = if committed != 0 {
+        committed as f64
+    } else if turn < 0.0 {
+        -1.0
+    } else {
+        1.0
+    };
+    let side = |w: WayOut| if w.side > 0.0 { LEFT } else { RIGHT };
+    if let Some(w) = way_out(near, None, predict(c, cand, t, dt), t, s, prefer) {
+        return Decision { setpoint: None, committed: side(w) };
+    }
+    let slow = Setpoint { v_c: t.v_min, ..cand };
+    if cand.v_c > t.v_min
+        && let Some(w) = way_out(near, None, predict(c, slow, t, dt), t, s, prefer)
+    {
+        return Decision { setpoint: Some(slow), committed: side(w) };
+    }
+    // The escape: a way out that keeps clear of the neighbours too, else any.
+    if let Some(w) = way_out(near, Some(traffic), c, t, s, prefer).or_else(|| way_out(near, None, c, t, s, prefer)) {
+        return Decision { setpoint: Some(escape(c, w, t)), committed: side(w) };
+    }
+    // No way out left: the side of the last way out (free a tick ago) while 30° of its turn
+    // is still clear; else the side with more free arc, never closer than the UAV already is.
+    let now = near.iter().map(|o| o.footprint_distance(c.pos)).fold(f64::INFINITY, f64::min);
+    let floor = now.min(s.margin);
+    let left = free_arc(near, None, c, t.omega, 1.0, floor);
+    let right = free_arc(near, None, c, t.omega, -1.0, floor);
+    let chosen = if (committed == LEFT && left >= 3.0 * ARC_STEP) || (committed == RIGHT && right >= 3.0 * ARC_STEP) {
+        committed
+    } else if left > right || (left == right && prefer > 0.0) {
+        LEFT
+    } else {
+        RIGHT
+    };
+    Decision { setpoint: Some(escape(c, WayOut { t_s: 0.0, side: chosen as f64 }, t)), committed: chosen }
+}
+
+/// [`Decision::committed`] codes.
+pub const LEFT: i32 = 1;
+pub const RIGHT: i32 = -1;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Vec3;
+
+    const T: Turning =
+        Turning { v_min: 12.0, v_max: 25.0, omega: 20.0 * std::f64::consts::PI / 180.0, tau_v: 5.0, tau_psi: 0.75 };
+    const S: Safety = Safety { margin: 10.0, horizon: 8.0, turn: TAU, dt: DT };
+    const DT: f64 = 0.1;
+    const NONE: Traffic = Traffic { others: &[], separation: 12.5, window: 5.0 };
+
+    fn cyl(x: f64, y: f64, r: f64) -> Obstacle {
+        Obstacle::Cylinder { center: Vec2::new(x, y), radius: r, height: 300.0 }
+    }
+
+    fn wall(x0: f64, x1: f64, y0: f64, y1: f64) -> Obstacle {
+        Obstacle::Box { min: Vec3::new(x0, y0, 0.0), max: Vec3::new(x1, y1, 300.0) }
+    }
+
+    fn east(x: f64, y: f64, v: f64) -> Craft {
+        Craft { pos: Vec2::new(x, y), heading: 0.0, speed: v }
+    }
+
+    /// Flies `c` for `secs` under the rule with a controller that always wants `want`, with the
+    /// dynamics of docs/model.md §5 at dt_sim = 0.01; returns the closest approach to the
+    /// obstacles' footprints, the number of ticks the rule replaced the command, and the turn
+    /// (ψ_c − ψ) of its first escape that turns.
+    fn fly(obstacles: &[Obstacle], mut c: Craft, want: Setpoint, secs: f64) -> (f64, usize, Option<f64>) {
+        let (mut closest, mut replaced, mut first, mut committed) = (f64::INFINITY, 0, None, 0);
+        for _ in 0..(secs / DT) as usize {
+            let d = guard(obstacles, &NONE, c, want, committed, &T, &S);
+            committed = d.committed;
+            let sp = match d.setpoint {
+                Some(sp) => {
+                    replaced += 1;
+                    let turn = wrap_angle(sp.psi_c - c.heading);
+                    if first.is_none() && sp.psi_c != want.psi_c && turn.abs() > 0.1 {
+                        first = Some(turn);
+                    }
+                    sp
+                }
+                None => want,
+            };
+            for _ in 0..10 {
+                c.speed = (c.speed + (sp.v_c - c.speed) / T.tau_v * 0.01).clamp(T.v_min, T.v_max);
+                let rate = (wrap_angle(sp.psi_c - c.heading) / T.tau_psi).clamp(-T.omega, T.omega);
+                c.heading = wrap_angle(c.heading + rate * 0.01);
+                c.pos += heading_unit(c.heading) * (c.speed * 0.01);
+                for o in obstacles {
+                    closest = closest.min(o.footprint_distance(c.pos));
+                }
+            }
+        }
+        (closest, replaced, first)
+    }
+
+    const AHEAD: Setpoint = Setpoint { v_c: 25.0, psi_c: 0.0 };
+
+    #[test]
+    fn open_sky_keeps_every_command() {
+        let keep = Decision { setpoint: None, committed: 0 };
+        assert_eq!(guard(&[], &NONE, east(0.0, 0.0, 25.0), AHEAD, 0, &T, &S), keep);
+        // An obstacle out of reach does not count either.
+        assert_eq!(guard(&[cyl(2000.0, 0.0, 30.0)], &NONE, east(0.0, 0.0, 25.0), AHEAD, 0, &T, &S), keep);
+    }
+
+    #[test]
+    fn a_far_wall_dead_ahead_keeps_the_command() {
+        // A wall 1 km wide, 600 m ahead: turning later still clears it.
+        let w = [wall(600.0, 650.0, -500.0, 500.0)];
+        assert_eq!(guard(&w, &NONE, east(0.0, 0.0, 25.0), AHEAD, 0, &T, &S).setpoint, None);
+    }
+
+    #[test]
+    fn a_wall_dead_ahead_is_never_entered() {
+        let w = [wall(600.0, 650.0, -500.0, 500.0)];
+        let (closest, replaced, _) = fly(&w, east(0.0, 0.0, 25.0), AHEAD, 120.0);
+        assert!(closest >= 0.5 * S.margin, "closest {closest}");
+        assert!(replaced > 0);
+    }
+
+    #[test]
+    fn the_escape_turns_to_the_side_with_more_room() {
+        // A wall ahead and a wall 60 m to the right, too close for any turn: the escape turns
+        // left even when the controller asks to turn right.
+        let w = [wall(300.0, 350.0, -1000.0, 120.0), wall(-200.0, 350.0, -110.0, -60.0)];
+        let right = Setpoint { v_c: 25.0, psi_c: -0.3 };
+        let (closest, _, first) = fly(&w, east(0.0, 0.0, 25.0), right, 120.0);
+        assert!(closest >= 0.5 * S.margin, "closest {closest}");
+        assert!(first.expect("an escape") > 0.0, "{first:?}");
+    }
+
+    #[test]
+    fn a_corner_is_never_entered() {
+        // An L: a wall ahead and one to the right; the controller pulls into the corner.
+        let w = [wall(500.0, 550.0, -600.0, 300.0), wall(-300.0, 550.0, -150.0, -100.0)];
+        let into = Setpoint { v_c: 25.0, psi_c: -0.5 };
+        let (closest, replaced, _) = fly(&w, east(0.0, 0.0, 25.0), into, 180.0);
+        assert!(closest >= 0.5 * S.margin, "closest {closest}");
+        assert!(replaced > 0);
+    }
+
+    #[test]
+    fn a_closing_u_of_cylinders_is_never_entered() {
+        // A U of touching cylinders open toward the UAV, 200 m wide and 300 m deep, and a
+        // controller that wants to fly straight to its end.
+        let mut u = Vec::new();
+        for k in 0..=10 {
+            u.push(cyl(300.0 + 30.0 * k as f64, 115.0, 15.0));
+            u.push(cyl(300.0 + 30.0 * k as f64, -115.0, 15.0));
+        }
+        for k in 0..8 {
+            u.push(cyl(600.0, -105.0 + 30.0 * k as f64, 15.0));
+        }
+        let (closest, replaced, _) = fly(&u, east(0.0, 0.0, 25.0), AHEAD, 200.0);
+        assert!(closest >= 0.5 * S.margin, "closest {closest}");
+        assert!(replaced > 0);
+    }
+
+    #[test]
+    fn the_escape_keeps_clear_of_a_neighbour_on_its_turn() {
+        // A wall ahead with room on both sides: the left way out is free, unless a neighbour
+        // sits where the left turn takes the UAV 3 s from now.
+        let w = [wall(300.0, 350.0, -1000.0, 1000.0)];
+        let c = east(200.0, 0.0, 20.0);
+        let free = way_out(&w, Some(&NONE), c, &T, &S, 1.0).expect("a way out");
+        assert_eq!(free, WayOut { t_s: 0.0, side: 1.0 });
+        let r = 20.0 / T.omega;
+        let a = 3.0 * T.omega;
+        let on_turn = Vec2::new(200.0 + r * a.sin(), r * (1.0 - a.cos()));
+        let others = [(on_turn, Vec2::zeros())];
+        let traffic = Traffic { others: &others, separation: 12.5, window: 5.0 };
+        let w2 = way_out(&w, Some(&traffic), c, &T, &S, 1.0).expect("a way out");
+        assert_eq!(w2, WayOut { t_s: 0.0, side: -1.0 });
+        // Beyond the window a neighbour does not count.
+        assert!(traffic.meets(on_turn, 1.0) && !traffic.meets(on_turn + Vec2::new(20.0, 0.0), 1.0));
+        assert!(!traffic.meets(on_turn, 6.0));
+    }
+
+    #[test]
+    fn prediction_and_disks_match_the_closed_forms() {
+        // A saturated turn for one tick: heading ψ̇_max·dt, speed toward V_c.
+        let c = predict(east(0.0, 0.0, 20.0), Setpoint { v_c: 20.0, psi_c: 1.5 }, &T, S.dt);
+        assert!((c.heading - T.omega * DT).abs() < 1e-12);
+        assert!((c.pos.norm() - 20.0 * DT).abs() < 1e-3);
+        let (center, r) = turn_disk(Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), 20.0, -1.0, T.omega);
+        assert!((r - 20.0 / T.omega).abs() < 1e-12);
+        assert!((center - Vec2::new(0.0, -r)).norm() < 1e-12);
+        // A half turn right at constant speed (V = V_min) ends 2r to the right: a cylinder there
+        // blocks it, one as far to the left does not.
+        let h = Vec2::new(1.0, 0.0);
+        let rm = T.v_min / T.omega;
+        let below = [cyl(0.0, -2.0 * rm, 5.0)];
+        assert!(!turn_clear(&below, None, Vec2::zeros(), h, T.v_min, -1.0, &T, std::f64::consts::PI, 10.0));
+        assert!(turn_clear(&below, None, Vec2::zeros(), h, T.v_min, 1.0, &T, std::f64::consts::PI, 10.0));
+        // A quarter turn stops short of it.
+        assert!(turn_clear(&below, None, Vec2::zeros(), h, T.v_min, -1.0, &T, 0.4 * std::f64::consts::PI, 10.0));
+        let _ = (center, r);
+        // Free arc: a cylinder on the left circle a quarter turn along it.
+        let rl = 20.0 / T.omega;
+        let o = [cyl(rl, rl, 5.0)];
+        let a = free_arc(&o, None, east(0.0, 0.0, 20.0), T.omega, 1.0, 10.0);
+        assert!(a > 0.0 && a < FRAC_PI_2, "{a}");
+        assert_eq!(free_arc(&o, None, east(0.0, 0.0, 20.0), T.omega, -1.0, 10.0), TAU);
+    }
+}
