@@ -3,7 +3,8 @@
 //!
 //! A *way out* from a state (position X, heading ψ, speed V) is a manoeuvre within the UAV's own
 //! limits: hold ψ for t_s ∈ {0, T/16, …, T} while slowing to V_min (V_c = V_min), then turn at
-//! ψ̇_max to one side, still slowing, for `turn` (360° by default: the UAV could circle there).
+//! ψ̇_max to one side, still slowing, for `turn` (180° by default, heading back; 360°: the UAV
+//! could circle there).
 //! It is free when the straight part and the turn, sampled every 10°, keep `margin` from every
 //! sensed obstacle's footprint.
 //!

@@ -204,7 +204,7 @@ pub const SCALE_RULE_NAMES: &[&str] = &[
 pub const OPTIONAL_RULE_NAMES: &[&str] = &["safety"];
 
 /// The clearance `safety` keeps when `--with safety` turns it on (m).
-pub const DEFAULT_SAFETY_MARGIN: f64 = 10.0;
+pub const DEFAULT_SAFETY_MARGIN: f64 = 5.0;
 
 /// A [SCALE] rule's number, or `"off"`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -314,7 +314,7 @@ pub struct ScaleRules {
     /// The longest straight part of a way out (s). Absent: 8.
     #[serde(default = "default_safety_horizon")]
     pub safety_horizon: f64,
-    /// The turn a way out must fly clear (degrees, up to 360: a full circle). Absent: 360.
+    /// The turn a way out must fly clear (degrees, up to 360: a full circle). Absent: 180.
     #[serde(default = "default_safety_turn_deg")]
     pub safety_turn_deg: f64,
 }
@@ -328,7 +328,7 @@ fn default_safety_horizon() -> f64 {
 }
 
 fn default_safety_turn_deg() -> f64 {
-    360.0
+    180.0
 }
 
 /// The Olfati-Saber (2006) flocking baseline, algorithm 3 (src/model/olfati.rs). Lengths in m.
