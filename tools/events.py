@@ -2,7 +2,8 @@
 """Where and when a run went wrong. Reads a `columba sim --out DIR` directory and prints every
 penetration (UAV, type, time, position, heading, speed, mode, which obstacle) and every pair
 closer than r_collision after the grace time, at the 0.1 s resolution of trajectory.csv, with
-the informed UAVs' state at that moment. Usage: tools/events.py DIR [--pairs-only|--pen-only]"""
+the informed UAVs' state at that moment, and for a pair how many of the 3 s before the safety rule
+replaced each one's command. Usage: tools/events.py DIR [--pairs-only|--pen-only]"""
 import sys, math, tomllib
 import numpy as np
 
@@ -55,7 +56,8 @@ def main():
                 dv = a['heading'][k, i] - a['heading'][k, j]
                 print(f'PAIR t={t[k]:6.1f} {i}{"*" if inf[i] else ""}{types[i]}-{j}{"*" if inf[j] else ""}{types[j]} d {dm[i,j]:.1f} at ({p[i,0]:.0f},{p[i,1]:.0f},{p[i,2]:.0f})/({p[j,0]:.0f},{p[j,1]:.0f},{p[j,2]:.0f}) '
                       f'hd {math.degrees(a["heading"][k,i]):.0f}/{math.degrees(a["heading"][k,j]):.0f} (3s before {math.degrees(a["heading"][k0,i]):.0f}/{math.degrees(a["heading"][k0,j]):.0f}, d {np.linalg.norm(pos[k0,i]-pos[k0,j]):.0f}) '
-                      f'v {a["speed"][k,i]:.1f}/{a["speed"][k,j]:.1f} modes {a["mode"][k,i]}{a["mode"][k,j]}')
+                      f'v {a["speed"][k,i]:.1f}/{a["speed"][k,j]:.1f} modes {a["mode"][k,i]}{a["mode"][k,j]}'
+                      + (f' safety-rule ticks in the 3 s before {a["safety"][k0:k+1,i].sum()}/{a["safety"][k0:k+1,j].sum()}' if 'safety' in a.dtype.names else ''))
 
 if __name__ == "__main__":
     main()

@@ -88,6 +88,13 @@ pub fn turn_disk(p: Vec2, h: Vec2, v: f64, side: f64, omega: f64) -> (Vec2, f64)
     (p + left_normal(h) * (side * r), r)
 }
 
+/// The part of V − V_min left after `dt` at V_c = V_min, e^(−dt/τ_V), by its (1,1) Padé
+/// approximant (+, −, ×, ÷ only, so the same bits everywhere).
+#[inline]
+fn speed_decay(dt: f64, tau_v: f64) -> f64 {
+    (2.0 * tau_v - dt) / (2.0 * tau_v + dt)
+}
+
 /// Turn steps of [`turn_clear`] and [`free_arc`]: 10°.
 const ARC_STEP: f64 = TAU / 36.0;
 
@@ -107,7 +114,7 @@ pub fn turn_clear(
     margin: f64,
 ) -> bool {
     let dt = ARC_STEP / t.omega;
-    let q = (2.0 * t.tau_v - dt) / (2.0 * t.tau_v + dt);
+    let q = speed_decay(dt, t.tau_v);
     let half = heading_unit(0.5 * side * ARC_STEP);
     let full = heading_unit(side * ARC_STEP);
     let rot = |a: Vec2, r: Vec2| Vec2::new(a.x * r.x - a.y * r.y, a.x * r.y + a.y * r.x);
@@ -164,8 +171,7 @@ pub fn way_out(
 ) -> Option<WayOut> {
     let h = heading_unit(c.heading);
     let dt = s.horizon / STEPS as f64;
-    // Speed decay per step, e^(−Δ/τ_V) by its (1,1) Padé approximant (+, −, ×, ÷ only).
-    let q = (2.0 * t.tau_v - dt) / (2.0 * t.tau_v + dt);
+    let q = speed_decay(dt, t.tau_v);
     let reach = c.speed * s.horizon;
     let straight = obstacles.iter().map(|o| o.ray_clear_length(c.pos, h, s.margin, reach)).fold(reach, f64::min);
     let (mut d, mut v) = (0.0, c.speed.max(t.v_min));
@@ -196,10 +202,10 @@ pub fn way_out(
 /// before the circle comes closer to an obstacle than `floor`.
 pub fn free_arc(obstacles: &[Obstacle], traffic: Option<&Traffic>, c: Craft, omega: f64, side: f64, floor: f64) -> f64 {
     const ARC_STEPS: usize = 36;
+    let step = ARC_STEP;
     let h = heading_unit(c.heading);
     let (center, _) = turn_disk(c.pos, h, c.speed, side, omega);
     let from = c.pos - center;
-    let step = TAU / ARC_STEPS as f64;
     for k in 1..=ARC_STEPS {
         let a = heading_unit(side * step * k as f64);
         // `from` turned by side·k·step.
