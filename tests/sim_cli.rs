@@ -228,3 +228,68 @@ fn output_into_a_closed_pipe_ends_quietly_with_141() {
     assert_eq!(out.status.code(), Some(141), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+/// Two UAVs flying head-on at one altitude with nothing else to steer them (no formation,
+/// alignment or collision avoidance): with the safety rule they pass `safety_separation` apart
+/// vertically, the lower id above; without its vertical resolution they collide.
+#[test]
+fn the_safety_rule_resolves_a_head_on_pair_vertically() {
+    let paper = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml")).unwrap();
+    let mut s = paper[..paper.find("[[cylinder]]").unwrap()].to_string();
+    for (from, to) in [
+        ("t_max = 300.0", "t_max = 30.0"),
+        ("informed = [0, 1]", "informed = [0]"),
+        (
+            "  { count = 2, types = [\"A\"] },\n  { count = 4, types = [\"B\"] },\n  { count = 4, types = [\"C\"] },\n",
+            "  { count = 2, types = [\"B\"] },\n",
+        ),
+        ("k_c = 300.0", "k_c = 0.0"),
+        ("k_f = 0.1", "k_f = 0.0"),
+        ("k_vn_e = 0.3", "k_vn_e = 0.0"),
+        ("k_vn_h = 1.0", "k_vn_h = 0.0"),
+        ("collision_lookahead = 0.5", "collision_lookahead = \"off\""),
+        ("safety_margin = \"off\"", "safety_margin = 5.0"),
+    ] {
+        s = edit(&s, from, to);
+    }
+    s.push_str(
+        "\n[[uav]]\nid = 0\npos = [0.0, 0.0, 100.0]\nspeed = 18.0\nheading = 0.0\n\n\
+         [[uav]]\nid = 1\npos = [400.0, 0.0, 100.0]\nspeed = 18.0\nheading = 3.141592653589793\n",
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let fly = |text: &str, name: &str| {
+        let file = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let out_dir = dir.path().join(name);
+        let out = columba()
+            .arg("sim")
+            .arg("--scenario")
+            .arg(&file)
+            .arg("--json")
+            .arg("--out")
+            .arg(&out_dir)
+            .output()
+            .unwrap();
+        assert!(out.status.code().is_some(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let csv = std::fs::read_to_string(out_dir.join("trajectory.csv")).unwrap();
+        let mut lines = csv.lines();
+        let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
+        let (uav, z) = (col("uav"), col("z"));
+        let mut z_range = [(f64::INFINITY, f64::NEG_INFINITY); 2];
+        for l in lines {
+            let f: Vec<&str> = l.split(',').collect();
+            let (i, z): (usize, f64) = (f[uav].parse().unwrap(), f[z].parse().unwrap());
+            z_range[i] = (z_range[i].0.min(z), z_range[i].1.max(z));
+        }
+        (v, z_range)
+    };
+    let (on, z) = fly(&s, "on");
+    assert_eq!(on["collisions"], 0, "{on}");
+    assert!(on["min_separation_m"].as_f64().unwrap() >= 9.0, "{on}");
+    assert!(on["safety_overrides"].as_u64().unwrap() > 0, "{on}");
+    assert!(z[0].1 > 103.0 && z[1].0 < 97.0, "UAV 0 climbs, UAV 1 descends: {z:?}");
+    let (off, _) = fly(&edit(&s, "safety_separation = 10.0", "safety_separation = 0.0"), "off");
+    assert!(off["collisions"].as_u64().unwrap() > 0, "{off}");
+}

@@ -6,14 +6,15 @@ use super::forces::{
     obstacle_lookahead_force, obstacle_tangent, rejoin_point, square_bound, target_turn, velocity_alignment,
 };
 use super::mode::{Triggers, mode_switch};
-use super::safety::{Craft, Safety, Setpoint, Traffic, Turning, guard};
+use super::safety::{Aircraft, Craft, Safety, Setpoint, Traffic, Turning, guard, vertical_advisory};
 use super::temp_target::{Sensed, TempTargetParams, update_temp_target};
 use crate::geometry::Obstacle;
 use crate::math::{Vec2, Vec3, heading_unit, horizontal, v3, wrap_angle};
 use crate::trig::atan2;
 use crate::wire::{
     Body, Command, DYNAMICS_POINT_MASS, FLAG_LEADER, FLAG_LOST, FLAG_MODE_H, MAX_NEIGHBOURS, MAX_OBSTACLES,
-    VARIANT_EGALITARIAN, VARIANT_HIERARCHICAL, VARIANT_NO_TEMP_TARGETS, VARIANT_OLFATI_SABER, View, rule,
+    OVERRIDE_ALTITUDE, OVERRIDE_COURSE, VARIANT_EGALITARIAN, VARIANT_HIERARCHICAL, VARIANT_NO_TEMP_TARGETS,
+    VARIANT_OLFATI_SABER, View, rule,
 };
 
 /// Runs the pigeon controller on `view` and writes the command (with the updated controller
@@ -401,53 +402,90 @@ fn write_command(view: &View, terms: &Terms, cmd: &mut Command) {
 /// How long `safety` follows the neighbours on their present course (s).
 const SAFETY_TRAFFIC_WINDOW: f64 = 5.0;
 
-/// docs/scale.md `safety`: the setpoints checked against the sensed obstacles at the UAV's
-/// altitude (`model::safety::guard`), replaced where they leave no way out.
+/// docs/scale.md `safety`: the speed and heading checked against the sensed obstacles at the
+/// UAV's altitude (`model::safety::guard`), replaced where they leave no way out; then the
+/// altitude setpoint resolved against the neighbours (`model::safety::vertical_advisory`).
 fn apply_safety(view: &View, cmd: &mut Command) {
     let p = &view.params;
     let own = &view.own_params;
     let me = &view.own;
     let z = me.pos[2];
     let m = p.safety_margin;
+    let in_band = |o: &Obstacle, lo: f64, hi: f64| {
+        let bottom = match o {
+            Obstacle::Cylinder { .. } => 0.0,
+            Obstacle::Box { min, .. } => min.z,
+        };
+        lo < o.top() + m && hi > bottom - m
+    };
+    let traffic_separation = 0.5 * p.r_safe;
+    // Neighbours within reach of a way out's first seconds.
+    let reach2 = (2.0 * SAFETY_TRAFFIC_WINDOW * own.v_max).powi(2);
+    let craft = Craft { pos: horizontal(me.pos), heading: me.heading, speed: me.speed };
+    let mut near = [Aircraft { pos: Vec3::zeros(), vel: Vec3::zeros(), id: 0 }; MAX_NEIGHBOURS];
+    let mut others = [(Vec2::zeros(), Vec2::zeros()); MAX_NEIGHBOURS];
+    let (mut n_near, mut k) = (0, 0);
+    for b in view.neighbours() {
+        let pos = horizontal(b.pos);
+        if (pos - craft.pos).norm_squared() >= reach2 {
+            continue;
+        }
+        near[n_near] = Aircraft { pos: v3(b.pos), vel: v3(b.vel), id: b.id };
+        n_near += 1;
+        if b.flags & FLAG_LOST == 0 {
+            others[k] = (pos, horizontal(b.vel));
+            k += 1;
+        }
+    }
     let turning =
         Turning { v_min: own.v_min, v_max: own.v_max, omega: own.turn_rate, tau_v: p.tau_v, tau_psi: p.tau_psi };
     let mut buf = [Obstacle::Cylinder { center: Vec2::zeros(), radius: 0.0, height: 0.0 }; MAX_OBSTACLES];
     let mut n = 0;
     for w in view.obstacles() {
         let o = w.to_obstacle();
-        let bottom = match o {
-            Obstacle::Cylinder { .. } => 0.0,
-            Obstacle::Box { min, .. } => min.z,
-        };
-        if z < o.top() + m && z > bottom - m {
+        if in_band(&o, z, z) {
             buf[n] = o;
             n += 1;
         }
     }
     if n == 0 {
         cmd.state.escape_side = 0;
-        return;
-    }
-    let craft = Craft { pos: horizontal(me.pos), heading: me.heading, speed: me.speed };
-    let safety = Safety { margin: m, horizon: p.safety_horizon, turn: p.safety_turn, dt: p.dt_ctrl };
-    let cand = Setpoint { v_c: cmd.v_c, psi_c: cmd.psi_c };
-    // Neighbours within reach of a way out's first seconds.
-    let reach2 = (2.0 * SAFETY_TRAFFIC_WINDOW * own.v_max).powi(2);
-    let mut others = [(Vec2::zeros(), Vec2::zeros()); MAX_NEIGHBOURS];
-    let mut k = 0;
-    for b in view.neighbours() {
-        let pos = horizontal(b.pos);
-        if b.flags & FLAG_LOST == 0 && (pos - craft.pos).norm_squared() < reach2 {
-            others[k] = (pos, horizontal(b.vel));
-            k += 1;
+    } else {
+        let safety = Safety { margin: m, horizon: p.safety_horizon, turn: p.safety_turn, dt: p.dt_ctrl };
+        let cand = Setpoint { v_c: cmd.v_c, psi_c: cmd.psi_c };
+        let traffic = Traffic { others: &others[..k], separation: traffic_separation, window: SAFETY_TRAFFIC_WINDOW };
+        let d = guard(&buf[..n], &traffic, craft, cand, cmd.state.escape_side, &turning, &safety);
+        cmd.state.escape_side = d.committed;
+        if let Some(sp) = d.setpoint {
+            cmd.v_c = sp.v_c;
+            cmd.psi_c = sp.psi_c;
+            cmd.overridden |= OVERRIDE_COURSE;
         }
     }
-    let traffic = Traffic { others: &others[..k], separation: 0.5 * p.r_safe, window: SAFETY_TRAFFIC_WINDOW };
-    let d = guard(&buf[..n], &traffic, craft, cand, cmd.state.escape_side, &turning, &safety);
-    cmd.state.escape_side = d.committed;
-    if let Some(sp) = d.setpoint {
-        cmd.v_c = sp.v_c;
-        cmd.psi_c = sp.psi_c;
-        cmd.overridden = 1;
+    if n_near == 0 {
+        return;
+    }
+    // A conflict: a closest approach below half the separation; resolved to all of it vertically.
+    let me_a = Aircraft { pos: v3(me.pos), vel: v3(me.vel), id: me.id };
+    let sep = p.safety_separation;
+    let Some(a) = vertical_advisory(&me_a, &near[..n_near], 0.5 * sep, sep, SAFETY_TRAFFIC_WINDOW) else {
+        return;
+    };
+    // Not into an obstacle that the present altitude clears.
+    let reach = z + a.sense * (sep + m);
+    let (lo, hi) = (z.min(reach), z.max(reach));
+    if view.obstacles().iter().map(|w| w.to_obstacle()).any(|o| in_band(&o, lo, hi) && !in_band(&o, z, z)) {
+        return;
+    }
+    let h_c = if a.corrective {
+        z + a.sense * own.climb_max * p.t_h
+    } else if a.sense > 0.0 {
+        cmd.h_c.max(z)
+    } else {
+        cmd.h_c.min(z)
+    };
+    if h_c != cmd.h_c {
+        cmd.h_c = h_c;
+        cmd.overridden |= OVERRIDE_ALTITUDE;
     }
 }

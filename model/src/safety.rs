@@ -15,7 +15,7 @@
 //! and when none is left, turns to the side of the last way out while 30° of it is clear, else to
 //! the side with more free arc.
 use crate::geometry::Obstacle;
-use crate::math::{Vec2, heading_unit, left_normal, wrap_angle};
+use crate::math::{Vec2, Vec3, heading_unit, left_normal, wrap_angle};
 use std::f64::consts::{FRAC_PI_2, TAU};
 
 /// The turning limits of one UAV and the autopilot time constants (docs/model.md §5).
@@ -299,6 +299,57 @@ pub fn guard(
     Decision { setpoint: Some(escape(c, WayOut { t_s: 0.0, side: chosen as f64 }, t)), committed: chosen }
 }
 
+/// One UAV as the vertical resolution sees it: position and velocity (3-D) and id.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Aircraft {
+    pub pos: Vec3,
+    pub vel: Vec3,
+    pub id: u32,
+}
+
+/// A vertical resolution: climb (`sense` +1) or descend (−1); `corrective` when the separation
+/// must grow (command the full climb rate), else only not shrink (do not descend / climb).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Advisory {
+    pub sense: f64,
+    pub corrective: bool,
+}
+
+/// The vertical resolution of UAV–UAV conflicts. A neighbour is a threat when, both flown on at
+/// their present velocities, their closest horizontal approach within `window` s comes below
+/// `separation` (ahead, or now when they are that close already). Against the most urgent threat
+/// (earliest t*, then nearest miss) the higher UAV climbs and the lower descends, ties (Δz = 0)
+/// by id, the lower id climbing: both sides of a pair pick opposite senses from the same two
+/// states. Corrective while the vertical separation predicted at t* (present vertical speeds) is
+/// below `vertical`.
+pub fn vertical_advisory(
+    me: &Aircraft,
+    others: &[Aircraft],
+    separation: f64,
+    vertical: f64,
+    window: f64,
+) -> Option<Advisory> {
+    let mut best: Option<(f64, f64, Advisory)> = None;
+    for o in others {
+        let r = Vec2::new(o.pos.x - me.pos.x, o.pos.y - me.pos.y);
+        let w = Vec2::new(o.vel.x - me.vel.x, o.vel.y - me.vel.y);
+        let ww = w.norm_squared();
+        let t_star = if ww > 0.0 { (-r.dot(&w) / ww).clamp(0.0, window) } else { 0.0 };
+        let miss = (r + w * t_star).norm();
+        if miss >= separation {
+            continue;
+        }
+        let dz = me.pos.z - o.pos.z;
+        let sense = if dz > 0.0 || (dz == 0.0 && me.id < o.id) { 1.0 } else { -1.0 };
+        let dz_star = dz + (me.vel.z - o.vel.z) * t_star;
+        let a = Advisory { sense, corrective: sense * dz_star < vertical };
+        if best.is_none_or(|(t, m, _)| (t_star, miss) < (t, m)) {
+            best = Some((t_star, miss, a));
+        }
+    }
+    best.map(|(_, _, a)| a)
+}
+
 /// [`Decision::committed`] codes.
 pub const LEFT: i32 = 1;
 pub const RIGHT: i32 = -1;
@@ -306,7 +357,6 @@ pub const RIGHT: i32 = -1;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::math::Vec3;
 
     const T: Turning =
         Turning { v_min: 12.0, v_max: 25.0, omega: 20.0 * std::f64::consts::PI / 180.0, tau_v: 5.0, tau_psi: 0.75 };
@@ -467,5 +517,53 @@ mod tests {
         let a = free_arc(&o, None, east(0.0, 0.0, 20.0), T.omega, 1.0, 10.0);
         assert!(a > 0.0 && a < FRAC_PI_2, "{a}");
         assert_eq!(free_arc(&o, None, east(0.0, 0.0, 20.0), T.omega, -1.0, 10.0), TAU);
+    }
+
+    fn craft3(x: f64, y: f64, z: f64, vx: f64, vy: f64, id: u32) -> Aircraft {
+        Aircraft { pos: Vec3::new(x, y, z), vel: Vec3::new(vx, vy, 0.0), id }
+    }
+
+    #[test]
+    fn a_head_on_pair_resolves_in_opposite_senses() {
+        // Level, head-on, 150 m apart at 36 m/s closing: the lower id climbs, the other descends.
+        let a = craft3(0.0, 0.0, 100.0, 18.0, 0.0, 3);
+        let b = craft3(150.0, 0.0, 100.0, -18.0, 0.0, 7);
+        let ra = vertical_advisory(&a, &[b], 12.5, 12.5, 5.0);
+        let rb = vertical_advisory(&b, &[a], 12.5, 12.5, 5.0);
+        assert_eq!(ra, Some(Advisory { sense: 1.0, corrective: true }));
+        assert_eq!(rb, Some(Advisory { sense: -1.0, corrective: true }));
+        // The higher one climbs whatever the ids; once the separation predicted at the closest
+        // approach reaches 12.5 m the advisory only keeps it from shrinking.
+        let b_low = Aircraft { pos: Vec3::new(150.0, 0.0, 95.0), ..b };
+        assert_eq!(vertical_advisory(&b_low, &[a], 12.5, 12.5, 5.0).unwrap().sense, -1.0);
+        let mut a_climbing = Aircraft { vel: Vec3::new(18.0, 0.0, 1.0), ..a };
+        assert!(vertical_advisory(&a_climbing, &[b_low], 12.5, 12.5, 5.0).unwrap().corrective);
+        a_climbing.vel.z = 3.0;
+        // 5 m now + 3 m/s · t* (150/36 s) = 17.5 m ≥ 12.5 m (at 1 m/s: 9.2 m, corrective).
+        assert_eq!(
+            vertical_advisory(&a_climbing, &[b_low], 12.5, 12.5, 5.0),
+            Some(Advisory { sense: 1.0, corrective: false })
+        );
+    }
+
+    #[test]
+    fn only_a_close_approach_within_the_window_is_a_threat() {
+        let a = craft3(0.0, 0.0, 100.0, 18.0, 0.0, 1);
+        // Head-on with a lateral offset: the miss distance is the offset (closed form).
+        let near = craft3(100.0, 12.0, 100.0, -18.0, 0.0, 2);
+        let wide = craft3(100.0, 13.0, 100.0, -18.0, 0.0, 2);
+        assert!(vertical_advisory(&a, &[near], 12.5, 12.5, 5.0).is_some());
+        assert!(vertical_advisory(&a, &[wide], 12.5, 12.5, 5.0).is_none());
+        // Closest approach after the window (400 m at 36 m/s: 11 s): at t* = 5 s still 220 m.
+        assert!(vertical_advisory(&a, &[craft3(400.0, 0.0, 100.0, -18.0, 0.0, 2)], 12.5, 12.5, 5.0).is_none());
+        // Parting, or flying abreast 30 m apart: none; abreast 10 m apart: a threat (t* = 0).
+        assert!(vertical_advisory(&a, &[craft3(-50.0, 0.0, 100.0, -18.0, 0.0, 2)], 12.5, 12.5, 5.0).is_none());
+        assert!(vertical_advisory(&a, &[craft3(0.0, 30.0, 100.0, 18.0, 0.0, 2)], 12.5, 12.5, 5.0).is_none());
+        assert!(vertical_advisory(&a, &[craft3(0.0, 10.0, 100.0, 18.0, 0.0, 2)], 12.5, 12.5, 5.0).is_some());
+        // The most urgent threat decides: one above meeting in 1 s beats one below in 4 s.
+        let soon_above = craft3(36.0, 0.0, 103.0, -18.0, 0.0, 5);
+        let late_below = craft3(144.0, 0.0, 97.0, -18.0, 0.0, 6);
+        let r = vertical_advisory(&a, &[late_below, soon_above], 12.5, 12.5, 5.0).unwrap();
+        assert_eq!(r.sense, -1.0);
     }
 }

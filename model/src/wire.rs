@@ -9,7 +9,7 @@ use iceoryx2::prelude::ZeroCopySend;
 /// type names carry the layout's number) or the meaning of a field does (4: rule bits 11–13 and
 /// bit 2 of `temp_blocked`, the arrival and trap rules, on layouts v3; 5: a hello carries the
 /// run's secret). The host rejects commands and hellos of another version.
-pub const WIRE_VERSION: u32 = 6;
+pub const WIRE_VERSION: u32 = 7;
 /// [`Command::tick`] of the hello an agent sends once its ports exist.
 pub const READY_TICK: u64 = u64::MAX;
 /// A run's secret (128 random bits): an agent proves with it in its hello that it belongs to the
@@ -136,7 +136,7 @@ pub const DYNAMICS_POINT_MASS: u32 = 1;
 /// The swarm-wide model parameters (docs/model.md §7), as the controller uses them (angles in rad).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.ControllerParams.v4"))]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.ControllerParams.v5"))]
 pub struct ControllerParams {
     pub mass: f64,
     pub damping: f64,
@@ -188,6 +188,8 @@ pub struct ControllerParams {
     pub safety_margin: f64,
     pub safety_horizon: f64,
     pub safety_turn: f64,
+    /// The separation (m) the safety rule's vertical resolution keeps between two UAVs.
+    pub safety_separation: f64,
     /// The autopilot's speed and heading time constants τ_V, τ_ψ (s) of docs/model.md §5, which
     /// the safety rule predicts the UAV's turns with.
     pub tau_v: f64,
@@ -274,7 +276,7 @@ pub struct ControllerState {
 /// Host → agent, one per UAV per tick: everything the controller may know.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.View.v4"))]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.View.v5"))]
 pub struct View {
     /// WIRE_VERSION.
     pub version: u32,
@@ -328,13 +330,19 @@ pub struct Command {
     pub send_stamp_ns: u64,
     /// 1 when a temporary target was chosen at this tick (counted as an activation).
     pub activated: u32,
-    /// 1 when the safety rule replaced the controller's setpoints (counted as an override).
+    /// `OVERRIDE_*` bits: which setpoints the safety rule replaced (nonzero: counted as an
+    /// override).
     pub overridden: u32,
     pub state: ControllerState,
     /// The commanded force Σf (N) the controller computed, before the mapping to setpoints
     /// (control effort, a metric; the host does not act on it).
     pub force: [f64; 3],
 }
+
+/// [`Command::overridden`] bit: the safety rule replaced V_c and ψ_c (an obstacle's way out).
+pub const OVERRIDE_COURSE: u32 = 1;
+/// [`Command::overridden`] bit: the safety rule replaced h_c (a neighbour's vertical resolution).
+pub const OVERRIDE_ALTITUDE: u32 = 2;
 
 macro_rules! zeroed_ctor {
     ($($t:ty),*) => {$(
@@ -596,18 +604,18 @@ mod tests {
         assert_eq!(offset_of!(Command, v_c), 24);
         assert_eq!(offset_of!(Command, state), 96);
         assert_eq!(size_of::<OlfatiParams>(), 120);
-        assert_eq!(size_of::<ControllerParams>(), 528);
-        assert_eq!(offset_of!(ControllerParams, olfati), 408);
-        assert_eq!(size_of::<View>(), 13368);
+        assert_eq!(size_of::<ControllerParams>(), 536);
+        assert_eq!(offset_of!(ControllerParams, olfati), 416);
+        assert_eq!(size_of::<View>(), 13376);
         assert_eq!(size_of::<Command>(), 1496);
         assert_eq!(offset_of!(Command, force), 1472);
         assert_eq!(offset_of!(View, params), 200);
-        assert_eq!(offset_of!(View, state), 728);
-        assert_eq!(offset_of!(View, neighbours), 2104);
-        assert_eq!(offset_of!(View, extra_leaders), 4664);
-        assert_eq!(offset_of!(View, obstacles), 9784);
+        assert_eq!(offset_of!(View, state), 736);
+        assert_eq!(offset_of!(View, neighbours), 2112);
+        assert_eq!(offset_of!(View, extra_leaders), 4672);
+        assert_eq!(offset_of!(View, obstacles), 9792);
         assert_eq!(offset_of!(ControllerState, stall_hist), 96);
         assert_eq!(offset_of!(ControllerState, sensed_prev), 1120);
-        assert_eq!(offset_of!(ControllerParams, rules), 392);
+        assert_eq!(offset_of!(ControllerParams, rules), 400);
     }
 }

@@ -397,6 +397,9 @@ fn rule_positive_ranges_and_radii() {
     assert_eq!(refused(|s| s.rules.safety_horizon = 0.0), "rules.safety_horizon");
     assert_eq!(refused(|s| s.rules.safety_turn_deg = 0.0), "rules.safety_turn_deg");
     assert_eq!(refused(|s| s.rules.safety_turn_deg = 361.0), "rules.safety_turn_deg");
+    assert_eq!(refused(|s| s.rules.safety_separation = -1.0), "rules.safety_separation");
+    assert_eq!(refused(|s| s.rules.safety_separation = f64::NAN), "rules.safety_separation");
+    accepted(|s| s.rules.safety_separation = 0.0);
     accepted(|s| s.rules.safety_margin = Toggle::On(0.0));
 }
 

@@ -317,6 +317,11 @@ pub struct ScaleRules {
     /// The turn a way out must fly clear (degrees, up to 360: a full circle). Absent: 180.
     #[serde(default = "default_safety_turn_deg")]
     pub safety_turn_deg: f64,
+    /// The separation (m) the rule keeps between two UAVs: a neighbour whose closest approach
+    /// (both flown on for 5 s) comes within half of it is resolved vertically to all of it; 0: no
+    /// vertical resolution. Absent: 10.
+    #[serde(default = "default_safety_separation")]
+    pub safety_separation: f64,
 }
 
 fn default_safety_margin() -> Toggle {
@@ -329,6 +334,10 @@ fn default_safety_horizon() -> f64 {
 
 fn default_safety_turn_deg() -> f64 {
     180.0
+}
+
+fn default_safety_separation() -> f64 {
+    10.0
 }
 
 /// The Olfati-Saber (2006) flocking baseline, algorithm 3 (src/model/olfati.rs). Lengths in m.

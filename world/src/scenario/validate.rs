@@ -215,6 +215,7 @@ fn rules(s: &Scenario) -> Check {
     toggle("rules.safety_margin", r.safety_margin, non_negative)?;
     positive("rules.safety_horizon", r.safety_horizon)?;
     positive("rules.safety_turn_deg", r.safety_turn_deg)?;
+    non_negative("rules.safety_separation", r.safety_separation)?;
     if r.safety_turn_deg > 360.0 {
         return fail("rules.safety_turn_deg", format!("must be <= 360, not {}", r.safety_turn_deg));
     }

@@ -126,6 +126,7 @@ pub fn controller_params(s: &Scenario, variant: Variant) -> ControllerParams {
         safety_margin,
         safety_horizon: r.safety_horizon,
         safety_turn: r.safety_turn_deg.to_radians(),
+        safety_separation: r.safety_separation,
         tau_v: p.tau_v,
         tau_psi: p.tau_psi,
         rules,
