@@ -55,11 +55,19 @@ fn sim_record_is_inspected_and_replays_identically() {
     }
     assert_eq!((count(&info, "/scenario"), count(&info, "/summary")), (1, 1));
     assert_eq!(info["summary"]["trajectory_hash"], sim["trajectory_hash"]);
+    assert_eq!(info["summary"]["safety_overrides"], sim["safety_overrides"]);
     // The text form names the same things.
     let text = stdout(&columba().arg("inspect").arg(&file).output().unwrap());
-    for s in
-        ["scenario paper", "10 UAVs, 200 ticks", "/scene", "foxglove.SceneUpdate", "trajectory hash", "fault events"]
-    {
+    let overrides = format!("safety overrides {}", sim["safety_overrides"]);
+    for s in [
+        "scenario paper",
+        "10 UAVs, 200 ticks",
+        "/scene",
+        "foxglove.SceneUpdate",
+        "trajectory hash",
+        "fault events",
+        overrides.as_str(),
+    ] {
         assert!(text.contains(s), "{s:?} in\n{text}");
     }
     let out = replay(&file);

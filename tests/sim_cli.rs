@@ -293,3 +293,25 @@ fn the_safety_rule_resolves_a_head_on_pair_vertically() {
     let (off, _) = fly(&edit(&s, "safety_separation = 10.0", "safety_separation = 0.0"), "off");
     assert!(off["collisions"].as_u64().unwrap() > 0, "{off}");
 }
+
+#[test]
+fn sim_with_and_without_name_the_rules_as_compare_does() {
+    let run = |extra: &[&str]| {
+        let out = columba().args(["sim", "--scenario", "trap", "--json"]).args(extra).output().unwrap();
+        assert!(out.status.code().is_some_and(|c| c <= 1), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let off = run(&[]);
+    let on = run(&["--with", "safety"]);
+    assert_eq!(off["safety_overrides"], 0);
+    assert!(on["safety_overrides"].as_u64().unwrap() > 0, "{on}");
+    assert_ne!(on["trajectory_hash"], off["trajectory_hash"]);
+    let ablated = run(&["--without", "target_turn"]);
+    assert_ne!(ablated["trajectory_hash"], off["trajectory_hash"]);
+    for (flag, name) in [("--with", "warp_drive"), ("--without", "warp_drive")] {
+        let out = columba().args(["sim", flag, name]).output().unwrap();
+        assert_eq!(out.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(&format!("{flag}: unknown rule `warp_drive`")), "{err}");
+    }
+}

@@ -74,10 +74,11 @@ fn print_human(i: &Info) {
             f("penetrations")
         );
         println!(
-            "    order mean {}, hierarchical share {}, temporary targets {}",
+            "    order mean {}, hierarchical share {}, temporary targets {}, safety overrides {}",
             f("order_mean"),
             f("hierarchical_share"),
-            f("temp_target_activations")
+            f("temp_target_activations"),
+            f("safety_overrides")
         );
         println!("    ticks {}, trajectory hash {}", f("ticks"), f("trajectory_hash"));
         if v.get("ticks_per_s").is_some() {

@@ -33,10 +33,23 @@ pub struct Args {
     /// same bits.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=1024))]
     pub threads: u16,
+    /// Turn these [SCALE] rules off (comma-separated names, as `columba compare --without`).
+    #[arg(long, value_delimiter = ',', value_name = "RULE")]
+    pub without: Vec<String>,
+    /// Turn these rules on with their default values where the scenario has them off
+    /// (comma-separated names: `safety`; as `columba compare --with`).
+    #[arg(long, value_delimiter = ',', value_name = "RULE")]
+    pub with: Vec<String>,
 }
 
 pub fn run(a: Args) -> Result<u8, Failure> {
-    let scn = a.scenario.load()?;
+    let mut scn = a.scenario.load()?;
+    for name in &a.without {
+        scn.rule_off(name).map_err(|e| Failure::bad_input(anyhow::anyhow!("--without: {e}")))?;
+    }
+    for name in &a.with {
+        scn.rule_on(name).map_err(|e| Failure::bad_input(anyhow::anyhow!("--with: {e}")))?;
+    }
     let seed = a.seed.unwrap_or(scn.seed);
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir)
@@ -121,8 +134,8 @@ pub fn print_human(s: &Summary) {
         s.min_separation_m, s.collisions, s.min_clearance_m, s.penetrations
     );
     println!(
-        "  order mean {:.3} min {:.3}, hierarchical share {:.2}, temporary targets {}",
-        s.order_mean, s.order_min, s.hierarchical_share, s.temp_target_activations
+        "  order mean {:.3} min {:.3}, hierarchical share {:.2}, temporary targets {}, safety overrides {}",
+        s.order_mean, s.order_min, s.hierarchical_share, s.temp_target_activations, s.safety_overrides
     );
     println!("  {} ticks in {:.2} s wall, trajectory hash {}", s.ticks, s.wall_s, s.trajectory_hash);
     println!("  {}", if s.clean { "clean run" } else { "not clean" });
