@@ -27,24 +27,13 @@ pub struct Args {
     /// Lose UAV at time T in every run (its agent gone: it holds its last command); repeatable.
     #[arg(long = "lose", value_name = "UAV@T")]
     pub lose: Vec<Loss>,
-    /// Turn these [SCALE] rules off (comma-separated names, e.g. `target_turn`), for ablations;
-    /// the table's `rules` column then reads `scale-without-NAME`.
-    #[arg(long, value_delimiter = ',', value_name = "RULE")]
-    pub without: Vec<String>,
-    /// Turn these rules on with their default values where the scenario has them off
-    /// (comma-separated names: `safety`); the `rules` column then reads `scale-with-NAME`.
-    #[arg(long, value_delimiter = ',', value_name = "RULE")]
-    pub with: Vec<String>,
+    #[command(flatten)]
+    pub toggles: super::RuleToggles,
 }
 
 pub fn run(a: Args) -> Result<u8, Failure> {
     let mut scn = a.scenario.load()?;
-    for name in &a.without {
-        scn.rule_off(name).map_err(|e| Failure::bad_input(anyhow::anyhow!("--without: {e}")))?;
-    }
-    for name in &a.with {
-        scn.rule_on(name).map_err(|e| Failure::bad_input(anyhow::anyhow!("--with: {e}")))?;
-    }
+    a.toggles.apply(&mut scn)?;
     if a.seeds == 0 {
         return Err(Failure::bad_input(anyhow::anyhow!("--seeds must be at least 1")));
     }
@@ -68,11 +57,11 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         };
         let runs = run_seeds_with(&scn, c.variant(), &seeds, threads, &a.lose, tick).map_err(Failure::bad_input)?;
         let mut row = aggregate_with(c.variant(), rules, &runs, &a.lose);
-        if !a.with.is_empty() {
-            row.rules = format!("{}-with-{}", row.rules, a.with.join("+"));
+        if !a.toggles.with.is_empty() {
+            row.rules = format!("{}-with-{}", row.rules, a.toggles.with.join("+"));
         }
-        if !a.without.is_empty() {
-            row.rules = format!("{}-without-{}", row.rules, a.without.join("+"));
+        if !a.toggles.without.is_empty() {
+            row.rules = format!("{}-without-{}", row.rules, a.toggles.without.join("+"));
         }
         rows.push(row);
         all_runs.extend(runs);
@@ -92,7 +81,11 @@ pub fn run(a: Args) -> Result<u8, Failure> {
     } else {
         let lost: Vec<String> = a.lose.iter().map(|l| format!("{}@{}", l.uav, l.t)).collect();
         let lost = if lost.is_empty() { String::new() } else { format!(", lost {}", lost.join(" ")) };
-        let without = if a.without.is_empty() { String::new() } else { format!(" without {}", a.without.join(", ")) };
+        let without = if a.toggles.without.is_empty() {
+            String::new()
+        } else {
+            format!(" without {}", a.toggles.without.join(", "))
+        };
         println!("{} ({} rules{without}), seeds 1..{}{lost}", scn.name, rules.name(), a.seeds);
         println!(
             "{:<16} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8} {:>7} {:>7} {:>7}",

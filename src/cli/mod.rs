@@ -189,6 +189,33 @@ impl ScenarioArgs {
     }
 }
 
+/// `--with` / `--without`: single rules turned on or off on top of the rule set.
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct RuleToggles {
+    /// Turn these [SCALE] rules off (comma-separated names, e.g. `target_turn`), for ablations;
+    /// a compare table's `rules` column then reads `scale-without-NAME`.
+    #[arg(long, value_delimiter = ',', value_name = "RULE")]
+    pub without: Vec<String>,
+    /// Turn these rules on with their default values where the scenario has them off
+    /// (comma-separated names: `safety`); a compare table's `rules` column then reads
+    /// `scale-with-NAME`.
+    #[arg(long, value_delimiter = ',', value_name = "RULE")]
+    pub with: Vec<String>,
+}
+
+impl RuleToggles {
+    /// Applies the toggles to `scn`; an unknown name is bad input.
+    pub fn apply(&self, scn: &mut columba_world::Scenario) -> Result<(), Failure> {
+        for name in &self.without {
+            scn.rule_off(name).map_err(|e| Failure::bad_input(anyhow::anyhow!("--without: {e}")))?;
+        }
+        for name in &self.with {
+            scn.rule_on(name).map_err(|e| Failure::bad_input(anyhow::anyhow!("--with: {e}")))?;
+        }
+        Ok(())
+    }
+}
+
 /// A progress bar on stderr of `len` steps, only when stderr is a terminal and not `--json`.
 pub fn progress(len: u64, json: bool, what: &str) -> Option<indicatif::ProgressBar> {
     use std::io::IsTerminal;

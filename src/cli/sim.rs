@@ -33,23 +33,13 @@ pub struct Args {
     /// same bits.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=1024))]
     pub threads: u16,
-    /// Turn these [SCALE] rules off (comma-separated names, as `columba compare --without`).
-    #[arg(long, value_delimiter = ',', value_name = "RULE")]
-    pub without: Vec<String>,
-    /// Turn these rules on with their default values where the scenario has them off
-    /// (comma-separated names: `safety`; as `columba compare --with`).
-    #[arg(long, value_delimiter = ',', value_name = "RULE")]
-    pub with: Vec<String>,
+    #[command(flatten)]
+    pub toggles: super::RuleToggles,
 }
 
 pub fn run(a: Args) -> Result<u8, Failure> {
     let mut scn = a.scenario.load()?;
-    for name in &a.without {
-        scn.rule_off(name).map_err(|e| Failure::bad_input(anyhow::anyhow!("--without: {e}")))?;
-    }
-    for name in &a.with {
-        scn.rule_on(name).map_err(|e| Failure::bad_input(anyhow::anyhow!("--with: {e}")))?;
-    }
+    a.toggles.apply(&mut scn)?;
     let seed = a.seed.unwrap_or(scn.seed);
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir)
