@@ -1,11 +1,11 @@
 //! An intruder: a process of the run's user without the run's secret doing what it can to a
-//! live run, for `bench soak --intruder`. In passes until stopped, it opens every UAV's and
-//! agent's iceoryx2 services and tries to take their ports (a UAV's subscriber and publisher
-//! admit one each), notifies every agent's wake-up and the host's done service (spurious
+//! live run, for `bench soak --intruder`. In passes until stopped, it opens every agent's
+//! iceoryx2 services and tries to take their ports (an agent's view subscriber and command
+//! publisher admit one each), notifies every agent's wake-up and the host's done service (spurious
 //! wake-ups), and, through `/proc`, maps the host's tick gate and wakes every agent's word. A
 //! run must fly on unchanged: every port it gets is let go at once, so what it proves is that
 //! noise of a process that is not an agent changes nothing.
-use columba_model::wire::{Command, View};
+use columba_model::batch::{CommandWord, ViewWord};
 use columba_transport::gate::Gate;
 use columba_transport::ipc::{RunSpace, Svc};
 use iceoryx2::prelude::*;
@@ -20,7 +20,7 @@ pub struct IntruderCounts {
     pub passes: u64,
     /// Ports it tried and the service refused (held by the run).
     pub ports_refused: u64,
-    /// Ports it got (a UAV between two incarnations of its agent), let go at once.
+    /// Ports it got (an agent's, between two of its incarnations), let go at once.
     pub ports_taken: u64,
     pub notifies: u64,
     /// Agents' gate words it bumped and woke.
@@ -44,10 +44,9 @@ pub struct Intruder {
 }
 
 impl Intruder {
-    /// Starts pestering run `space` of host process `host_pid`, with `n_uavs` UAVs in `n_agents`
-    /// agents, once every agent is up (a port taken while an agent starts would keep that agent
+    /// Starts pestering run `space` of host process `host_pid`, with `n_agents` agents, once every agent is up (a port taken while an agent starts would keep that agent
     /// out: that is a squatter, which the identity tests cover, not noise).
-    pub fn start(space: RunSpace, host_pid: u32, n_uavs: usize, n_agents: usize) -> Intruder {
+    pub fn start(space: RunSpace, host_pid: u32, n_agents: usize) -> Intruder {
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         let thread = std::thread::spawn(move || {
@@ -68,7 +67,7 @@ impl Intruder {
             let mut gate = None;
             while !s.load(Ordering::Relaxed) {
                 c.passes += 1;
-                pass(&node, &space, n_uavs, n_agents, &mut c);
+                pass(&node, &space, n_agents, &mut c);
                 if gate.is_none() {
                     gate = host_gate(host_pid);
                 }
@@ -102,7 +101,7 @@ impl Drop for Intruder {
 }
 
 /// One pass over the run's services.
-fn pass(node: &Node<Svc>, space: &RunSpace, n_uavs: usize, n_agents: usize, c: &mut IntruderCounts) {
+fn pass(node: &Node<Svc>, space: &RunSpace, n_agents: usize, c: &mut IntruderCounts) {
     let mut tally = |ok: bool| {
         if ok {
             c.ports_taken += 1;
@@ -110,14 +109,14 @@ fn pass(node: &Node<Svc>, space: &RunSpace, n_uavs: usize, n_agents: usize, c: &
             c.ports_refused += 1;
         }
     };
-    for i in 0..n_uavs {
-        if let Ok(name) = ServiceName::new(&space.view_service(i))
-            && let Ok(svc) = node.service_builder(&name).publish_subscribe::<View>().open()
+    for a in 0..n_agents {
+        if let Ok(name) = ServiceName::new(&space.view_service(a))
+            && let Ok(svc) = node.service_builder(&name).publish_subscribe::<[ViewWord]>().open()
         {
             tally(svc.subscriber_builder().create().is_ok());
         }
-        if let Ok(name) = ServiceName::new(&space.cmd_service(i))
-            && let Ok(svc) = node.service_builder(&name).publish_subscribe::<Command>().open()
+        if let Ok(name) = ServiceName::new(&space.cmd_service(a))
+            && let Ok(svc) = node.service_builder(&name).publish_subscribe::<[CommandWord]>().open()
         {
             tally(svc.publisher_builder().create().is_ok());
         }

@@ -82,7 +82,7 @@ pub fn soak(
             ]);
         }
         let mut child = cmd.args(["--run-id", &space.run_id]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn()?;
-        let pest = intruder.then(|| crate::intruder::Intruder::start(space.clone(), child.id(), n, n));
+        let pest = intruder.then(|| crate::intruder::Intruder::start(space.clone(), child.id(), n));
         let until = Instant::now() + timeout;
         let mut finished = false;
         while Instant::now() < until {

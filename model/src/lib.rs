@@ -9,6 +9,7 @@
 //!   [`temp_target`] or [`command`], with a test against its closed form next to it;
 //!   [`controller`] puts them together; [`olfati`] is the Olfati-Saber (2006) flocking baseline
 //!   over the same view and command.
+pub mod batch;
 pub mod command;
 pub mod controller;
 pub mod forces;

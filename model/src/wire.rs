@@ -8,8 +8,9 @@ use iceoryx2::prelude::ZeroCopySend;
 /// The protocol version in every view and command: bumped whenever a layout below changes (the
 /// type names carry the layout's number) or the meaning of a field does (4: rule bits 11–13 and
 /// bit 2 of `temp_blocked`, the arrival and trap rules, on layouts v3; 5: a hello carries the
-/// run's secret). The host rejects commands and hellos of another version.
-pub const WIRE_VERSION: u32 = 7;
+/// run's secret; 8: views and commands travel in per-agent batches, `batch`). The host rejects
+/// commands and hellos of another version, an agent batches of another.
+pub const WIRE_VERSION: u32 = 8;
 /// [`Command::tick`] of the hello an agent sends once its ports exist.
 pub const READY_TICK: u64 = u64::MAX;
 /// A run's secret (128 random bits): an agent proves with it in its hello that it belongs to the

@@ -107,26 +107,40 @@ impl ShardPass<'_> {
         self.uavs.iter().filter(|u| u.live && u.viewed && !u.answered).count()
     }
 
-    /// Drains UAV `i`'s commands: each judged, a valid one of a live UAV copied into its command
-    /// slot (the one copy), each header into its inbox; marks it answered by the first that answers.
-    fn poll(&mut self, link: &mut dyn LaneLink, i: usize) -> Result<()> {
+    /// Drains agent `a`'s commands: each judged, a valid one of a live UAV copied into its
+    /// command slot (the one copy), each header into its UAV's inbox; a UAV is answered by the
+    /// first that answers. A command for a UAV that is not the agent's is judged as for that UAV
+    /// from a publisher that is not its own (when that UAV is this lane's; else it is dropped
+    /// and the main thread is not told: the unsharded host counts it).
+    fn poll(&mut self, link: &mut dyn LaneLink, a: usize) -> Result<()> {
         let recv_ns = mono_ns();
-        let (tick, t_h, own) = (self.tick, self.t_h, self.own[i]);
+        let (tick, t_h) = (self.tick, self.t_h);
         // A drain pass (hellos before the first tick) has nothing to answer.
         let judge = self.pass != Pass::Drain;
-        let first_agent = self.first_agent;
-        let u = &mut self.uavs[i - self.first_uav];
-        let cmd = &mut self.cmds[i - self.first_uav];
-        let a = self.agents[u.agent - first_agent];
-        link.drain(i, &mut |c, publisher| {
+        let (first_agent, first_uav) = (self.first_agent, self.first_uav);
+        let mine = self.agent_uavs[a - first_agent].clone();
+        let agent = self.agents[a - first_agent];
+        let (uavs, cmds, own) = (&mut *self.uavs, &mut *self.cmds, self.own);
+        link.drain(a, &mut |c, publisher| {
+            let i = c.uav as usize;
+            let Some(k) = i.checked_sub(first_uav).filter(|&k| k < uavs.len()) else { return };
+            let u = &mut uavs[k];
+            let foreign = !mine.contains(&i);
             let (mut reason, mut copied) = (None, false);
+            if c.tick == READY_TICK && foreign {
+                return;
+            }
             if c.tick != READY_TICK {
-                reason = reject(c, i, tick, a.incarnation, publisher, u.publisher, &own, u.z, t_h);
+                reason = if foreign {
+                    Some(Reject::WrongPublisher)
+                } else {
+                    reject(c, i, tick, agent.incarnation, publisher, u.publisher, &own[i], u.z, t_h)
+                };
                 if judge && u.live && !u.answered {
                     u.answered = counts_as_answer(c.tick, reason, tick);
                 }
                 if judge && u.live && reason.is_none() {
-                    cmd.copy_from(c, u.tail);
+                    cmds[k].copy_from(c, u.tail);
                     copied = true;
                 }
             }
@@ -134,22 +148,21 @@ impl ShardPass<'_> {
         })
     }
 
-    /// Polls the UAVs of the agents in `agents` (indices of the whole run) that have not answered.
+    /// Polls the agents in `agents` (indices of the whole run) that have a UAV not answered.
     fn poll_agents(&mut self, link: &mut dyn LaneLink, agents: &[usize]) -> Result<()> {
         for &a in agents {
-            for i in self.agent_uavs[a - self.first_agent].clone() {
-                if !self.uav(i).answered {
-                    self.poll(link, i)?;
-                }
+            if self.agent_uavs[a - self.first_agent].clone().any(|i| !self.uav(i).answered) {
+                self.poll(link, a)?;
             }
         }
         Ok(())
     }
 
     fn poll_unanswered(&mut self, link: &mut dyn LaneLink) -> Result<()> {
-        for k in 0..self.uavs.len() {
-            if !self.uavs[k].answered {
-                self.poll(link, self.first_uav + k)?;
+        for k in 0..self.agents.len() {
+            let a = self.first_agent + k;
+            if self.agent_uavs[k].clone().any(|i| !self.uav(i).answered) {
+                self.poll(link, a)?;
             }
         }
         Ok(())
@@ -166,8 +179,8 @@ impl ShardPass<'_> {
         let mut woken = Vec::new();
         match self.pass {
             Pass::Drain => {
-                for k in 0..self.uavs.len() {
-                    self.poll(link, self.first_uav + k)?;
+                for k in 0..self.agents.len() {
+                    self.poll(link, self.first_agent + k)?;
                 }
                 return Ok(());
             }
@@ -225,10 +238,10 @@ impl ShardPass<'_> {
                 u.sent_ns = stamp;
                 link.publish(i, &mut |v| {
                     lists.fill_own_view(f, i, v);
-                    v.send_stamp_ns = stamp;
                     v.incarnation = agent.incarnation;
                 })?;
             }
+            link.send(a)?;
             if agent.live {
                 link.wake().wake(a)?;
             }

@@ -56,11 +56,13 @@ impl RunSpace {
         cfg
     }
 
-    pub fn view_service(&self, uav: usize) -> String {
-        format!("columba/{}/uav/{uav}/view", self.run_id)
+    /// Host → agent: the agent's view batch of each tick.
+    pub fn view_service(&self, agent: usize) -> String {
+        format!("columba/{}/agent/{agent}/view", self.run_id)
     }
-    pub fn cmd_service(&self, uav: usize) -> String {
-        format!("columba/{}/uav/{uav}/cmd", self.run_id)
+    /// Agent → host: the agent's command batch of each tick.
+    pub fn cmd_service(&self, agent: usize) -> String {
+        format!("columba/{}/agent/{agent}/cmd", self.run_id)
     }
     /// Host → agent wake-up after the agent's views of a tick are published.
     pub fn wake_service(&self, agent: usize) -> String {
@@ -434,7 +436,7 @@ mod tests {
         assert!(RunSpace::new("a/b").is_err());
         assert!(RunSpace::new(&"x".repeat(25)).is_err());
         let s = RunSpace::new("t-1").unwrap();
-        assert_eq!(s.view_service(3), "columba/t-1/uav/3/view");
+        assert_eq!(s.view_service(3), "columba/t-1/agent/3/view");
         assert!(s.prefix.starts_with("cb_t-1_"));
         assert_ne!(RunSpace::generate().run_id, "");
     }

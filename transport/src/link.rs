@@ -187,16 +187,42 @@ pub(crate) fn stamped(recv_ns: u64, c: &mut Command, view: &View, f: &mut dyn Fn
     c.send_stamp_ns = mono_ns();
 }
 
+/// How a run's UAVs are packed into agents: agent `a` flies UAVs `a·k .. min((a + 1)·k, n)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Packing {
+    pub n_uavs: usize,
+    /// k: UAVs per agent (the last agent may have fewer).
+    pub per_agent: usize,
+}
+
+impl Packing {
+    pub fn new(n_uavs: usize, per_agent: usize) -> Packing {
+        Packing { n_uavs, per_agent: per_agent.clamp(1, n_uavs.max(1)) }
+    }
+    pub fn agents(&self) -> usize {
+        self.n_uavs.div_ceil(self.per_agent)
+    }
+    pub fn agent_of(&self, i: usize) -> usize {
+        i / self.per_agent
+    }
+    pub fn uavs(&self, a: usize) -> std::ops::Range<usize> {
+        (a * self.per_agent).min(self.n_uavs)..((a + 1) * self.per_agent).min(self.n_uavs)
+    }
+}
+
 /// One host thread's share of a transport a sharded host runs on (see `sim-host/src/shard.rs`):
-/// the ports of a range of UAVs and the wake-ups of their agents, used on the thread that opened
-/// them only.
+/// the ports of a range of agents and their wake-ups, used on the thread that opened them only.
 pub trait LaneLink {
-    /// The UAVs of the lane.
-    fn uavs(&self) -> std::ops::Range<usize>;
+    /// The lane's agents.
+    fn agents(&self) -> std::ops::Range<usize>;
     /// [`HostLink::publish`] for a UAV of the lane.
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()>;
-    /// [`HostLink::drain`] for a UAV of the lane.
-    fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()>;
+    /// [`HostLink::send`] for an agent of the lane.
+    fn send(&mut self, a: usize) -> Result<()>;
+    /// [`HostLink::send_stop`] for an agent of the lane.
+    fn send_stop(&mut self, a: usize) -> Result<()>;
+    /// [`HostLink::drain`] for an agent of the lane.
+    fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()>;
     /// How the lane's agents are woken, and wake it.
     fn wake(&mut self) -> &mut dyn crate::wake::HostWake;
 }
@@ -220,14 +246,14 @@ pub trait HostLink {
     fn name(&self) -> &'static str;
     /// Whether agents are separate processes the host spawns (`columba agent --transport NAME`).
     fn processes(&self) -> bool;
-    /// Writes UAV `i`'s view (`fill` writes every field) and sends it.
+    /// Adds UAV `i`'s view to its agent's batch of the tick (`model::batch`): `fill` writes
+    /// every field, but the state tail of an uninformed UAV, which a batch does not carry
+    /// (`World::fill_own_view`).
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()>;
-    /// Whether the buffer `publish` hands to `fill` for UAV `i` holds only UAV `i`'s views, all
-    /// written by `fill`, starting from zeros (then the host writes no state tail of uninformed
-    /// UAVs: `World::fill_own_view`).
-    fn own_view_buffers(&self) -> bool {
-        false
-    }
+    /// Sends agent `a`'s batch of the tick (nothing if no view was added).
+    fn send(&mut self, a: usize) -> Result<()>;
+    /// Sends agent `a` the batch that tells it to exit.
+    fn send_stop(&mut self, a: usize) -> Result<()>;
     /// Before a tick's views: `live` agents will be woken and must answer `tick`.
     fn begin_tick(&mut self, _tick: u64, _live: u32) {}
     /// How agents are woken (`gate`, `events`, `socket`, `channel`).
@@ -237,10 +263,11 @@ pub trait HostLink {
     fn wake(&mut self, a: usize) -> Result<()>;
     /// Sends every wake-up held back.
     fn flush_wakes(&mut self) {}
-    /// Calls `f(command, publisher id)` with every command waiting for UAV `i`.
-    fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()>;
-    /// Whether a command is waiting for UAV `i`.
-    fn has_command(&mut self, i: usize) -> bool;
+    /// Calls `f(command, publisher id)` with every command waiting from agent `a` (each says
+    /// its UAV: the host checks it is one of the agent's).
+    fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()>;
+    /// Whether commands are waiting from agent `a`.
+    fn has_command(&mut self, a: usize) -> bool;
     /// Blocks until some agent signalled (or `timeout`); `woken` gets those agents.
     fn wait(&mut self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()>;
     /// Without blocking: sets `out` to agents that said they answered the tick since the last
@@ -291,31 +318,18 @@ pub trait HostLink {
         None
     }
     /// Tells every agent to exit.
-    fn stop_all(&mut self, n_uavs: usize, n_agents: usize) {
-        for i in 0..n_uavs {
-            let _ = self.publish(i, &mut |v| {
-                v.uav = i as u32;
-                v.tick = columba_model::wire::STOP_TICK;
-            });
-        }
+    fn stop_all(&mut self, n_agents: usize) {
         for a in 0..n_agents {
+            let _ = self.send_stop(a);
             let _ = self.wake(a);
         }
         self.flush_wakes();
     }
 }
 
-/// Sets `woken` to the agents that have a command already read into an inbox (by a drain for
-/// another UAV of theirs): a transport's wait reports them before it blocks.
-pub(crate) fn agents_with_inbox<T>(
-    inbox: &[std::collections::VecDeque<T>],
-    uav_agent: &[usize],
-    woken: &mut Vec<usize>,
-) {
+/// Sets `woken` to the agents that have a command already read into their inbox (a transport's
+/// wait reports them before it blocks).
+pub(crate) fn agents_with_inbox<T>(inbox: &[std::collections::VecDeque<T>], woken: &mut Vec<usize>) {
     woken.clear();
-    for (q, &a) in inbox.iter().zip(uav_agent) {
-        if !q.is_empty() && !woken.contains(&a) {
-            woken.push(a);
-        }
-    }
+    woken.extend(inbox.iter().enumerate().filter(|(_, q)| !q.is_empty()).map(|(a, _)| a));
 }

@@ -3,15 +3,13 @@
 use super::*;
 
 impl Host<'_> {
-    /// Polls the UAVs of the agents in `self.woken` (those not yet answered, if the link says so).
+    /// Polls the agents in `self.woken` (those with a UAV not yet answered, if the link says so).
     pub(super) fn poll_woken(&mut self, tick: u64, cmds: &mut [Command]) -> Result<()> {
         let woken = std::mem::take(&mut self.woken);
         let all = !link!(self).poll_unanswered_only();
         for &a in &woken {
-            for i in self.agents[a].uavs.clone() {
-                if all || !self.uavs[i].answered {
-                    self.poll_uav(i, tick, cmds)?;
-                }
+            if all || self.agents[a].uavs.clone().any(|i| !self.uavs[i].answered) {
+                self.poll_agent(a, tick, cmds)?;
             }
         }
         self.woken = woken;
@@ -24,7 +22,7 @@ impl Host<'_> {
         self.poll_woken(tick, cmds)
     }
 
-    /// Drains every UAV (hello phase).
+    /// Drains every agent (hello phase).
     pub(super) fn poll_all(&mut self, tick: u64, ticker: &mut HostTicker) -> Result<()> {
         let (pool, cmds) = ticker.parts_mut();
         if self.shard.is_some() {
@@ -34,18 +32,26 @@ impl Host<'_> {
             self.take_collected(tick);
             return Ok(());
         }
-        for i in 0..self.uavs.len() {
-            self.poll_uav(i, tick, cmds)?;
+        for a in 0..self.agents.len() {
+            self.poll_agent(a, tick, cmds)?;
         }
         Ok(())
     }
 
-    /// Drains UAV `i`'s commands: hellos, this tick's answer, and everything to reject; each
-    /// taken as it comes, the one that applies copied once, from the transport into `cmds[i]`.
-    pub(super) fn poll_uav(&mut self, i: usize, tick: u64, cmds: &mut [Command]) -> Result<()> {
+    /// Drains agent `a`'s commands: hellos, this tick's answers, and everything to reject; each
+    /// taken as it comes, the one that applies copied once, from the transport into its UAV's slot.
+    pub(super) fn poll_agent(&mut self, a: usize, tick: u64, cmds: &mut [Command]) -> Result<()> {
         let recv_ns = mono_ns();
         let link = self.link.take().expect("the link is in place");
-        let r = link.drain(i, &mut |c, p| self.take_command(i, tick, c, p, recv_ns, cmds));
+        let r = link.drain(a, &mut |c, p| {
+            let i = c.uav as usize;
+            if self.agents[a].uavs.contains(&i) {
+                self.take_command(i, tick, c, p, recv_ns, cmds);
+            } else {
+                // Sent by agent `a` for a UAV that is not one of its own.
+                self.faults.count_rejected(if i < self.uavs.len() { Reject::WrongPublisher } else { Reject::WrongUav });
+            }
+        });
         self.link = Some(link);
         self.end_lost_agents();
         r

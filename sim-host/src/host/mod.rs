@@ -18,6 +18,7 @@ use columba_os::mono_ns;
 use columba_transport::Wait;
 use columba_transport::iox::host::{GateSpec, with_link};
 use columba_transport::ipc::{RunClaim, RunSpace, cleanup_dead_nodes};
+use columba_transport::link::Packing;
 use columba_transport::link::{AgentConfig, HostLink, LaneLink};
 use columba_world::pool::{Job, Pool};
 use columba_world::tick::{Control, Lanes, Ticker};
@@ -233,12 +234,11 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
     set.secret = *_files.0.secret();
     // Stale resources of dead nodes of this namespace (a previous crashed run with this id).
     cleanup_dead_nodes(&cfg.space.config());
-    let uav_agent: Vec<usize> = (0..n).map(|i| i / k).collect();
     match cfg.transport {
         Transport::Iceoryx2 => {
             let sharded = shard_plan(cfg, n_agents, k);
             let lanes = sharded.as_ref().map_or(vec![0], |(_, l)| l.clone());
-            // The main thread owns the ports of the last lane's UAVs; each worker its lane's.
+            // The main thread owns the ports of the last lane's agents; each worker its lane's.
             let lane_uavs: Vec<std::ops::Range<usize>> = (0..lanes.len())
                 .map(|l| {
                     let end = lanes.get(l + 1).map_or(n, |&a| a * k);
@@ -254,11 +254,10 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
                     group: (GATE_WAKE_UAVS / k).max(1),
                     step: (GATE_ANSWER_UAVS / k).max(1) as u32,
                     lanes: lanes.clone(),
-                    uavs: lane_uavs.clone(),
                 }),
                 _ => None,
             };
-            with_link(&cfg.space, n, n_agents, gate, |link| {
+            with_link(&cfg.space, Packing::new(n, k), gate, |link| {
                 let (ticker, shard) = match sharded {
                     Some((plan, lanes)) => sharded_tick(cfg, &world, &*link, plan, &lanes, lane_uavs)?,
                     None => (one_thread(&world), None),
@@ -267,7 +266,7 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
             })
         }
         Transport::Uds => {
-            let mut link = columba_transport::uds::host::UdsHost::create(&cfg.space, n, n_agents, uav_agent)?;
+            let mut link = columba_transport::uds::host::UdsHost::create(&cfg.space, Packing::new(n, k))?;
             let ticker = one_thread(&world);
             fly_over(cfg, set, &mut link, world, ticker, own, stop, t_start, &mut on_tick, None)
         }

@@ -5,21 +5,18 @@ impl Host<'_> {
     /// A stop view to every live UAV, then SIGTERM / SIGKILL for whatever is left.
     pub(super) fn stop_agents(&mut self, ticker: &mut HostTicker) {
         if self.shard.is_some() {
-            // Each host thread publishes the stop views of its UAVs.
+            // Each host thread sends the stops of its agents.
             let (pool, _) = ticker.parts_mut();
             let stop = |lane: &mut Box<dyn LaneLink>| {
-                for i in lane.uavs() {
-                    let _ = lane.publish(i, &mut |v| {
-                        v.uav = i as u32;
-                        v.tick = columba_model::wire::STOP_TICK;
-                    });
+                for a in lane.agents() {
+                    let _ = lane.send_stop(a);
                 }
             };
             let mut jobs: Vec<_> = (1..pool.threads()).map(|_| stop).collect();
             let mut refs: Vec<&mut Job<'_, Box<dyn LaneLink>>> = jobs.iter_mut().map(|j| j as _).collect();
             pool.run_with(&mut refs, &mut || ());
         }
-        link!(self).stop_all(self.uavs.len(), self.agents.len());
+        link!(self).stop_all(self.agents.len());
         self.sup.stop_all(Duration::from_secs(2));
     }
 

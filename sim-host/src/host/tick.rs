@@ -78,7 +78,6 @@ impl Host<'_> {
     /// Agent by agent: its UAVs' neighbourhoods and views, then its wake-up, so the first agents
     /// compute while the host still works for the others; every few agents, the answers already in.
     fn publish_all(&mut self, f: &Frozen, lists: &mut Lists, cmds: &mut [Command], tick: u64) -> Result<()> {
-        let own_buffers = link!(self).own_view_buffers();
         if self.set.notifies {
             let live = self.agents.iter().filter(|a| a.status == Status::Live).count();
             link!(self).begin_tick(tick, live as u32);
@@ -99,15 +98,11 @@ impl Host<'_> {
                 let inc = self.agents[a].incarnation;
                 let lists = &*lists;
                 link!(self).publish(i, &mut |v| {
-                    if own_buffers {
-                        lists.fill_own_view(f, i, v);
-                    } else {
-                        lists.fill_with(f, i, v, true, true);
-                    }
-                    v.send_stamp_ns = stamp;
+                    lists.fill_own_view(f, i, v);
                     v.incarnation = inc;
                 })?;
             }
+            link!(self).send(a)?;
             if self.set.notifies && self.agents[a].status == Status::Live {
                 link!(self).wake(a)?;
             }
@@ -137,9 +132,10 @@ impl Host<'_> {
                 return Ok(());
             }
             if spin_until.is_none_or(|t| now < t) || !self.set.notifies {
-                for i in 0..self.uavs.len() {
-                    if !self.uavs[i].answered && link!(self).has_command(i) {
-                        self.poll_uav(i, tick, cmds)?;
+                for a in 0..self.agents.len() {
+                    let waiting = self.agents[a].uavs.clone().any(|i| !self.uavs[i].answered);
+                    if waiting && link!(self).has_command(a) {
+                        self.poll_agent(a, tick, cmds)?;
                     }
                 }
                 std::thread::yield_now();

@@ -7,62 +7,86 @@
 //! (a hung test double unwinds out of its hang), and the host sees the thread finished.
 use crate::doubles::{self, Misbehave};
 use crate::link::{AgentConfig, AgentLink, Served, stamped};
-use anyhow::Result;
-use columba_model::wire::{Command, View};
+use anyhow::{Context, Result};
+use columba_model::batch::{self, ViewBatchReader, command_batch_words};
+use columba_model::wire::{Command, READY_TICK, View, WIRE_VERSION};
 use columba_os::mono_ns;
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, TryRecvError};
 use std::time::Duration;
 
 /// Host → agent.
 pub enum ToAgent {
-    View(Box<View>),
+    /// The agent's view batch of a tick (`model::batch`).
+    Views(Vec<u64>),
     Stop,
     /// End the thread now, without answering anything else.
     Kill,
 }
 
-/// Agent → host: the command and the view box back for reuse. `agent` is set by the agent's
-/// link, which the host built: it says which agent sent the command.
+/// Agent → host: a command batch and the view batch's buffer back for reuse. `agent` is set by
+/// the agent's link, which the host built: it says which agent sent the commands.
 pub struct FromAgent {
     pub agent: usize,
-    pub cmd: Box<Command>,
-    pub view: Option<Box<View>>,
+    pub cmds: Vec<u64>,
+    pub views: Option<Vec<u64>>,
 }
 
 pub struct InprocAgent {
     agent: usize,
+    /// UAVs of the agent.
+    k: usize,
     rx: Receiver<ToAgent>,
     tx: Sender<FromAgent>,
     pending: Option<ToAgent>,
-    // Boxes travel through the channels and back: recycling them avoids copying 1.4 kB commands.
-    #[allow(clippy::vec_box)]
-    pool: Vec<Box<Command>>,
-    returned: Receiver<Box<Command>>,
+    /// Command batch buffers: they travel to the host and back.
+    pool: Vec<Vec<u64>>,
+    returned: Receiver<Vec<u64>>,
+    view: Box<View>,
     gone: bool,
     misbehave: Option<Misbehave>,
 }
 
 impl InprocAgent {
-    pub fn new(agent: usize, rx: Receiver<ToAgent>, tx: Sender<FromAgent>, returned: Receiver<Box<Command>>) -> Self {
-        InprocAgent { agent, rx, tx, pending: None, pool: Vec::new(), returned, gone: false, misbehave: None }
+    pub fn new(agent: usize, rx: Receiver<ToAgent>, tx: Sender<FromAgent>, returned: Receiver<Vec<u64>>) -> Self {
+        InprocAgent {
+            agent,
+            k: 0,
+            rx,
+            tx,
+            pending: None,
+            pool: Vec::new(),
+            returned,
+            view: View::boxed(),
+            gone: false,
+            misbehave: None,
+        }
     }
 
-    fn command_box(&mut self) -> Box<Command> {
+    /// A zeroed command batch buffer for `k` commands.
+    fn command_batch(&mut self, k: usize) -> Vec<u64> {
         while let Ok(c) = self.returned.try_recv() {
             self.pool.push(c);
         }
-        self.pool.pop().unwrap_or_else(|| Box::new(Command::zeroed()))
+        let mut b = self.pool.pop().unwrap_or_default();
+        b.clear();
+        b.resize(command_batch_words(k), 0);
+        b
     }
 
-    /// One hello per UAV, as over the other transports (and the agent's test double, if any).
+    /// One hello per UAV in one batch, as over the other transports (and the agent's test
+    /// double, if any).
     pub fn hello(&mut self, cfg: &AgentConfig) {
         self.misbehave = cfg.misbehave;
-        for &u in &cfg.uavs {
-            let mut c = self.command_box();
+        self.k = cfg.uavs.len();
+        let mut b = self.command_batch(self.k);
+        let (head, cmds) = batch::commands_mut(&mut b, self.k);
+        (head.version, head.agent, head.tick, head.incarnation) =
+            (WIRE_VERSION, self.agent as u32, READY_TICK, cfg.incarnation);
+        for (c, &u) in cmds.iter_mut().zip(&cfg.uavs) {
             *c = Command::hello(u as u32, cfg.incarnation, &cfg.secret);
-            if self.tx.send(FromAgent { agent: self.agent, cmd: c, view: None }).is_err() {
-                self.gone = true;
-            }
+        }
+        if self.tx.send(FromAgent { agent: self.agent, cmds: b, views: None }).is_err() {
+            self.gone = true;
         }
     }
 }
@@ -88,26 +112,38 @@ impl AgentLink for InprocAgent {
             match msg {
                 ToAgent::Stop => return Ok(Served::Stop),
                 ToAgent::Kill => return Err(Killed.into()),
-                ToAgent::View(view) => {
+                ToAgent::Views(words) => {
                     let recv = mono_ns();
-                    let mut cmd = self.command_box();
-                    stamped(recv, &mut cmd, &view, f);
-                    let forged = (doubles::is(self.misbehave, Misbehave::OtherUavService)).then(|| {
-                        // Misbehaviour: also command the next UAV (the host knows who sent it).
-                        let mut c = self.command_box();
-                        *c = *cmd;
-                        c.uav += 1;
-                        c.v_c = view.own_params.v_min;
-                        c
-                    });
-                    if self.tx.send(FromAgent { agent: self.agent, cmd, view: Some(view) }).is_err() {
+                    let mut views = ViewBatchReader::new(&words).context("a view batch")?;
+                    let head = *views.header();
+                    let mut out = self.command_batch(self.k);
+                    let (oh, cmds) = batch::commands_mut(&mut out, self.k);
+                    (oh.version, oh.agent, oh.tick, oh.incarnation) =
+                        (WIRE_VERSION, self.agent as u32, head.tick, head.incarnation);
+                    let mut m = 0;
+                    while m < cmds.len() && views.next_into(&mut self.view).context("a view batch")?.is_some() {
+                        stamped(recv, &mut cmds[m], &self.view, f);
+                        m += 1;
+                    }
+                    oh.n_commands = m as u32;
+                    let last = (m > 0).then(|| cmds[m - 1]);
+                    if self.tx.send(FromAgent { agent: self.agent, cmds: out, views: Some(words) }).is_err() {
                         self.gone = true;
                         break;
                     }
-                    if let Some(c) = forged {
-                        let _ = self.tx.send(FromAgent { agent: self.agent, cmd: c, view: None });
+                    if let Some(mut c) = last.filter(|_| doubles::is(self.misbehave, Misbehave::OtherUavService)) {
+                        // Misbehaviour: also command the next agent's first UAV (the host knows
+                        // who sent it).
+                        let mut b = self.command_batch(1);
+                        let (fh, fc) = batch::commands_mut(&mut b, 1);
+                        (fh.version, fh.agent, fh.tick, fh.incarnation) =
+                            (WIRE_VERSION, self.agent as u32, head.tick, head.incarnation);
+                        c.uav = ((self.agent + 1) * self.k) as u32;
+                        c.v_c = self.view.own_params.v_min;
+                        fc[0] = c;
+                        let _ = self.tx.send(FromAgent { agent: self.agent, cmds: b, views: None });
                     }
-                    n += 1;
+                    n += m;
                 }
             }
         }

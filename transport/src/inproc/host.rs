@@ -11,7 +11,8 @@
 use super::agent::{FromAgent, InprocAgent, ToAgent};
 use crate::link::{AgentConfig, AgentEnd, HostLink, LossPath, ThreadEnd};
 use anyhow::Result;
-use columba_model::wire::{Command, View};
+use columba_model::batch::{self, ViewBatchWriter, view_batch_words};
+use columba_model::wire::{Command, STOP_TICK, View};
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, bounded, unbounded};
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -23,7 +24,7 @@ use std::time::{Duration, Instant};
 struct AgentThread {
     cfg: AgentConfig,
     to_agent: Option<Sender<ToAgent>>,
-    returns: Option<Sender<Box<Command>>>,
+    returns: Option<Sender<Vec<u64>>>,
     kill: Arc<AtomicBool>,
     handle: Option<JoinHandle<ThreadEnd>>,
     /// How the thread ended, once joined.
@@ -59,11 +60,13 @@ pub struct InprocHost {
     tx_cmd: Sender<FromAgent>,
     from_agents: Receiver<FromAgent>,
     uav_agent: Vec<usize>,
-    /// Per UAV: commands and the agent that sent them.
-    inbox: Vec<VecDeque<(Box<Command>, usize)>>,
-    // Boxes travel through the channels and back: recycling them avoids copying 13 kB views.
-    #[allow(clippy::vec_box)]
-    views: Vec<Box<View>>,
+    /// Per agent: the command batches it sent.
+    inbox: Vec<VecDeque<Vec<u64>>>,
+    /// View batch buffers: they travel to the agents and back.
+    views: Vec<Vec<u64>>,
+    /// Per agent: its view batch of the tick being written.
+    batches: Vec<Option<(Vec<u64>, ViewBatchWriter)>>,
+    scratch: Box<View>,
     body: AgentThreadFn,
 }
 
@@ -81,7 +84,7 @@ impl InprocHost {
                 uav_agent[u] = a;
             }
         }
-        let agents = agents
+        let agents: Vec<AgentThread> = agents
             .into_iter()
             .map(|cfg| AgentThread {
                 cfg,
@@ -93,24 +96,26 @@ impl InprocHost {
             })
             .collect();
         let (tx_cmd, from_agents) = unbounded::<FromAgent>();
+        let n_agents = agents.len();
         InprocHost {
             agents,
             tx_cmd,
             from_agents,
             uav_agent,
-            inbox: (0..n_uavs).map(|_| VecDeque::new()).collect(),
+            inbox: (0..n_agents).map(|_| VecDeque::new()).collect(),
             views: Vec::new(),
+            batches: (0..n_agents).map(|_| None).collect(),
+            scratch: View::boxed(),
             body,
         }
     }
 
     fn take(&mut self, m: FromAgent) {
-        if let Some(v) = m.view {
+        if let Some(v) = m.views {
             self.views.push(v);
         }
-        let u = m.cmd.uav as usize;
-        if u < self.inbox.len() {
-            self.inbox[u].push_back((m.cmd, m.agent));
+        if let Some(q) = self.inbox.get_mut(m.agent) {
+            q.push_back(m.cmds);
         }
     }
 
@@ -152,7 +157,7 @@ impl HostLink for InprocHost {
         let mut cfg = t.cfg.clone();
         cfg.incarnation = incarnation;
         let (tx_view, rx_view) = bounded::<ToAgent>(4 * cfg.uavs.len() + 4);
-        let (tx_ret, rx_ret) = unbounded::<Box<Command>>();
+        let (tx_ret, rx_ret) = unbounded::<Vec<u64>>();
         let link = InprocAgent::new(a, rx_view, self.tx_cmd.clone(), rx_ret);
         let kill = Arc::new(AtomicBool::new(false));
         let switch = kill.clone();
@@ -176,52 +181,71 @@ impl HostLink for InprocHost {
         AgentEnd::Thread(self.agents[a].exit.unwrap_or(ThreadEnd::Running))
     }
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
-        let mut v = self.views.pop().unwrap_or_else(View::boxed);
-        fill(&mut v);
         let a = self.uav_agent[i];
+        fill(&mut self.scratch);
+        let k = self.agents[a].cfg.uavs.len();
+        if self.batches[a].is_none() {
+            let mut words = self.views.pop().unwrap_or_default();
+            words.resize(view_batch_words(k), 0);
+            self.batches[a] = Some((words, ViewBatchWriter::new(a as u32)));
+        }
+        let (words, w) = self.batches[a].as_mut().expect("made above");
+        w.push(words, &self.scratch).map_err(|e| anyhow::anyhow!("view batch of agent {a}: {e}"))
+    }
+    fn send(&mut self, a: usize) -> Result<()> {
+        let Some((mut words, w)) = self.batches[a].take() else { return Ok(()) };
+        w.finish(&mut words, columba_os::mono_ns(), STOP_TICK);
         if let Some(tx) = &self.agents[a].to_agent
-            && let Err(e) = tx.try_send(ToAgent::View(v))
-            && let ToAgent::View(v) = e.into_inner()
+            && let Err(e) = tx.try_send(ToAgent::Views(words))
+            && let ToAgent::Views(words) = e.into_inner()
         {
-            // Its queue is full (a stuck agent): the view is dropped, the deadline will tell.
-            self.views.push(v);
+            // Its queue is full (a stuck agent): the batch is dropped, the deadline will tell.
+            self.views.push(words);
+        }
+        Ok(())
+    }
+    fn send_stop(&mut self, a: usize) -> Result<()> {
+        if let Some(tx) = &self.agents[a].to_agent {
+            let _ = tx.try_send(ToAgent::Stop);
         }
         Ok(())
     }
     fn wake(&mut self, _a: usize) -> Result<()> {
         Ok(())
     }
-    fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
+    fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
         self.pump();
-        while let Some((c, from)) = self.inbox[i].pop_front() {
-            f(&c, from as u128);
-            if let Some(r) = &self.agents[from].returns {
-                let _ = r.send(c);
+        let k = self.agents[a].cfg.uavs.len();
+        while let Some(b) = self.inbox[a].pop_front() {
+            if let Ok((_, cmds)) = batch::commands(&b, k) {
+                cmds.iter().for_each(|c| f(c, a as u128));
+            }
+            if let Some(r) = &self.agents[a].returns {
+                let _ = r.send(b);
             }
         }
         Ok(())
     }
-    fn has_command(&mut self, i: usize) -> bool {
-        if self.inbox[i].is_empty() {
+    fn has_command(&mut self, a: usize) -> bool {
+        if self.inbox[a].is_empty() {
             self.pump();
         }
-        !self.inbox[i].is_empty()
+        !self.inbox[a].is_empty()
     }
     fn wait(&mut self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()> {
-        crate::link::agents_with_inbox(&self.inbox, &self.uav_agent, woken);
+        crate::link::agents_with_inbox(&self.inbox, woken);
         if !woken.is_empty() {
             return Ok(());
         }
         match self.from_agents.recv_timeout(timeout) {
             Ok(m) => {
-                let a = self.uav_agent.get(m.cmd.uav as usize).copied().unwrap_or(m.agent);
-                woken.push(a);
+                woken.push(m.agent);
                 self.take(m);
             }
             Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => {}
         }
         while let Ok(m) = self.from_agents.try_recv() {
-            let a = self.uav_agent.get(m.cmd.uav as usize).copied().unwrap_or(m.agent);
+            let a = m.agent;
             if !woken.contains(&a) {
                 woken.push(a);
             }
@@ -243,7 +267,7 @@ impl HostLink for InprocHost {
             }
         }
     }
-    fn stop_all(&mut self, _n_uavs: usize, _n_agents: usize) {
+    fn stop_all(&mut self, _n_agents: usize) {
         for t in &self.agents {
             if let Some(tx) = &t.to_agent {
                 let _ = tx.try_send(ToAgent::Stop);

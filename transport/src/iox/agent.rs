@@ -7,37 +7,37 @@ use crate::ipc::{HOST_NODE, RunSpace, Svc, node_liveness};
 use crate::link::{AgentConfig, AgentLink, PortsTaken, Served, stamped};
 use crate::wake::AgentWake;
 use anyhow::{Context, Result, bail};
-use columba_model::wire::STOP_TICK;
-use columba_model::wire::{Command, View};
+use columba_model::batch::{self, CommandBatch, CommandWord, ViewBatchReader, ViewWord, command_batch_words};
+use columba_model::wire::{Command, READY_TICK, STOP_TICK, View, WIRE_VERSION};
 use columba_os::mono_ns;
 use iceoryx2::port::listener::ListenerCreateError;
 use iceoryx2::port::notifier::NotifierCreateError;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use std::time::{Duration, Instant};
 
 /// The node check costs at most 1/NODE_CHECK_DUTY of an idle agent's time.
 const NODE_CHECK_DUTY: u32 = 20;
 
-struct Port {
-    uav: usize,
-    view: Subscriber<Svc, View, ()>,
-    cmd: Publisher<Svc, Command, ()>,
-}
+type CmdPub = Publisher<Svc, [CommandWord], ()>;
 
 pub struct IoxAgent {
-    ports: Vec<Port>,
+    agent: usize,
+    uavs: Vec<usize>,
+    view: Subscriber<Svc, [ViewWord], ()>,
+    cmd: CmdPub,
+    /// Each view of a batch is read into it for the controller.
+    scratch: Box<View>,
     /// The run's tick gate, when the host made one (it spawned us); else the event services.
     wake: Box<dyn AgentWake>,
     icfg: Config,
     ppid: u32,
     space: RunSpace,
     misbehave: Option<Misbehave>,
-    foreign: Option<(u32, Publisher<Svc, Command, ()>)>,
+    foreign: Option<(u32, CmdPub)>,
     tried_foreign: bool,
-    /// The tick being answered and for how many of our UAVs so far.
-    answering: (u64, usize),
     spawned: bool,
     /// Agents started by hand: the next time the host's node may be looked up.
     next_node_check: Instant,
@@ -81,33 +81,30 @@ impl IoxAgent {
             columba_os::ignore_sigterm();
         }
         let name = |s: String| ServiceName::new(&s).map_err(|e| anyhow::anyhow!("service name {s}: {e:?}"));
-        let mut ports = Vec::with_capacity(cfg.uavs.len());
-        for &i in &cfg.uavs {
-            let vn = name(cfg.space.view_service(i))?;
-            let cn = name(cfg.space.cmd_service(i))?;
-            let view = retry_open(deadline, || node.service_builder(&vn).publish_subscribe::<View>().open())
-                .with_context(|| format!("opening the view service of UAV {i} of run {}", cfg.space.run_id))?;
-            let cmd = retry_open(deadline, || node.service_builder(&cn).publish_subscribe::<Command>().open())
-                .with_context(|| format!("opening the command service of UAV {i}"))?;
-            let taken = |port: &str| PortsTaken { port: format!("the {port} of UAV {i}") };
-            let sub = squat(cfg, deadline, || {
-                view.subscriber_builder().create().map_err(|e| match e {
-                    SubscriberCreateError::ExceedsMaxSupportedSubscribers => {
-                        anyhow::Error::new(taken("view subscriber"))
-                    }
-                    e => anyhow::anyhow!("view subscriber of UAV {i}: {e:?}"),
-                })
-            })?;
-            let publisher = squat(cfg, deadline, || {
-                cmd.publisher_builder().create().map_err(|e| match e {
-                    PublisherCreateError::ExceedsMaxSupportedPublishers => {
-                        anyhow::Error::new(taken("command publisher"))
-                    }
-                    e => anyhow::anyhow!("command publisher of UAV {i}: {e:?}"),
-                })
-            })?;
-            ports.push(Port { uav: i, view: sub, cmd: publisher });
-        }
+        let a = cfg.agent;
+        let (vn, cn) = (name(cfg.space.view_service(a))?, name(cfg.space.cmd_service(a))?);
+        let view = retry_open(deadline, || {
+            of_this_release(node.service_builder(&vn).publish_subscribe::<[ViewWord]>().open())
+        })
+        .with_context(|| format!("opening the view service of agent {a} of run {}", cfg.space.run_id))?;
+        let cmd = retry_open(deadline, || {
+            of_this_release(node.service_builder(&cn).publish_subscribe::<[CommandWord]>().open())
+        })
+        .with_context(|| format!("opening the command service of agent {a}"))?;
+        let taken = |port: &str| PortsTaken { port: format!("the {port} of agent {a}") };
+        let sub = squat(cfg, deadline, || {
+            view.subscriber_builder().create().map_err(|e| match e {
+                SubscriberCreateError::ExceedsMaxSupportedSubscribers => anyhow::Error::new(taken("view subscriber")),
+                e => anyhow::anyhow!("view subscriber of agent {a}: {e:?}"),
+            })
+        })?;
+        let k = cfg.uavs.len();
+        let publisher = squat(cfg, deadline, || {
+            cmd.publisher_builder().initial_max_slice_len(command_batch_words(k)).create().map_err(|e| match e {
+                PublisherCreateError::ExceedsMaxSupportedPublishers => anyhow::Error::new(taken("command publisher")),
+                e => anyhow::anyhow!("command publisher of agent {a}: {e:?}"),
+            })
+        })?;
         let wn = name(cfg.space.wake_service(cfg.agent))?;
         let dn = name(cfg.space.done_service(cfg.agent))?;
         let wake =
@@ -127,10 +124,15 @@ impl IoxAgent {
                 e => anyhow::anyhow!("done notifier: {e:?}"),
             })
         })?;
-        // Hello: one per UAV, so the host knows every subscriber exists before tick 0.
-        for p in &ports {
-            send_cmd(&p.cmd, |c| *c = Command::hello(p.uav as u32, cfg.incarnation, &cfg.secret))?;
-        }
+        // Hello: one per UAV in one batch, once the subscriber exists, before tick 0.
+        send_batch(&publisher, k, |head, cmds| {
+            (head.version, head.agent, head.tick, head.incarnation) =
+                (WIRE_VERSION, a as u32, READY_TICK, cfg.incarnation);
+            for (c, &u) in cmds.iter_mut().zip(&cfg.uavs) {
+                *c = Command::hello(u as u32, cfg.incarnation, &cfg.secret);
+            }
+            k
+        })?;
         notifier.notify()?;
         let events = AgentEvents { listener, notifier };
         // Only an agent its host spawned was handed a gate.
@@ -140,11 +142,14 @@ impl IoxAgent {
             None => Box::new(events),
         };
         Ok(IoxAgent {
+            agent: a,
+            uavs: cfg.uavs.clone(),
+            view: sub,
+            cmd: publisher,
+            scratch: View::boxed(),
             wake,
-            answering: (STOP_TICK, 0),
             spawned: cfg.spawned,
             next_node_check: Instant::now(),
-            ports,
             icfg,
             // SAFETY: getppid has no preconditions.
             ppid: columba_os::parent_pid(),
@@ -178,35 +183,60 @@ impl AgentLink for IoxAgent {
     fn serve_ready(&mut self, f: &mut dyn FnMut(&View, &mut Command)) -> Result<Served> {
         let mut n = 0;
         self.wake.before_pass();
-        for k in 0..self.ports.len() {
-            while let Some(sample) = self.ports[k].view.receive()? {
-                let recv = mono_ns();
-                let view: &View = sample.payload();
-                if view.tick == STOP_TICK {
-                    return Ok(Served::Stop);
+        while let Some(sample) = self.view.receive()? {
+            let recv = mono_ns();
+            let mut views = ViewBatchReader::new(batch::words(sample.payload())).context("a view batch")?;
+            let head = *views.header();
+            if head.tick == STOP_TICK {
+                return Ok(Served::Stop);
+            }
+            if head.version != WIRE_VERSION {
+                bail!(
+                    "the host speaks protocol version {} and this agent {WIRE_VERSION}: run an agent of the host's columba release",
+                    head.version
+                );
+            }
+            let k = self.uavs.len();
+            let scratch = &mut self.scratch;
+            let mut err = None;
+            let sent = send_batch(&self.cmd, k, |out, cmds| {
+                (out.version, out.agent, out.tick, out.incarnation) =
+                    (WIRE_VERSION, self.agent as u32, head.tick, head.incarnation);
+                let mut m = 0;
+                while m < cmds.len() {
+                    match views.next_into(scratch) {
+                        Ok(Some(())) => {}
+                        Ok(None) => break,
+                        Err(e) => {
+                            err = Some(e);
+                            break;
+                        }
+                    }
+                    stamped(recv, &mut cmds[m], scratch, f);
+                    m += 1;
                 }
-                send_cmd(&self.ports[k].cmd, |c| stamped(recv, c, view, f))?;
-                n += 1;
-                if self.answering.0 != view.tick {
-                    self.answering = (view.tick, 0);
-                }
-                self.answering.1 += 1;
-                if self.answering.1 == self.ports.len() {
-                    self.wake.answered(view.tick);
-                }
-                // Misbehaviour: grab the next UAV's command service too (after the first view, when
-                // every agent of the run is up), if it lets us.
-                if doubles::is(self.misbehave, Misbehave::OtherUavService) && !self.tried_foreign {
-                    self.tried_foreign = true;
-                    self.foreign = grab_command_service(&self.node, &self.space, self.ports[k].uav + 1);
-                }
-                if let Some((j, fp)) = &self.foreign {
-                    send_cmd(fp, |c| {
-                        f(view, c);
-                        c.uav = *j;
-                        c.v_c = view.own_params.v_min;
-                    })?;
-                }
+                m
+            })?;
+            if let Some(e) = err {
+                bail!("a view batch of tick {}: {e}", head.tick);
+            }
+            n += sent;
+            self.wake.answered(head.tick);
+            // Misbehaviour: grab the next agent's command service too (after the first batch,
+            // when every agent of the run is up), if it lets us, and command its first UAV.
+            if doubles::is(self.misbehave, Misbehave::OtherUavService) && !self.tried_foreign {
+                self.tried_foreign = true;
+                self.foreign = grab_command_service(&self.node, &self.space, self.agent + 1, k);
+            }
+            if let Some((j, fp)) = &self.foreign {
+                let view = &*self.scratch;
+                send_batch(fp, 1, |out, cmds| {
+                    (out.version, out.tick, out.incarnation) = (WIRE_VERSION, head.tick, head.incarnation);
+                    f(view, &mut cmds[0]);
+                    cmds[0].uav = *j;
+                    cmds[0].v_c = view.own_params.v_min;
+                    1
+                })?;
             }
         }
         Ok(Served::Views(n))
@@ -217,11 +247,12 @@ impl AgentLink for IoxAgent {
     }
 
     fn has_views(&mut self) -> bool {
-        self.ports.iter().any(|p| p.view.has_samples().unwrap_or(false))
+        self.view.has_samples().unwrap_or(false)
     }
 
-    /// A command is written in place into a chunk of its UAV's own command service, fresh
-    /// shared memory (zeros) that only `send_cmd` writes.
+    /// A command is written in place into its slot of a chunk of the agent's command service,
+    /// fresh shared memory (zeros) that only `send_batch` writes, the k-th view's command always
+    /// in slot k (a live agent gets a view for each of its UAVs, in order).
     fn own_command_buffers(&self) -> bool {
         true
     }
@@ -253,46 +284,110 @@ impl AgentLink for IoxAgent {
     }
 }
 
-/// Misbehaviour: opens another UAV's command service and tries to become its publisher.
-fn grab_command_service(node: &Node<Svc>, space: &RunSpace, j: usize) -> Option<(u32, Publisher<Svc, Command, ()>)> {
-    let name = ServiceName::new(&space.cmd_service(j)).ok()?;
-    let svc = node.service_builder(&name).publish_subscribe::<Command>().open().ok()?;
-    match svc.publisher_builder().create() {
-        Ok(p) => Some((j as u32, p)),
+/// Misbehaviour: opens agent `b`'s command service and tries to become its publisher (to command
+/// its first UAV, `b·k`).
+fn grab_command_service(node: &Node<Svc>, space: &RunSpace, b: usize, k: usize) -> Option<(u32, CmdPub)> {
+    let name = ServiceName::new(&space.cmd_service(b)).ok()?;
+    let svc = node.service_builder(&name).publish_subscribe::<[CommandWord]>().open().ok()?;
+    match svc.publisher_builder().initial_max_slice_len(command_batch_words(1)).create() {
+        Ok(p) => Some(((b * k) as u32, p)),
         Err(e) => {
-            eprintln!("columba agent (misbehaving): UAV {j}'s command service refused us: {e:?}");
+            eprintln!("columba agent (misbehaving): agent {b}'s command service refused us: {e:?}");
             None
         }
     }
 }
 
-/// Loans a command sample, zeroes it, lets `fill` write it, sends it.
-fn send_cmd(p: &Publisher<Svc, Command, ()>, fill: impl FnOnce(&mut Command)) -> Result<()> {
-    let mut sample = p.loan_uninit()?;
-    let ptr: *mut Command = sample.payload_mut().as_mut_ptr();
+/// Loans a command batch of up to `k` commands, lets `fill` write its header and commands
+/// (returning how many), sends it; returns that count.
+fn send_batch(p: &CmdPub, k: usize, fill: impl FnOnce(&mut CommandBatch, &mut [Command]) -> usize) -> Result<usize> {
+    let mut sample = p.loan_slice_uninit(command_batch_words(k))?;
+    let payload = sample.payload_mut();
     // SAFETY: every byte of the chunk is initialised: the data segment is this publisher's own,
-    // fresh shared memory zero-filled by the kernel, and only ever holds Commands (plain
-    // numbers, no invalid bit patterns) written by this function. `fill` writes every field
-    // (`control_own` leaves an uninformed UAV's state tail as it is: zero). Not zeroing the
-    // chunk first spares touching the 1,280 bytes of that tail.
-    let sample = unsafe {
-        fill(&mut *ptr);
-        sample.assume_init()
-    };
+    // fresh shared memory zero-filled by the kernel, and only ever holds command batches (plain
+    // numbers, no invalid bit patterns) written by this function; CommandWord is a #[repr(C)]
+    // u64. `fill` writes every field of the commands it counts (`control_own` leaves an
+    // uninformed UAV's state tail as it is: zero), so not zeroing the slots first spares
+    // touching the 1,280 bytes of that tail.
+    let words = unsafe { std::slice::from_raw_parts_mut(payload.as_mut_ptr().cast::<u64>(), payload.len()) };
+    let (head, cmds) = batch::commands_mut(words, k);
+    let n = fill(head, cmds).min(k);
+    head.n_commands = n as u32;
+    // SAFETY: as above.
+    let sample = unsafe { sample.assume_init() };
     sample.send()?;
-    Ok(())
+    Ok(n)
 }
 
-fn retry_open<T, E: std::fmt::Debug>(deadline: Instant, mut f: impl FnMut() -> Result<T, E>) -> Result<T> {
+/// A service of another payload type is a host of another protocol: no retry makes it ours.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "the service's payload is not this agent's ({}, {}): the host speaks another protocol than this agent's {WIRE_VERSION}; run an agent of the host's columba release",
+    batch_type_name::<ViewWord>(),
+    batch_type_name::<CommandWord>()
+)]
+struct OtherProtocol;
+
+fn batch_type_name<T: ZeroCopySend>() -> &'static str {
+    // SAFETY: type_name only reads the name the derive pinned.
+    unsafe { <T as ZeroCopySend>::type_name() }
+}
+
+/// `r` with the payload mismatch of a service made by a host of another release as
+/// [`OtherProtocol`].
+fn of_this_release<T>(r: Result<T, PublishSubscribeOpenError>) -> Result<T, anyhow::Error> {
+    r.map_err(|e| match e {
+        PublishSubscribeOpenError::IncompatibleTypes => anyhow::Error::new(OtherProtocol),
+        e => anyhow::anyhow!("{e:?}"),
+    })
+}
+
+fn retry_open<T, E: Into<anyhow::Error>>(deadline: Instant, mut f: impl FnMut() -> Result<T, E>) -> Result<T> {
     loop {
         match f() {
             Ok(v) => return Ok(v),
             Err(e) => {
-                if Instant::now() >= deadline {
-                    bail!("{e:?}");
+                let e: anyhow::Error = e.into();
+                if e.is::<OtherProtocol>() || Instant::now() >= deadline {
+                    return Err(e);
                 }
                 std::thread::sleep(Duration::from_millis(20));
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A host of another protocol made agent 0's view service with another payload type (here
+    /// the View itself): the agent says so at once instead of retrying until its open timeout.
+    #[test]
+    fn an_agent_refuses_a_host_of_another_protocol_at_once() {
+        let space = RunSpace::new(&format!("proto-{}", std::process::id())).unwrap();
+        let claim = space.claim().unwrap();
+        let node = NodeBuilder::new().config(&space.config()).create::<Svc>().unwrap();
+        let name = ServiceName::new(&space.view_service(0)).unwrap();
+        let _old = node.service_builder(&name).publish_subscribe::<View>().create().unwrap();
+        let cfg = AgentConfig {
+            space: space.clone(),
+            agent: 0,
+            uavs: vec![0],
+            wait: crate::Wait::Block,
+            incarnation: 0,
+            open_timeout: Duration::from_secs(20),
+            watchdog: Duration::from_secs(1),
+            misbehave: None,
+            spawned: false,
+            secret: *claim.secret(),
+        };
+        let t0 = Instant::now();
+        let e = IoxAgent::open(&cfg).err().expect("another protocol's service is refused");
+        assert!(t0.elapsed() < Duration::from_secs(5), "refused at once, not after the open timeout");
+        let msg = format!("{e:#}");
+        assert!(msg.contains("another protocol") && msg.contains("columba.ViewBatch.v1"), "{msg}");
+        drop((_old, node, claim));
+        space.remove_files();
     }
 }

@@ -3,18 +3,23 @@
 use super::wake::{HostEvents, HostGate};
 use crate::gate::Gate;
 use crate::ipc::{RunSpace, Svc};
+use crate::link::Packing;
 use crate::link::{DeadAgent, LaneLink, LaneOpener};
 use crate::wake::HostWake;
 use anyhow::{Context, Result};
-use columba_model::wire::{Command, View};
+use columba_model::batch::{self, CommandWord, ViewBatchWriter, ViewWord, view_batch_words};
+use columba_model::wire::{Command, STOP_TICK, View};
+use columba_os::mono_ns;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::collections::HashMap;
+use std::mem::MaybeUninit;
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
@@ -24,21 +29,30 @@ const NODES_PER_SERVICE: usize = 4;
 /// Event id a listener receives when a notifier's node is found dead and cleaned up.
 pub const DEAD_NOTIFIER_EVENT: usize = 15;
 
-struct UavServices {
-    _view_svc: PubSubFactory<Svc, View, ()>,
-    _cmd_svc: PubSubFactory<Svc, Command, ()>,
+type ViewPub = Publisher<Svc, [ViewWord], ()>;
+type CmdSub = Subscriber<Svc, [CommandWord], ()>;
+type ViewLoan = SampleMutUninit<Svc, [MaybeUninit<ViewWord>], ()>;
+
+struct AgentServices {
+    _view_svc: PubSubFactory<Svc, [ViewWord], ()>,
+    _cmd_svc: PubSubFactory<Svc, [CommandWord], ()>,
 }
 
-struct UavPorts {
-    view: Publisher<Svc, View, ()>,
-    cmd: Subscriber<Svc, Command, ()>,
+/// An agent's data ports on the host's side, and its view batch of the tick being written.
+struct AgentData {
+    view: ViewPub,
+    cmd: CmdSub,
+    batch: Option<(ViewLoan, ViewBatchWriter)>,
 }
 
-/// The view publishers and command subscribers of a range of UAVs, all on one node and so used
+/// The view publishers and command subscribers of a range of agents, all on one node and so used
 /// by one thread: the host's own, or (a sharded host) a host thread's with its own node.
 pub struct PortSet {
-    uavs: std::ops::Range<usize>,
-    ports: Vec<UavPorts>,
+    agents: std::ops::Range<usize>,
+    packing: Packing,
+    ports: Vec<AgentData>,
+    /// Each view is written here, then into its agent's batch (only what it holds).
+    scratch: Box<View>,
     // Dropped last: the ports above belong to it (None: they belong to the host's node).
     _node: Option<Node<Svc>>,
 }
@@ -47,78 +61,130 @@ fn service_name(s: String) -> Result<ServiceName> {
     ServiceName::new(&s).map_err(|e| anyhow::anyhow!("service name {s}: {e:?}"))
 }
 
+fn view_publisher(svc: &PubSubFactory<Svc, [ViewWord], ()>, k: usize) -> Result<ViewPub> {
+    svc.publisher_builder().initial_max_slice_len(view_batch_words(k)).create().context("view publisher")
+}
+
 impl PortSet {
-    /// Opens the services of `uavs` (the host created them) on a node of the calling thread,
+    /// Opens the services of `agents` (the host created them) on a node of the calling thread,
     /// `columba-host-shard-K`, and creates their host-side ports.
-    pub fn open(space: &RunSpace, uavs: std::ops::Range<usize>, shard: usize) -> Result<PortSet> {
+    pub fn open(space: &RunSpace, packing: Packing, agents: std::ops::Range<usize>, shard: usize) -> Result<PortSet> {
         let node = NodeBuilder::new()
             .name(&NodeName::new(&format!("{}-shard-{shard}", crate::ipc::HOST_NODE))?)
             .config(&space.config())
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .context("creating a host thread's node")?;
-        let mut ports = Vec::with_capacity(uavs.len());
-        for i in uavs.clone() {
+        let mut ports = Vec::with_capacity(agents.len());
+        for a in agents.clone() {
             let view = node
-                .service_builder(&service_name(space.view_service(i))?)
-                .publish_subscribe::<View>()
+                .service_builder(&service_name(space.view_service(a))?)
+                .publish_subscribe::<[ViewWord]>()
                 .open()
-                .with_context(|| format!("opening the view service of UAV {i}"))?;
+                .with_context(|| format!("opening the view service of agent {a}"))?;
             let cmd = node
-                .service_builder(&service_name(space.cmd_service(i))?)
-                .publish_subscribe::<Command>()
+                .service_builder(&service_name(space.cmd_service(a))?)
+                .publish_subscribe::<[CommandWord]>()
                 .open()
-                .with_context(|| format!("opening the command service of UAV {i}"))?;
-            ports.push(UavPorts {
-                view: view.publisher_builder().create().context("view publisher")?,
+                .with_context(|| format!("opening the command service of agent {a}"))?;
+            ports.push(AgentData {
+                view: view_publisher(&view, packing.uavs(a).len())?,
                 cmd: cmd.subscriber_builder().create().context("command subscriber")?,
+                batch: None,
             });
         }
-        Ok(PortSet { uavs, ports, _node: Some(node) })
+        Ok(PortSet { agents, packing, ports, scratch: View::boxed(), _node: Some(node) })
     }
 
-    /// The UAVs whose ports these are.
-    pub fn uavs(&self) -> std::ops::Range<usize> {
-        self.uavs.clone()
+    /// The agents whose ports these are.
+    pub fn agents(&self) -> std::ops::Range<usize> {
+        self.agents.clone()
     }
 
-    fn port(&self, i: usize) -> Result<&UavPorts> {
-        if !self.uavs.contains(&i) {
-            anyhow::bail!("UAV {i}'s ports are not in this set ({:?})", self.uavs);
+    fn port(&mut self, a: usize) -> Result<&mut AgentData> {
+        if !self.agents.contains(&a) {
+            anyhow::bail!("agent {a}'s ports are not in this set ({:?})", self.agents);
         }
-        Ok(&self.ports[i - self.uavs.start])
+        Ok(&mut self.ports[a - self.agents.start])
     }
 
-    /// Writes UAV `i`'s view in place in shared memory and publishes it. Only the parts `fill`
-    /// writes are touched (a view is 13 kB, a typical one uses under 2 kB of it).
-    pub fn publish(&self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
-        let mut sample = self.port(i)?.view.loan_uninit().map_err(|e| anyhow::anyhow!("loan view: {e:?}"))?;
-        let ptr: *mut View = sample.payload_mut().as_mut_ptr();
-        // SAFETY: every byte of the chunk is initialised: the data segment is fresh shared
-        // memory, zero-filled by the kernel, and only ever holds Views (plain numbers, no
-        // invalid bit patterns) written by this function. `fill` writes every header field and
-        // the used entries of the arrays (`World::fill_own_view` leaves an uninformed UAV's
-        // state tail as it is: zero); the agent reads no entry past the counts.
-        let sample = unsafe {
-            fill(&mut *ptr);
-            sample.assume_init()
-        };
-        sample.send().map_err(|e| anyhow::anyhow!("send view: {e:?}"))?;
+    /// Adds UAV `i`'s view to its agent's batch of the tick (loaned in shared memory at the
+    /// agent's first view): `fill` writes it into a scratch view, and only what it holds goes
+    /// into the batch.
+    pub fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
+        let a = self.packing.agent_of(i);
+        fill(&mut self.scratch);
+        let scratch = &*self.scratch;
+        let port = &mut self.ports[a
+            .checked_sub(self.agents.start)
+            .filter(|&k| k < self.agents.len())
+            .ok_or_else(|| anyhow::anyhow!("UAV {i}'s agent {a} is not in this set ({:?})", self.agents))?];
+        if port.batch.is_none() {
+            let loan = port
+                .view
+                .loan_slice_uninit(port.view.initial_max_slice_len())
+                .map_err(|e| anyhow::anyhow!("loan the view batch of agent {a}: {e:?}"))?;
+            port.batch = Some((loan, ViewBatchWriter::new(a as u32)));
+        }
+        let (loan, writer) = port.batch.as_mut().expect("loaned above");
+        writer.push(loan_words(loan), scratch).map_err(|e| anyhow::anyhow!("view batch of agent {a}: {e}"))
+    }
+
+    /// Sends agent `a`'s view batch of the tick, if any view was added.
+    pub fn send(&mut self, a: usize) -> Result<()> {
+        let port = self.port(a)?;
+        let Some((mut loan, writer)) = port.batch.take() else { return Ok(()) };
+        writer.finish(loan_words(&mut loan), mono_ns(), STOP_TICK);
+        send_loan(loan, a)
+    }
+
+    /// Sends agent `a` a batch of no view at tick [`STOP_TICK`]: exit.
+    pub fn send_stop(&mut self, a: usize) -> Result<()> {
+        let port = self.port(a)?;
+        port.batch = None;
+        let mut loan =
+            port.view.loan_slice_uninit(BATCH_HEAD_WORDS).map_err(|e| anyhow::anyhow!("loan a stop: {e:?}"))?;
+        ViewBatchWriter::new(a as u32).finish(loan_words(&mut loan), mono_ns(), STOP_TICK);
+        send_loan(loan, a)
+    }
+
+    /// Calls `f(command, publisher id)` with every command waiting from agent `a`.
+    pub fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
+        let k = self.packing.uavs(a).len();
+        let port = self.port(a)?;
+        while let Some(s) = port.cmd.receive().map_err(|e| anyhow::anyhow!("receive commands: {e:?}"))? {
+            let publisher = s.header().publisher_id().value();
+            match batch::commands(batch::words(s.payload()), k) {
+                Ok((_, cmds)) => cmds.iter().for_each(|c| f(c, publisher)),
+                Err(e) => eprintln!("columba host: a command batch of agent {a} refused: {e}"),
+            }
+        }
         Ok(())
     }
 
-    /// Calls `f(command, publisher id)` with every command waiting for UAV `i`.
-    pub fn drain(&self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
-        while let Some(s) = self.port(i)?.cmd.receive().map_err(|e| anyhow::anyhow!("receive command: {e:?}"))? {
-            f(s.payload(), s.header().publisher_id().value());
-        }
-        Ok(())
+    /// Whether commands are waiting from agent `a`.
+    pub fn has_command(&mut self, a: usize) -> bool {
+        self.port(a).is_ok_and(|p| p.cmd.has_samples().unwrap_or(false))
     }
+}
 
-    /// Whether a command is waiting for UAV `i`.
-    pub fn has_command(&self, i: usize) -> bool {
-        self.port(i).is_ok_and(|p| p.cmd.has_samples().unwrap_or(false))
-    }
+/// Words of the smallest view batch (a header).
+const BATCH_HEAD_WORDS: usize = std::mem::size_of::<batch::ViewBatch>() / 8;
+
+/// A loaned batch's words, to write.
+fn loan_words(loan: &mut ViewLoan) -> &mut [u64] {
+    let p: &mut [MaybeUninit<ViewWord>] = loan.payload_mut();
+    // SAFETY: every byte of the chunk is initialised: the data segment is fresh shared memory,
+    // zero-filled by the kernel, and only ever holds view batches (plain numbers, no invalid bit
+    // patterns) written by `ViewBatchWriter`; ViewWord is a #[repr(C)] u64.
+    unsafe { std::slice::from_raw_parts_mut(p.as_mut_ptr().cast::<u64>(), p.len()) }
+}
+
+fn send_loan(loan: ViewLoan, a: usize) -> Result<()> {
+    // SAFETY: see `loan_words`.
+    let sample = unsafe { loan.assume_init() };
+    sample.send().map_err(|e| anyhow::anyhow!("send the view batch of agent {a}: {e:?}"))?;
+    Ok(())
 }
 
 struct AgentPorts {
@@ -128,20 +194,18 @@ struct AgentPorts {
     done: Listener<Svc>,
 }
 
-/// Every service of a run, owned by the host node, and the ports of the UAVs the host's main
-/// thread serves (all of them, unless the host is sharded).
+/// Every service of a run, owned by the host node, and the wake-up ports of its agents.
 pub struct IoxHost {
-    pub ports: PortSet,
-    _uavs: Vec<UavServices>,
+    _data: Vec<AgentServices>,
     agents: Vec<AgentPorts>,
     // Dropped last: the ports above belong to it.
     _node: Node<Svc>,
 }
 
 impl IoxHost {
-    /// Creates the host node and every service of `n_uavs` UAVs and `n_agents` agents, and the
-    /// host-side ports of the UAVs `own`.
-    pub fn create(space: &RunSpace, n_uavs: usize, n_agents: usize, own: std::ops::Range<usize>) -> Result<IoxHost> {
+    /// Creates the host node and every service of the agents of `packing`, and the host-side
+    /// data ports of the agents `own`.
+    pub fn create(space: &RunSpace, packing: Packing, own: std::ops::Range<usize>) -> Result<(IoxHost, PortSet)> {
         // iceoryx2 logs warnings (e.g. harmless config notes while many nodes exit at once) to stderr.
         iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
         let cfg = space.config();
@@ -154,12 +218,14 @@ impl IoxHost {
             .context("creating the host node")?;
         space.restrict_global_mgmt().map_err(anyhow::Error::msg)?;
         let name = service_name;
-        let mut uavs = Vec::with_capacity(n_uavs);
+        let n_agents = packing.agents();
+        let mut data = Vec::with_capacity(n_agents);
         let mut ports = Vec::with_capacity(own.len());
-        for i in 0..n_uavs {
+        let mut agents = Vec::with_capacity(n_agents);
+        for a in 0..n_agents {
             let view_svc = node
-                .service_builder(&name(space.view_service(i))?)
-                .publish_subscribe::<View>()
+                .service_builder(&name(space.view_service(a))?)
+                .publish_subscribe::<[ViewWord]>()
                 .max_publishers(1)
                 .max_subscribers(1)
                 .max_nodes(NODES_PER_SERVICE)
@@ -168,10 +234,10 @@ impl IoxHost {
                 .subscriber_max_borrowed_samples(1)
                 .enable_safe_overflow(true)
                 .create()
-                .with_context(|| format!("creating the view service of UAV {i}"))?;
+                .with_context(|| format!("creating the view service of agent {a}"))?;
             let cmd_svc = node
-                .service_builder(&name(space.cmd_service(i))?)
-                .publish_subscribe::<Command>()
+                .service_builder(&name(space.cmd_service(a))?)
+                .publish_subscribe::<[CommandWord]>()
                 .max_publishers(1)
                 .max_subscribers(1)
                 .max_nodes(NODES_PER_SERVICE)
@@ -180,16 +246,13 @@ impl IoxHost {
                 .subscriber_max_borrowed_samples(1)
                 .enable_safe_overflow(true)
                 .create()
-                .with_context(|| format!("creating the command service of UAV {i}"))?;
-            if own.contains(&i) {
-                let view = view_svc.publisher_builder().create().context("view publisher")?;
+                .with_context(|| format!("creating the command service of agent {a}"))?;
+            if own.contains(&a) {
+                let view = view_publisher(&view_svc, packing.uavs(a).len())?;
                 let cmd = cmd_svc.subscriber_builder().create().context("command subscriber")?;
-                ports.push(UavPorts { view, cmd });
+                ports.push(AgentData { view, cmd, batch: None });
             }
-            uavs.push(UavServices { _view_svc: view_svc, _cmd_svc: cmd_svc });
-        }
-        let mut agents = Vec::with_capacity(n_agents);
-        for a in 0..n_agents {
+            data.push(AgentServices { _view_svc: view_svc, _cmd_svc: cmd_svc });
             let ev = |s: String| {
                 node.service_builder(&name(s)?)
                     .event()
@@ -207,29 +270,14 @@ impl IoxHost {
             let done = done_svc.listener_builder().create().context("done listener")?;
             agents.push(AgentPorts { _wake_svc: wake_svc, _done_svc: done_svc, wake, done });
         }
-        let host = IoxHost { ports: PortSet { uavs: own, ports, _node: None }, _uavs: uavs, agents, _node: node };
-        Ok(host)
-    }
-
-    /// [`PortSet::publish`] on the host's own ports.
-    pub fn publish(&self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
-        self.ports.publish(i, fill)
+        let set = PortSet { agents: own, packing, ports, scratch: View::boxed(), _node: None };
+        Ok((IoxHost { _data: data, agents, _node: node }, set))
     }
 
     /// Wakes agent `a`.
     pub fn wake(&self, a: usize) -> Result<()> {
         self.agents[a].wake.notify().map_err(|e| anyhow::anyhow!("notify agent {a}: {e:?}"))?;
         Ok(())
-    }
-
-    /// [`PortSet::drain`] on the host's own ports.
-    pub fn drain(&self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
-        self.ports.drain(i, f)
-    }
-
-    /// [`PortSet::has_command`] on the host's own ports.
-    pub fn has_command(&self, i: usize) -> bool {
-        self.ports.has_command(i)
     }
 
     /// Drops any pending wake-ups of agent `a` (used while spinning).
@@ -283,6 +331,8 @@ impl<'a> DoneWaiter<'a> {
 /// ([`super::wake`]).
 pub struct IoxLink<'a> {
     pub host: &'a IoxHost,
+    /// The data ports of the agents the host's main thread serves.
+    pub ports: PortSet,
     pub wake: Box<dyn HostWake + 'a>,
     pub config: iceoryx2::config::Config,
     pub watch: NodeWatch,
@@ -294,31 +344,41 @@ pub struct IoxLink<'a> {
 
 impl<'a> IoxLink<'a> {
     /// Also starts the dead-node watch (before the host pins itself: the watch may use any core).
-    pub fn new(host: &'a IoxHost, wake: Box<dyn HostWake + 'a>, config: iceoryx2::config::Config) -> Result<Self> {
+    pub fn new(
+        host: &'a IoxHost,
+        ports: PortSet,
+        wake: Box<dyn HostWake + 'a>,
+        config: iceoryx2::config::Config,
+    ) -> Result<Self> {
         let watch = NodeWatch::start(config.clone())?;
-        Ok(IoxLink { host, wake, config, watch, lanes: None, gate: None })
+        Ok(IoxLink { host, ports, wake, config, watch, lanes: None, gate: None })
     }
 }
 
 /// The tick gate a run wants: `group` agents per wake word, the host woken every `step` answers,
-/// lanes starting at the agents `lanes` (see [`Gate::create_lanes`]), lane `l` with the UAVs
-/// `uavs[l]`.
+/// lanes starting at the agents `lanes` (see [`Gate::create_lanes`]).
 #[derive(Debug, Clone)]
 pub struct GateSpec {
     pub group: usize,
     pub step: u32,
     pub lanes: Vec<usize>,
-    pub uavs: Vec<std::ops::Range<usize>>,
 }
 
 /// What opens the lanes of a sharded run.
 struct LaneSpec {
     gate: Arc<Gate>,
-    uavs: Vec<std::ops::Range<usize>>,
+    /// Each lane's agents.
+    agents: Vec<std::ops::Range<usize>>,
+    packing: Packing,
     space: RunSpace,
 }
 
-/// A host thread's lane of a sharded run: the ports of its UAVs on a node of its own, and its
+/// The agents of each lane that starts at the agents `starts`.
+fn lane_agents(starts: &[usize], n_agents: usize) -> Vec<std::ops::Range<usize>> {
+    (0..starts.len()).map(|l| starts[l]..starts.get(l + 1).copied().unwrap_or(n_agents)).collect()
+}
+
+/// A host thread's lane of a sharded run: the ports of its agents on a node of its own, and its
 /// lane of the tick gate.
 struct IoxLane {
     ports: PortSet,
@@ -326,14 +386,20 @@ struct IoxLane {
 }
 
 impl LaneLink for IoxLane {
-    fn uavs(&self) -> std::ops::Range<usize> {
-        self.ports.uavs()
+    fn agents(&self) -> std::ops::Range<usize> {
+        self.ports.agents()
     }
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
         self.ports.publish(i, fill)
     }
-    fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
-        self.ports.drain(i, f)
+    fn send(&mut self, a: usize) -> Result<()> {
+        self.ports.send(a)
+    }
+    fn send_stop(&mut self, a: usize) -> Result<()> {
+        self.ports.send_stop(a)
+    }
+    fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
+        self.ports.drain(a, f)
     }
     fn wake(&mut self) -> &mut dyn HostWake {
         &mut self.wake
@@ -342,32 +408,38 @@ impl LaneLink for IoxLane {
 
 /// The host's own lane, the last (its main thread's).
 impl LaneLink for IoxLink<'_> {
-    fn uavs(&self) -> std::ops::Range<usize> {
-        self.host.ports.uavs()
+    fn agents(&self) -> std::ops::Range<usize> {
+        self.ports.agents()
     }
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
-        self.host.publish(i, fill)
+        self.ports.publish(i, fill)
     }
-    fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
-        self.host.drain(i, f)
+    fn send(&mut self, a: usize) -> Result<()> {
+        self.ports.send(a)
+    }
+    fn send_stop(&mut self, a: usize) -> Result<()> {
+        self.ports.send_stop(a)
+    }
+    fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
+        self.ports.drain(a, f)
     }
     fn wake(&mut self) -> &mut dyn HostWake {
         &mut *self.wake
     }
 }
 
-/// Creates the run's iceoryx2 services (the host's own ports: the last lane's UAVs, or all), a
+/// Creates the run's iceoryx2 services (the host's own ports: the last lane's agents, or all), a
 /// WaitSet on the agents' `done` events, and then, when `gate` asks for one, the tick gate (after
 /// the services, so no live run owns the namespace); runs `f` with the link.
 pub fn with_link<R>(
     space: &RunSpace,
-    n_uavs: usize,
-    n_agents: usize,
+    packing: Packing,
     gate: Option<GateSpec>,
     f: impl FnOnce(&mut IoxLink<'_>) -> Result<R>,
 ) -> Result<R> {
-    let own_uavs = gate.as_ref().and_then(|g| g.uavs.last().cloned()).unwrap_or(0..n_uavs);
-    let iox = IoxHost::create(space, n_uavs, n_agents, own_uavs)?;
+    let n_agents = packing.agents();
+    let own = gate.as_ref().map_or(0..n_agents, |g| lane_agents(&g.lanes, n_agents).pop().unwrap_or(0..n_agents));
+    let (iox, ports) = IoxHost::create(space, packing, own)?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
@@ -380,13 +452,14 @@ pub fn with_link<R>(
             let gate = Arc::new(Gate::create_lanes(n_agents, g.group, g.step, &g.lanes)?);
             made = Some(gate.clone());
             if g.lanes.len() > 1 {
-                lanes = Some(LaneSpec { gate: gate.clone(), uavs: g.uavs, space: space.clone() });
+                let agents = lane_agents(&g.lanes, n_agents);
+                lanes = Some(LaneSpec { gate: gate.clone(), agents, packing, space: space.clone() });
             }
             Box::new(HostGate::new(gate, g.lanes.len() - 1, Some(events)))
         }
         None => Box::new(events),
     };
-    let mut link = IoxLink::new(&iox, wake, space.config())?;
+    let mut link = IoxLink::new(&iox, ports, wake, space.config())?;
     link.lanes = lanes;
     link.gate = made;
     f(&mut link)
@@ -486,11 +559,13 @@ impl crate::link::HostLink for IoxLink<'_> {
         true
     }
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
-        self.host.publish(i, fill)
+        self.ports.publish(i, fill)
     }
-    /// A view is written in place into a chunk of its UAV's own view service (see `publish`).
-    fn own_view_buffers(&self) -> bool {
-        true
+    fn send(&mut self, a: usize) -> Result<()> {
+        self.ports.send(a)
+    }
+    fn send_stop(&mut self, a: usize) -> Result<()> {
+        self.ports.send_stop(a)
     }
     fn wake_name(&self) -> &'static str {
         self.wake.name()
@@ -504,11 +579,11 @@ impl crate::link::HostLink for IoxLink<'_> {
     fn flush_wakes(&mut self) {
         self.wake.flush();
     }
-    fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
-        self.host.drain(i, f)
+    fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
+        self.ports.drain(a, f)
     }
-    fn has_command(&mut self, i: usize) -> bool {
-        self.host.has_command(i)
+    fn has_command(&mut self, a: usize) -> bool {
+        self.ports.has_command(a)
     }
     fn wait(&mut self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()> {
         self.wake.wait(timeout, woken)
@@ -525,14 +600,14 @@ impl crate::link::HostLink for IoxLink<'_> {
     fn inherited_fd(&self) -> Option<(i32, &'static str)> {
         self.gate.as_ref().map(|g| (g.fd(), crate::gate::GATE_FD_ENV))
     }
-    /// Lane `l`'s UAVs on a node of the calling thread's, `columba-host-shard-{l + 1}`.
+    /// Lane `l`'s agents on a node of the calling thread's, `columba-host-shard-{l + 1}`.
     fn lane_opener(&self) -> Option<LaneOpener> {
-        let LaneSpec { gate, uavs, space } = self.lanes.as_ref()?;
-        let (gate, uavs, space) = (gate.clone(), uavs.clone(), space.clone());
+        let LaneSpec { gate, agents, packing, space } = self.lanes.as_ref()?;
+        let (gate, agents, packing, space) = (gate.clone(), agents.clone(), *packing, space.clone());
         Some(Arc::new(move |l| {
-            let range = uavs.get(l).cloned().ok_or_else(|| anyhow::anyhow!("no lane {l}"))?;
-            let lane =
-                IoxLane { ports: PortSet::open(&space, range, l + 1)?, wake: HostGate::new(gate.clone(), l, None) };
+            let range = agents.get(l).cloned().ok_or_else(|| anyhow::anyhow!("no lane {l}"))?;
+            let ports = PortSet::open(&space, packing, range, l + 1)?;
+            let lane = IoxLane { ports, wake: HostGate::new(gate.clone(), l, None) };
             Ok(Box::new(lane) as Box<dyn LaneLink>)
         }))
     }

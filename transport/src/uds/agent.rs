@@ -1,10 +1,11 @@
 //! The agent side of the Unix-domain-socket baseline: one stream to the host, views and
 //! commands as bincode frames (`crate::frame`), every byte copied through the kernel.
-use super::frame::{Frame, decode_view, encode_command, read_frames, write_frame};
+use super::frame::{Frame, frame_bytes, read_frames, words_of, write_frame};
 use crate::doubles::{self, Misbehave};
 use crate::link::{AgentConfig, AgentLink, Served, stamped};
-use anyhow::{Context, Result};
-use columba_model::wire::{Command, View};
+use anyhow::{Context, Result, bail};
+use columba_model::batch::{self, ViewBatchReader, command_batch_words};
+use columba_model::wire::{Command, STOP_TICK, View, WIRE_VERSION};
 use columba_os::mono_ns;
 use std::collections::VecDeque;
 use std::io::{Read, Write};
@@ -20,7 +21,11 @@ pub struct UdsAgent {
     stop: bool,
     closed: bool,
     view: Box<View>,
-    cmd: Box<Command>,
+    /// A view batch's words, and the command batch written back.
+    words: Vec<u64>,
+    cmds: Vec<u64>,
+    agent: u32,
+    k: usize,
     misbehave: Option<Misbehave>,
 }
 
@@ -48,7 +53,10 @@ impl UdsAgent {
             stop: false,
             closed: false,
             view: View::boxed(),
-            cmd: Box::new(Command::zeroed()),
+            words: Vec::new(),
+            cmds: vec![0; command_batch_words(cfg.uavs.len())],
+            agent: cfg.agent as u32,
+            k: cfg.uavs.len(),
             misbehave: cfg.misbehave,
         };
         for &u in &cfg.uavs {
@@ -93,7 +101,7 @@ impl UdsAgent {
         }
         let (views, stop) = (&mut self.views, &mut self.stop);
         read_frames(&mut self.inbuf, |f| match f {
-            Frame::View(b) => views.push_back((mono_ns(), b)),
+            Frame::Views(b) => views.push_back((mono_ns(), b)),
             Frame::Stop => *stop = true,
             _ => {}
         })
@@ -110,7 +118,7 @@ impl UdsAgent {
 }
 
 impl AgentLink for UdsAgent {
-    /// The one command buffer is zeroed before every view.
+    /// The command batch's slots are zeroed before every batch.
     fn own_command_buffers(&self) -> bool {
         true
     }
@@ -119,19 +127,41 @@ impl AgentLink for UdsAgent {
         self.pump()?;
         let mut n = 0;
         while let Some((recv, bytes)) = self.views.pop_front() {
-            *self.view = View::zeroed();
-            decode_view(&bytes, &mut self.view).context("malformed view frame")?;
-            *self.cmd = Command::zeroed();
-            stamped(recv, &mut self.cmd, &self.view, f);
-            write_frame(&Frame::Command(encode_command(&self.cmd)), &mut self.outbuf);
-            n += 1;
-            if doubles::is(self.misbehave, Misbehave::OtherUavService) {
-                // Misbehaviour: also command the next UAV, on our own stream (the only one we
-                // have); the host knows which agent each stream belongs to.
-                let (own, mut forged) = (self.cmd.uav, *self.cmd);
-                forged.uav = own + 1;
-                forged.v_c = self.view.own_params.v_min;
-                write_frame(&Frame::Command(encode_command(&forged)), &mut self.outbuf);
+            words_of(&bytes, &mut self.words).context("a view frame of partial words")?;
+            let mut views = ViewBatchReader::new(&self.words).context("a view batch")?;
+            let head = *views.header();
+            if head.tick == STOP_TICK {
+                self.stop = true;
+                break;
+            }
+            if head.version != WIRE_VERSION {
+                bail!("the host speaks protocol version {} and this agent {WIRE_VERSION}", head.version);
+            }
+            self.cmds.fill(0);
+            let (out, cmds) = batch::commands_mut(&mut self.cmds, self.k);
+            (out.version, out.agent, out.tick, out.incarnation) =
+                (WIRE_VERSION, self.agent, head.tick, head.incarnation);
+            let mut m = 0;
+            while m < cmds.len() && views.next_into(&mut self.view).context("a view batch")?.is_some() {
+                stamped(recv, &mut cmds[m], &self.view, f);
+                m += 1;
+            }
+            out.n_commands = m as u32;
+            n += m;
+            let used = command_batch_words(m);
+            write_frame(&Frame::Commands(frame_bytes(&self.cmds, used)), &mut self.outbuf);
+            if doubles::is(self.misbehave, Misbehave::OtherUavService) && m > 0 {
+                // Misbehaviour: also command the next agent's first UAV, on our own stream (the
+                // only one we have); the host knows which agent each stream belongs to.
+                let mut forged = vec![0u64; command_batch_words(1)];
+                let (fh, fc) = batch::commands_mut(&mut forged, 1);
+                (fh.version, fh.agent, fh.tick, fh.incarnation) =
+                    (WIRE_VERSION, self.agent, head.tick, head.incarnation);
+                let (_, mine) = batch::commands(&self.cmds, self.k).expect("written above");
+                fc[0] = mine[m - 1];
+                fc[0].uav = (self.agent as usize * self.k + self.k) as u32;
+                fc[0].v_c = self.view.own_params.v_min;
+                write_frame(&Frame::Commands(frame_bytes(&forged, forged.len())), &mut self.outbuf);
             }
         }
         self.flush()?;

@@ -1,11 +1,12 @@
 //! The host side of the Unix-domain-socket baseline transport: one listening socket, one stream
 //! per agent, bincode frames (`crate::frame`); views and commands are copied into and out
 //! of the kernel. Agents are `columba agent --transport uds` processes.
-use super::frame::{Frame, decode_command, encode_view, read_frames, write_frame};
+use super::frame::{Frame, frame_bytes, read_frames, words_of, write_frame};
 use crate::ipc::RunSpace;
-use crate::link::HostLink;
+use crate::link::{HostLink, Packing};
 use anyhow::{Context, Result};
-use columba_model::wire::{Command, View};
+use columba_model::batch::{self, ViewBatchWriter, view_batch_words};
+use columba_model::wire::{Command, STOP_TICK, View};
 use columba_os::PollFd;
 use std::collections::VecDeque;
 use std::io::{Read, Write};
@@ -30,17 +31,20 @@ pub struct UdsHost {
     pending: Vec<Conn>,
     /// Per agent, once identified.
     conns: Vec<Option<Conn>>,
-    uav_agent: Vec<usize>,
-    /// Per UAV: commands (hellos turned into commands with tick = READY_TICK) and the agent whose
-    /// stream carried them ([`UNKNOWN`] before its hello): the publisher the host checks.
+    packing: Packing,
+    /// Per agent: commands (hellos turned into commands with tick = READY_TICK) and the agent
+    /// whose stream carried them ([`UNKNOWN`] before its hello): the publisher the host checks.
+    /// A command from a stream not yet identified waits with the agent of its UAV.
     inbox: Vec<VecDeque<(Command, u128)>>,
     scratch: Box<View>,
-    bytes: Vec<u8>,
+    /// Per agent: its view batch of the tick being written.
+    batches: Vec<(Vec<u64>, Option<ViewBatchWriter>)>,
     dead: Vec<usize>,
 }
 
 impl UdsHost {
-    pub fn create(space: &RunSpace, n_uavs: usize, n_agents: usize, uav_agent: Vec<usize>) -> Result<UdsHost> {
+    pub fn create(space: &RunSpace, packing: Packing) -> Result<UdsHost> {
+        let n_agents = packing.agents();
         let path = space.uds_socket();
         let _ = std::fs::remove_file(&path);
         let listener = UnixListener::bind(&path).with_context(|| format!("binding {}", path.display()))?;
@@ -50,10 +54,10 @@ impl UdsHost {
             path,
             pending: Vec::new(),
             conns: (0..n_agents).map(|_| None).collect(),
-            uav_agent,
-            inbox: vec![VecDeque::new(); n_uavs],
+            packing,
+            inbox: vec![VecDeque::new(); n_agents],
             scratch: View::boxed(),
-            bytes: Vec::with_capacity(1 << 14),
+            batches: (0..n_agents).map(|a| (vec![0; view_batch_words(packing.uavs(a).len())], None)).collect(),
             dead: Vec::new(),
         })
     }
@@ -75,8 +79,8 @@ impl UdsHost {
         for (k, c) in self.pending.iter_mut().enumerate() {
             read_into(c, &mut chunk);
             let mut agent = None;
-            let inbox = &mut self.inbox;
-            let _ = read_frames(&mut c.inbuf, |f| push_frame(f, inbox, &mut agent));
+            let (inbox, packing) = (&mut self.inbox, self.packing);
+            let _ = read_frames(&mut c.inbuf, |f| push_frame(f, inbox, packing, &mut agent));
             if agent.is_some() || c.closed {
                 done.push((k, agent.filter(|_| !c.closed)));
             }
@@ -94,9 +98,9 @@ impl UdsHost {
         for (a, slot) in self.conns.iter_mut().enumerate() {
             let Some(c) = slot.as_mut() else { continue };
             read_into(c, &mut chunk);
-            let inbox = &mut self.inbox;
+            let (inbox, packing) = (&mut self.inbox, self.packing);
             let mut from = Some(a);
-            let _ = read_frames(&mut c.inbuf, |f| push_frame(f, inbox, &mut from));
+            let _ = read_frames(&mut c.inbuf, |f| push_frame(f, inbox, packing, &mut from));
             flush(c);
             if c.closed {
                 self.dead.push(a);
@@ -144,19 +148,24 @@ fn flush(c: &mut Conn) {
 
 /// Sorts one frame into the inboxes. `agent` is the stream's agent once known; a hello on a
 /// stream not yet identified sets it.
-fn push_frame(f: Frame, inbox: &mut [VecDeque<(Command, u128)>], agent: &mut Option<usize>) {
+fn push_frame(f: Frame, inbox: &mut [VecDeque<(Command, u128)>], packing: Packing, agent: &mut Option<usize>) {
     match f {
         Frame::Hello { agent: a, uav, incarnation, secret } => {
             let from = *agent.get_or_insert(a as usize);
-            if let Some(q) = inbox.get_mut(uav as usize) {
+            if let Some(q) = inbox.get_mut(from) {
                 q.push_back((Command::hello(uav, incarnation, &secret), from as u128));
             }
         }
-        Frame::Command(b) => {
-            if let Some(c) = decode_command(&b)
-                && let Some(q) = inbox.get_mut(c.uav as usize)
-            {
-                q.push_back((c, agent.map_or(UNKNOWN, |a| a as u128)));
+        Frame::Commands(b) => {
+            let mut words = Vec::new();
+            let k = agent.map_or(packing.per_agent, |a| packing.uavs(a).len());
+            let Some(()) = words_of(&b, &mut words) else { return };
+            let Ok((_, cmds)) = batch::commands(&words, k) else { return };
+            for c in cmds {
+                let to = agent.unwrap_or_else(|| packing.agent_of(c.uav as usize));
+                if let Some(q) = inbox.get_mut(to) {
+                    q.push_back((*c, agent.map_or(UNKNOWN, |a| a as u128)));
+                }
             }
         }
         _ => {}
@@ -173,17 +182,31 @@ impl HostLink for UdsHost {
     fn processes(&self) -> bool {
         true
     }
-    /// The one scratch view is zeroed before every UAV's.
-    fn own_view_buffers(&self) -> bool {
-        true
-    }
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
-        let a = self.uav_agent[i];
-        let Some(c) = self.conns[a].as_mut() else { return Ok(()) };
-        *self.scratch = View::zeroed();
+        let a = self.packing.agent_of(i);
+        if self.conns[a].is_none() {
+            return Ok(());
+        }
         fill(&mut self.scratch);
-        encode_view(&self.scratch, &mut self.bytes);
-        write_frame(&Frame::View(std::mem::take(&mut self.bytes)), &mut c.outbuf);
+        let (words, w) = &mut self.batches[a];
+        w.get_or_insert_with(|| ViewBatchWriter::new(a as u32))
+            .push(words, &self.scratch)
+            .map_err(|e| anyhow::anyhow!("view batch of agent {a}: {e}"))
+    }
+    fn send(&mut self, a: usize) -> Result<()> {
+        let (words, w) = &mut self.batches[a];
+        let Some(w) = w.take() else { return Ok(()) };
+        let n = w.finish(words, columba_os::mono_ns(), STOP_TICK);
+        if let Some(c) = self.conns[a].as_mut() {
+            write_frame(&Frame::Views(frame_bytes(words, n)), &mut c.outbuf);
+        }
+        Ok(())
+    }
+    fn send_stop(&mut self, a: usize) -> Result<()> {
+        if let Some(c) = self.conns[a].as_mut() {
+            write_frame(&Frame::Stop, &mut c.outbuf);
+            flush(c);
+        }
         Ok(())
     }
     fn wake(&mut self, a: usize) -> Result<()> {
@@ -192,21 +215,21 @@ impl HostLink for UdsHost {
         }
         Ok(())
     }
-    fn drain(&mut self, i: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
+    fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
         self.pump();
-        while let Some((c, from)) = self.inbox[i].pop_front() {
+        while let Some((c, from)) = self.inbox[a].pop_front() {
             f(&c, from);
         }
         Ok(())
     }
-    fn has_command(&mut self, i: usize) -> bool {
-        if self.inbox[i].is_empty() {
+    fn has_command(&mut self, a: usize) -> bool {
+        if self.inbox[a].is_empty() {
             self.pump();
         }
-        !self.inbox[i].is_empty()
+        !self.inbox[a].is_empty()
     }
     fn wait(&mut self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()> {
-        crate::link::agents_with_inbox(&self.inbox, &self.uav_agent, woken);
+        crate::link::agents_with_inbox(&self.inbox, woken);
         if !woken.is_empty() {
             return Ok(());
         }
@@ -231,9 +254,8 @@ impl HostLink for UdsHost {
             }
         }
         self.pump();
-        // Every agent with something in an inbox (commands or hellos just identified).
-        for (i, q) in self.inbox.iter().enumerate() {
-            let a = self.uav_agent[i];
+        // Every agent with something in its inbox (commands or hellos just identified).
+        for (a, q) in self.inbox.iter().enumerate() {
             if !q.is_empty() && !woken.contains(&a) {
                 woken.push(a);
             }
@@ -248,7 +270,7 @@ impl HostLink for UdsHost {
         self.pump();
         dead.extend(self.dead.drain(..).map(|agent| crate::link::DeadAgent { agent, seen_at: at, pid: None }));
     }
-    fn stop_all(&mut self, _n_uavs: usize, _n_agents: usize) {
+    fn stop_all(&mut self, _n_agents: usize) {
         for c in self.conns.iter_mut().flatten() {
             write_frame(&Frame::Stop, &mut c.outbuf);
             flush(c);

@@ -365,11 +365,11 @@ impl World {
         self.fill_view_with(i, v, true, true);
     }
 
-    /// [`World::fill_view`] into a buffer that holds only UAV `i`'s views, all written by this
-    /// method, starting from zeros (a view service's shared-memory chunk): of an uninformed UAV's
-    /// controller state only the head is written, since its tail (`stall_hist`, `sensed_prev`)
-    /// is zero the whole run (see [`ControllerState::copy_head_from`]) and the buffer's already
-    /// is. 1,280 of a view's bytes fewer to write per uninformed UAV, and for its agent to read.
+    /// [`World::fill_view`] for a view batch (`columba_model::batch`), which carries no state
+    /// tail of an uninformed UAV: of its controller state only the head is written, since its
+    /// tail (`stall_hist`, `sensed_prev`) is zero the whole run (see
+    /// [`ControllerState::copy_head_from`]). 1,280 of a view's bytes fewer to write per
+    /// uninformed UAV, and for its agent to read.
     pub fn fill_own_view(&self, i: usize, v: &mut View) {
         self.fill_view_with(i, v, self.informed[i], true);
     }
