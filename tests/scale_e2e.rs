@@ -34,7 +34,7 @@ fn alive(pid: u64) -> bool {
 }
 
 #[test]
-fn lockstep_run_of_swarm_200_packed_20_per_agent_matches_sim() {
+fn lockstep_runs_of_swarm_200_packed_and_threaded_match_sim() {
     let dir = tempfile::tempdir().unwrap();
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/swarm-200.toml")).unwrap();
     assert!(text.contains("t_max = 300.0"));
@@ -45,23 +45,33 @@ fn lockstep_run_of_swarm_200_packed_20_per_agent_matches_sim() {
     assert_eq!(sim["n_uavs"], 200);
     assert_eq!(sim["ticks"], 200);
 
-    let id = format!("t{}-s200", std::process::id());
-    let out = columba()
-        .args(["run", "--uavs-per-agent", "20", "--mode", "lockstep", "--json", "--run-id", &id, "--scenario"])
-        .arg(&scn)
-        .output()
-        .unwrap();
-    let v = json(&out);
-    // 20 s is too short to arrive: the run completes with exit code 1.
-    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
-    assert_eq!(v["mode"], "lockstep");
-    assert_eq!(v["agents"].as_array().unwrap().len(), 10, "200 UAVs, 20 per agent");
-    assert_eq!(v["ticks"], sim["ticks"]);
-    assert_eq!(v["trajectory_hash"], sim["trajectory_hash"], "distributed lockstep = sim, bit for bit");
+    // Packed 20 to an agent; then fewer, bigger agents running their controllers on several
+    // threads, on every transport: the same trajectory.
+    for (transport, k, threads) in
+        [("iceoryx2", "20", "1"), ("iceoryx2", "50", "3"), ("uds", "100", "2"), ("inproc", "50", "2")]
+    {
+        let id = format!("t{}-s200-{transport}-{k}", std::process::id());
+        let out = columba()
+            .args(["run", "--transport", transport, "--uavs-per-agent", k, "--agent-threads", threads])
+            .args(["--mode", "lockstep", "--json", "--run-id", &id, "--scenario"])
+            .arg(&scn)
+            .output()
+            .unwrap();
+        let v = json(&out);
+        let what = format!("{transport}, {k} per agent, {threads} threads");
+        // 20 s is too short to arrive: the run completes with exit code 1.
+        assert_eq!(out.status.code(), Some(1), "{what}: {}", String::from_utf8_lossy(&out.stderr));
+        assert_eq!(v["mode"], "lockstep");
+        let agents = 200 / k.parse::<usize>().unwrap();
+        assert_eq!(v["agents"].as_array().unwrap().len(), agents, "{what}");
+        assert_eq!(v["agent_threads"], threads.parse::<u64>().unwrap(), "{what}");
+        assert_eq!(v["ticks"], sim["ticks"]);
+        assert_eq!(v["trajectory_hash"], sim["trajectory_hash"], "{what}: distributed lockstep = sim, bit for bit");
 
-    for a in v["agents"].as_array().unwrap().iter().filter(|a| a["exit"] != "thread") {
-        let pid = a["pid"].as_u64().unwrap();
-        assert!(!alive(pid), "agent pid {pid} still alive");
+        for a in v["agents"].as_array().unwrap().iter().filter(|a| a["exit"] != "thread") {
+            let pid = a["pid"].as_u64().unwrap();
+            assert!(!alive(pid), "agent pid {pid} still alive");
+        }
+        assert_eq!(leftovers(&id), Vec::<String>::new(), "shared memory left behind");
     }
-    assert_eq!(leftovers(&id), Vec::<String>::new(), "shared memory left behind");
 }

@@ -4,12 +4,15 @@
 //! ([`columba_transport::link::AgentLink`]): iceoryx2 shared memory, Unix domain sockets or
 //! in-process channels.
 use anyhow::Result;
+use columba_model::batch::{BatchError, ViewBatchReader};
 use columba_model::wire::{Command, View};
 use columba_model::{control, control_own};
 use columba_transport::Wait;
 use columba_transport::doubles::{self as misbehave, Misbehave};
 use columba_transport::inproc::agent::{InprocAgent, Killed};
-pub use columba_transport::link::{AgentConfig, AgentLink, Served, ThreadEnd};
+pub use columba_transport::link::{AgentConfig, AgentLink, Answer, Served, ThreadEnd, stamp};
+use columba_world::pool::{Exec, Pool};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 /// Why the agent stopped.
@@ -21,14 +24,36 @@ pub enum AgentExit {
     HostGone,
 }
 
-/// The agent loop: serve views as they come, wait as configured, watch the host.
-pub fn serve(link: &mut dyn AgentLink, cfg: &AgentConfig) -> Result<AgentExit> {
-    let bad = cfg.misbehave;
-    let mut served_ticks = 0u64;
-    let mut last_activity = Instant::now();
-    let own_buffers = link.own_command_buffers();
-    let mut answer = |view: &View, c: &mut Command| {
-        if misbehave::is(bad, Misbehave::HangAfterFirstTick) && served_ticks >= 1 {
+/// Threads an agent may run its controllers on at most.
+pub const MAX_THREADS: usize = 64;
+
+/// The agent's controllers: each view of a batch answered by [`control`] (or [`control_own`]),
+/// on the agent's own thread or, with [`AgentConfig::threads`] above 1, the batch cut into that
+/// many parts run side by side (each UAV's controller reads only its own view, so the commands
+/// are the same bit for bit).
+pub struct Controllers<'a> {
+    cfg: &'a AgentConfig,
+    own_buffers: bool,
+    /// Views served so far (the hang test double counts them).
+    served: AtomicU64,
+    /// One view to read into per thread.
+    scratch: Vec<Box<View>>,
+    pool: Option<Pool>,
+}
+
+impl<'a> Controllers<'a> {
+    /// The controllers of `cfg`'s agent; `own_buffers` as [`AgentLink::own_command_buffers`].
+    pub fn new(cfg: &'a AgentConfig, own_buffers: bool) -> Controllers<'a> {
+        let threads = cfg.threads.clamp(1, cfg.uavs.len().max(1));
+        let pool = (threads > 1).then(|| Pool::new(threads));
+        let scratch = (0..threads).map(|_| View::boxed()).collect();
+        Controllers { cfg, own_buffers, served: AtomicU64::new(0), scratch, pool }
+    }
+
+    /// The command for one view.
+    fn one(cfg: &AgentConfig, own_buffers: bool, served: &AtomicU64, view: &View, c: &mut Command) {
+        let bad = cfg.misbehave;
+        if misbehave::is(bad, Misbehave::HangAfterFirstTick) && served.load(Ordering::Relaxed) >= 1 {
             hang();
         }
         if misbehave::is(bad, Misbehave::Late) {
@@ -48,8 +73,70 @@ pub fn serve(link: &mut dyn AgentLink, cfg: &AgentConfig) -> Result<AgentExit> {
                 _ => {}
             }
         }
-        served_ticks += 1;
-    };
+        served.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// Serves `views` into `cmds` on one thread with `scratch`.
+fn serve_part(
+    cfg: &AgentConfig,
+    own_buffers: bool,
+    served: &AtomicU64,
+    views: &mut ViewBatchReader<'_>,
+    cmds: &mut [Command],
+    scratch: &mut View,
+    recv_ns: u64,
+) -> Result<usize, BatchError> {
+    let mut m = 0;
+    while views.next_into(scratch)?.is_some() {
+        let c = cmds.get_mut(m).ok_or(BatchError::Malformed("more views than the agent's UAVs"))?;
+        Controllers::one(cfg, own_buffers, served, scratch, c);
+        stamp(c, recv_ns);
+        m += 1;
+    }
+    Ok(m)
+}
+
+impl Answer for Controllers<'_> {
+    fn answer(
+        &mut self,
+        views: &mut ViewBatchReader<'_>,
+        cmds: &mut [Command],
+        recv_ns: u64,
+    ) -> Result<usize, BatchError> {
+        let Controllers { cfg, own_buffers, served, scratch, pool } = self;
+        let (cfg, own_buffers, served) = (*cfg, *own_buffers, &*served);
+        let Some(pool) = pool.as_mut().filter(|_| views.remaining() > 1) else {
+            return serve_part(cfg, own_buffers, served, views, cmds, &mut scratch[0], recv_ns);
+        };
+        if views.remaining() > cmds.len() {
+            return Err(BatchError::Malformed("more views than the agent's UAVs"));
+        }
+        let mut parts = views.split(scratch.len())?;
+        // Each part its run of command slots and its scratch view.
+        let mut results = vec![Ok(0); parts.len()];
+        let mut jobs = Vec::with_capacity(parts.len());
+        let mut rest = &mut cmds[..];
+        for ((part, view), result) in parts.iter_mut().zip(scratch.iter_mut()).zip(results.iter_mut()) {
+            let (mine, tail) = std::mem::take(&mut rest).split_at_mut(part.remaining());
+            rest = tail;
+            jobs.push(move || *result = serve_part(cfg, own_buffers, served, part, mine, view, recv_ns));
+        }
+        let mut refs: Vec<&mut (dyn FnMut() + Send)> = jobs.iter_mut().map(|j| j as _).collect();
+        pool.run(&mut refs);
+        let mut m = 0;
+        for r in results {
+            m += r?;
+        }
+        Ok(m)
+    }
+}
+
+/// The agent loop: serve views as they come, wait as configured, watch the host.
+pub fn serve(link: &mut dyn AgentLink, cfg: &AgentConfig) -> Result<AgentExit> {
+    let bad = cfg.misbehave;
+    let mut last_activity = Instant::now();
+    let mut answer = Controllers::new(cfg, link.own_command_buffers());
     loop {
         match link.serve_ready(&mut answer)? {
             Served::Stop => {
@@ -146,5 +233,95 @@ pub fn inproc_thread(
         }
         Err(p) if p.is::<Killed>() => ThreadEnd::Killed,
         Err(_) => ThreadEnd::Panicked,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use columba_model::batch::{ViewBatchWriter, view_batch_words};
+    use columba_model::wire::STOP_TICK;
+    use columba_transport::ipc::RunSpace;
+    use columba_world::{Variant, World};
+
+    fn config(uavs: usize, threads: usize) -> AgentConfig {
+        AgentConfig {
+            space: RunSpace::new("controllers-test").unwrap(),
+            agent: 0,
+            uavs: (0..uavs).collect(),
+            wait: Wait::Block,
+            incarnation: 2,
+            open_timeout: Duration::from_secs(1),
+            watchdog: Duration::from_secs(1),
+            misbehave: None,
+            spawned: false,
+            secret: Default::default(),
+            threads,
+        }
+    }
+
+    /// A batch of the views of every UAV of `swarm30` at tick 30 of its flight.
+    fn batch() -> (Vec<u64>, usize) {
+        let scn = columba_world::scenario::load("swarm30").unwrap();
+        let mut w = World::new(&scn, 1, Variant::Pigeon).unwrap();
+        let n = w.n_uavs();
+        let mut v = View::boxed();
+        let mut c = Command::zeroed();
+        for _ in 0..30 {
+            w.prepare_tick();
+            for i in 0..n {
+                w.fill_view(i, &mut v);
+                control(&v, &mut c);
+                w.apply_command(i, &c);
+            }
+            w.step();
+        }
+        w.prepare_tick();
+        let mut words = vec![0u64; view_batch_words(n)];
+        let mut b = ViewBatchWriter::new(0);
+        for i in 0..n {
+            w.fill_own_view(i, &mut v);
+            b.push(&mut words, &v).unwrap();
+        }
+        let len = b.finish(&mut words, 1, STOP_TICK);
+        words.truncate(len);
+        (words, n)
+    }
+
+    fn answer(words: &[u64], n: usize, threads: usize) -> Vec<Command> {
+        let cfg = config(n, threads);
+        let mut ctl = Controllers::new(&cfg, true);
+        assert_eq!(ctl.scratch.len(), threads, "a scratch view per thread");
+        assert_eq!(ctl.pool.as_ref().map_or(1, |p| p.threads()), threads);
+        let mut cmds = vec![Command::zeroed(); n];
+        let mut views = ViewBatchReader::new(words).unwrap();
+        assert_eq!(ctl.answer(&mut views, &mut cmds, 7).unwrap(), n);
+        cmds
+    }
+
+    #[test]
+    fn controllers_on_several_threads_give_the_same_commands_bit_for_bit() {
+        let (words, n) = batch();
+        let one = answer(&words, n, 1);
+        assert!(one.iter().all(|c| c.recv_stamp_ns == 7 && c.incarnation == 2));
+        let strip = |c: &Command| Command { send_stamp_ns: 0, ..*c };
+        for threads in [2, 3, 8] {
+            let many = answer(&words, n, threads);
+            for (i, (a, b)) in one.iter().zip(&many).enumerate() {
+                assert_eq!(strip(a), strip(b), "{threads} threads, UAV {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_batch_of_more_views_than_the_agents_uavs_is_refused() {
+        let (words, n) = batch();
+        for threads in [1, 3] {
+            let cfg = config(n - 1, threads);
+            let mut ctl = Controllers::new(&cfg, true);
+            let mut cmds = vec![Command::zeroed(); n - 1];
+            let mut views = ViewBatchReader::new(&words).unwrap();
+            assert!(ctl.answer(&mut views, &mut cmds, 0).is_err(), "{threads} threads");
+        }
     }
 }

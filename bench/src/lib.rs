@@ -49,6 +49,7 @@ pub fn lockstep_config(
         // As `columba run` by default.
         placement: columba_host::placement::PlacementPolicy::Auto,
         host_threads: 0,
+        agent_threads: 1,
     }
 }
 

@@ -27,6 +27,13 @@ pub struct RuntimeRow {
     pub round_trip_p99_us: f64,
     /// The host's tick by phase (means, µs).
     pub host_phases: columba_host::HostPhases,
+    /// The host process's resident memory in the run (MB, the peak of samples every 100 ticks),
+    /// and what it grew by from before the run, per UAV (kB).
+    pub host_rss_mb: f64,
+    pub host_rss_per_uav_kb: f64,
+    /// The in-process simulator on one core over the same flight (scenario, seed, warm-up and
+    /// ticks): ticks/s (set by the caller; 0 until measured).
+    pub inproc_ticks_per_s: f64,
 }
 
 /// Runs `ticks` lockstep ticks (after `warmup`) of the scaled swarm of `n` UAVs, iceoryx2
@@ -37,7 +44,7 @@ pub fn measure(
     transport: Transport,
     wake: Wake,
     placement: PlacementPolicy,
-    host_threads: usize,
+    (host_threads, agent_threads): (usize, usize),
     n: usize,
     uavs_per_agent: usize,
     wait: Wait,
@@ -49,7 +56,16 @@ pub fn measure(
     let mut cfg = crate::lockstep_config(scn, exe, transport, wake, wait, uavs_per_agent, warmup);
     cfg.placement = placement;
     cfg.host_threads = host_threads;
-    let r = crate::run_host(&cfg, |_| {})?;
+    cfg.agent_threads = agent_threads;
+    let end = warmup + ticks;
+    let before = crate::sweep::rss_mb(std::process::id());
+    let mut rss = 0.0;
+    let r = crate::run_host(&cfg, |w| {
+        // Sampled every 100 ticks and at the last: the peak.
+        if w.tick().is_multiple_of(100) || w.tick() + 1 >= end {
+            rss = f64::max(rss, crate::sweep::rss_mb(std::process::id()));
+        }
+    })?;
     let row = RuntimeRow {
         transport: transport.name().into(),
         n,
@@ -68,6 +84,9 @@ pub fn measure(
         round_trip_p50_us: r.latency.round_trip.p50_us,
         round_trip_p99_us: r.latency.round_trip.p99_us,
         host_phases: r.host_phases,
+        host_rss_mb: rss,
+        host_rss_per_uav_kb: (rss - before).max(0.0) * 1024.0 / n as f64,
+        inproc_ticks_per_s: 0.0,
     };
     Ok((row, r))
 }

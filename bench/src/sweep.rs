@@ -170,7 +170,8 @@ pub fn ticks_for(n: usize, base: u64, uav_ticks: u64) -> u64 {
     (uav_ticks / n.max(1) as u64).clamp(50.min(base), base.max(1))
 }
 
-fn rss_mb(pid: u32) -> f64 {
+/// Resident memory of a process (MB; 0 when /proc will not say).
+pub(crate) fn rss_mb(pid: u32) -> f64 {
     std::fs::read_to_string(format!("/proc/{pid}/status"))
         .ok()
         .and_then(|s| {

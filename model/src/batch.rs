@@ -305,6 +305,47 @@ impl<'a> ViewBatchReader<'a> {
         &self.head
     }
 
+    /// Views not yet read.
+    pub fn remaining(&self) -> usize {
+        self.left as usize
+    }
+
+    /// The views not yet read, cut into at most `parts` readers of consecutive views, as even in
+    /// count as they go; each part ends where the next begins, so each refuses what
+    /// [`ViewBatchReader::next_into`] refuses over the whole. Only the record lengths are read
+    /// here.
+    pub fn split(&self, parts: usize) -> Result<Vec<ViewBatchReader<'a>>, BatchError> {
+        let total = self.left as usize;
+        let parts = parts.clamp(1, total.max(1));
+        let mut out = Vec::with_capacity(parts);
+        let mut at = self.at;
+        for p in 0..parts {
+            let count = total / parts + usize::from(p < total % parts);
+            let start = at;
+            for _ in 0..count {
+                let rest = &self.buf[at..];
+                if rest.len() < RECORD {
+                    return Err(BatchError::Short { have: rest.len(), need: RECORD });
+                }
+                let mut r = ViewRecord::zeroed();
+                // SAFETY: RECORD bytes are there; ViewRecord is plain numbers.
+                unsafe { copy_into(rest, (&mut r as *mut ViewRecord).cast(), RECORD) };
+                let n = r.bytes as usize;
+                if n < RECORD || !n.is_multiple_of(8) {
+                    return Err(BatchError::Malformed("record length"));
+                }
+                if rest.len() < n {
+                    return Err(BatchError::Short { have: rest.len(), need: n });
+                }
+                at += n;
+            }
+            // The last part keeps the batch's end: bytes after its last view are refused there.
+            let end = if p + 1 == parts { self.buf.len() } else { at };
+            out.push(ViewBatchReader { buf: &self.buf[..end], at: start, left: count as u32, head: self.head });
+        }
+        Ok(out)
+    }
+
     /// The next view into `v` (every field the controller reads), or `None` after the last.
     pub fn next_into(&mut self, v: &mut View) -> Result<Option<()>, BatchError> {
         if self.left == 0 {
@@ -507,6 +548,51 @@ mod tests {
             assert_eq!(*got, *seen(v, 77));
         }
         assert_eq!(r.next_into(&mut View::boxed()).unwrap(), None);
+    }
+
+    #[test]
+    fn a_split_batch_reads_the_same_views_in_parts() {
+        let views: Vec<_> = (0..7).map(|k| view(k, k as usize * 3, k as usize % 2, 5, k % 3 == 0)).collect();
+        let mut words = vec![0u64; view_batch_words(7)];
+        let mut w = ViewBatchWriter::new(1);
+        for v in &views {
+            w.push(&mut words, v).unwrap();
+        }
+        let n = w.finish(&mut words, 5, STOP_TICK);
+        let r = ViewBatchReader::new(&words[..n]).unwrap();
+        for parts in [1, 2, 3, 7, 20] {
+            let split = r.split(parts).unwrap();
+            assert_eq!(split.len(), parts.min(7));
+            let counts: Vec<usize> = split.iter().map(|p| p.remaining()).collect();
+            assert_eq!(counts.iter().sum::<usize>(), 7);
+            assert!(counts.iter().max().unwrap() - counts.iter().min().unwrap() <= 1, "{counts:?}");
+            let mut k = 0;
+            for mut p in split {
+                loop {
+                    let mut got = View::boxed();
+                    if p.next_into(&mut got).unwrap().is_none() {
+                        break;
+                    }
+                    assert!(*got == *seen(&views[k], 5), "{parts} parts: view {k}");
+                    k += 1;
+                }
+            }
+            assert_eq!(k, 7);
+        }
+        // Bytes after the last view are refused by the last part, as by the whole.
+        let mut longer = words[..n].to_vec();
+        longer.push(0);
+        let bytes = (n + 1) as u32 * 8;
+        as_bytes_mut(&mut longer)[offset_of!(ViewBatch, bytes)..][..4].copy_from_slice(&bytes.to_ne_bytes());
+        let parts = ViewBatchReader::new(&longer).unwrap().split(2).unwrap();
+        let mut last = parts.into_iter().last().unwrap();
+        let mut got = View::boxed();
+        while let Ok(Some(())) = last.next_into(&mut got) {}
+        assert!(last.next_into(&mut got).is_err());
+        // A record length that runs past the batch is refused by the split itself.
+        let mut cut = words[..n].to_vec();
+        as_bytes_mut(&mut cut)[HEAD + offset_of!(ViewRecord, bytes)..][..4].copy_from_slice(&u32::MAX.to_ne_bytes());
+        assert!(ViewBatchReader::new(&cut).unwrap().split(2).is_err());
     }
 
     #[test]

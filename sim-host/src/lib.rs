@@ -11,6 +11,8 @@ pub mod supervisor;
 pub mod validate;
 
 use anyhow::Result;
+/// Agent threads at most (`--agent-threads`).
+pub use columba_agent::MAX_THREADS as MAX_AGENT_THREADS;
 use columba_transport::Wait;
 use columba_transport::ipc::RunSpace;
 pub use columba_transport::link::{AgentEnd, LossPath};
@@ -122,6 +124,8 @@ pub struct HostConfig {
     pub placement: placement::PlacementPolicy,
     /// Host threads at most (0: one per core of a spread plan, see `shard`; 1: one thread).
     pub host_threads: usize,
+    /// Threads each agent runs its controllers on (`columba agent --threads`).
+    pub agent_threads: usize,
 }
 
 /// One agent as reported in the result (its last incarnation).
@@ -232,6 +236,8 @@ pub struct HostReport {
     pub host_cpu: Option<usize>,
     /// Host threads that served agents: one per core when the tick was sharded (`shard`), else 1.
     pub host_threads: usize,
+    /// Threads each agent ran its controllers on (`--agent-threads`).
+    pub agent_threads: usize,
     pub agents: Vec<AgentInfo>,
     pub latency: LatencyReport,
     /// Where the host's ticks went (means over the timed ticks).

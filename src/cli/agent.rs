@@ -39,6 +39,10 @@ pub struct Args {
     /// `secret` in the run's root, `/dev/shm/cb-RUN/secret`).
     #[arg(long, value_name = "FILE")]
     pub secret_file: Option<std::path::PathBuf>,
+    /// Threads to run this agent's controllers on (an agent of many UAVs; the commands are the
+    /// same bit for bit).
+    #[arg(long, visible_alias = "agent-threads", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=columba_agent::MAX_THREADS as u64))]
+    pub threads: u64,
     /// Started by the host (internal).
     #[arg(long, hide = true)]
     pub spawned: bool,
@@ -91,6 +95,7 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         watchdog: Duration::from_millis(250),
         spawned: a.spawned,
         secret,
+        threads: a.threads as usize,
     };
     let result = match a.transport.as_str() {
         "iceoryx2" => columba_agent::run(&cfg),

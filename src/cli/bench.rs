@@ -4,6 +4,8 @@ use columba_bench::sim_speed;
 
 /// The swarm size of `bench runtime`'s machine-speed reading.
 const MACHINE_SPEED_N: usize = 1000;
+/// Warm-up ticks of each `bench runtime` row (and of its in-process reading).
+const RUNTIME_WARMUP: u64 = 50;
 
 /// Without a subcommand: the transport sweep (transport × wait × N × packing) against the
 /// machine floor, with the target ratios.
@@ -83,6 +85,9 @@ pub enum What {
         /// Host threads at most, as `columba run --host-threads` (0: one per core when spread).
         #[arg(long, default_value_t = 0)]
         host_threads: usize,
+        /// Threads of each agent's controllers, as `columba run --agent-threads`.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=columba_host::MAX_AGENT_THREADS as u64))]
+        agent_threads: u64,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -147,8 +152,8 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             columba_bench::pingpong::peer(&run, spin).map_err(Failure::runtime)?;
             Ok(EXIT_OK)
         }
-        What::Runtime { configs, ticks, wait, wake, placement, host_threads, json } => {
-            runtime(configs, ticks, &wait, &wake, &placement, host_threads, json)
+        What::Runtime { configs, ticks, wait, wake, placement, host_threads, agent_threads, json } => {
+            runtime(configs, ticks, &wait, &wake, &placement, (host_threads, agent_threads as usize), json)
         }
         What::Record { n, ticks, repeats, json } => record(n, ticks, repeats, json),
         What::Soak { runs, scenario, t_max, timeout_s, intruder, json } => {
@@ -281,7 +286,7 @@ fn runtime(
     wait: &str,
     wake: &str,
     placement: &str,
-    host_threads: usize,
+    (host_threads, agent_threads): (usize, usize),
     json: bool,
 ) -> Result<u8, Failure> {
     use columba_bench::{pingpong, runtime};
@@ -357,14 +362,42 @@ fn runtime(
                     b.inc(1);
                 }
                 let t = columba_host::Transport::Iceoryx2;
-                let (row, _) =
-                    runtime::measure(&exe, t, wake, place, host_threads, n, k, wait, 50, ticks).map_err(failed)?;
+                let (row, _) = runtime::measure(
+                    &exe,
+                    t,
+                    wake,
+                    place,
+                    (host_threads, agent_threads),
+                    n,
+                    k,
+                    wait,
+                    RUNTIME_WARMUP,
+                    ticks,
+                )
+                .map_err(failed)?;
                 rows.push(row);
             }
         }
     }
     if let Some(b) = bar {
         b.finish_and_clear();
+    }
+    // The in-process simulator on one core over each row's flight: the same scenario, seed,
+    // warm-up and ticks (the swarm closes up as it flies, so a tick later in a flight costs more
+    // than one at its start).
+    let mut inproc: Vec<(usize, f64)> = Vec::new();
+    for r in &mut rows {
+        let rate = match inproc.iter().find(|(n, _)| *n == r.n) {
+            Some(&(_, rate)) => rate,
+            None => {
+                let s = sim_speed::measure(&[r.n], 1, RUNTIME_WARMUP, ticks, 1).map_err(failed)?;
+                check()?;
+                let rate = 1e6 / s[0].tick_us;
+                inproc.push((r.n, rate));
+                rate
+            }
+        };
+        r.inproc_ticks_per_s = rate;
     }
     if json {
         let v = serde_json::json!({
@@ -393,7 +426,7 @@ fn runtime(
         );
     }
     println!(
-        "{:>6} {:>4} {:>7} {:>7} {:>7} {:>10} {:>14} {:>11} {:>11} {:>11} {:>11} {:>15} {:>12}",
+        "{:>6} {:>4} {:>7} {:>7} {:>7} {:>10} {:>14} {:>11} {:>11} {:>11} {:>11} {:>15} {:>12} {:>10} {:>10}",
         "N",
         "K",
         "agents",
@@ -406,11 +439,13 @@ fn runtime(
         "rtt p50",
         "rtt p99",
         "tick/pingpong",
-        "tick/fan-out"
+        "tick/fan-out",
+        "in-proc/s",
+        "vs in-proc"
     );
     for r in &rows {
         println!(
-            "{:>6} {:>4} {:>7} {:>7} {:>7} {:>10.0} {:>14.0} {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>14.1}x {:>11.1}x",
+            "{:>6} {:>4} {:>7} {:>7} {:>7} {:>10.0} {:>14.0} {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>9.1}µs {:>14.1}x {:>11.1}x {:>10.0} {:>9.2}x",
             r.n,
             r.uavs_per_agent,
             r.agents,
@@ -423,11 +458,15 @@ fn runtime(
             r.round_trip_p50_us,
             r.round_trip_p99_us,
             r.tick_p50_us / (2.0 * floor_block.p50_us),
-            r.tick_p50_us / fanout_of(r.agents).round_p50_us
+            r.tick_p50_us / fanout_of(r.agents).round_p50_us,
+            r.inproc_ticks_per_s,
+            r.ticks_per_s / r.inproc_ticks_per_s
         );
     }
     println!("(tick/pingpong: median tick latency over one raw blocking round trip;");
-    println!(" tick/fan-out: over the median fan-out round of as many processes as the row has agents)");
+    println!(" tick/fan-out: over the median fan-out round of as many processes as the row has agents;");
+    println!(" in-proc/s: the in-process simulator on one core over the same flight, ticks/s, and vs in-proc the");
+    println!(" row's ticks/s over it)");
     println!("the host's tick by phase, mean µs (wall time, whoever ran on the host's core meanwhile; sharded, the");
     println!(" main thread's: it publishes to its own core's agents, waits for every thread, then applies and steps):");
     println!(
@@ -450,6 +489,11 @@ fn runtime(
             p.last_batch,
             r.host_threads
         );
+    }
+    println!("the host's memory (resident, the peak of the run; per UAV: what it grew by from before the run):");
+    println!("{:>6} {:>4} {:>12} {:>16}", "N", "K", "host RSS MB", "per UAV kB");
+    for r in &rows {
+        println!("{:>6} {:>4} {:>12.1} {:>16.1}", r.n, r.uavs_per_agent, r.host_rss_mb, r.host_rss_per_uav_kb);
     }
     Ok(EXIT_OK)
 }

@@ -104,6 +104,10 @@ pub struct RunArgs {
     /// UAV controllers per agent process.
     #[arg(long, default_value_t = 1)]
     pub uavs_per_agent: usize,
+    /// Threads each spawned agent runs its controllers on (agents of many UAVs; the commands are
+    /// the same bit for bit).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=columba_host::MAX_AGENT_THREADS as u64))]
+    pub agent_threads: u64,
     /// Write trajectory.csv and summary.json (the --json object) into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -279,6 +283,7 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
             PlacementArg::Auto => columba_host::placement::PlacementPolicy::Auto,
         },
         host_threads: a.host_threads,
+        agent_threads: a.agent_threads as usize,
     };
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir).map_err(|e| bad(format!("--out {}: {e}", dir.display())))?;

@@ -5,6 +5,7 @@ use crate::Wait;
 use crate::doubles::Misbehave;
 use crate::ipc::RunSpace;
 use anyhow::Result;
+use columba_model::batch::{BatchError, ViewBatchReader};
 use columba_model::wire::{Command, View};
 use columba_os::mono_ns;
 use serde::Serialize;
@@ -143,6 +144,8 @@ pub struct AgentConfig {
     pub spawned: bool,
     /// The run's secret, said in every hello.
     pub secret: crate::ipc::Secret,
+    /// Threads that run this agent's controllers (`--agent-threads`; 1: the agent's own thread).
+    pub threads: usize,
 }
 
 /// What [`AgentLink::serve_ready`] found.
@@ -156,9 +159,9 @@ pub enum Served {
 
 /// One transport as the agent sees it.
 pub trait AgentLink {
-    /// For every view available now: `f(view, command)` fills the command, which the link stamps
-    /// (receive and send times) and sends.
-    fn serve_ready(&mut self, f: &mut dyn FnMut(&View, &mut Command)) -> Result<Served>;
+    /// For every batch of views available now: `answer` writes each view's command into its
+    /// slot of the batch's commands, which the link sends.
+    fn serve_ready(&mut self, answer: &mut dyn Answer) -> Result<Served>;
     /// Tells the host this agent's commands are out (a wake-up; skipped when spinning).
     fn notify_done(&mut self) -> Result<()>;
     /// Whether a view is waiting (for spinning).
@@ -180,9 +183,21 @@ pub trait AgentLink {
     }
 }
 
-/// Stamps a command around `fill`: receive time (when the view was read) and send time.
-pub(crate) fn stamped(recv_ns: u64, c: &mut Command, view: &View, f: &mut dyn FnMut(&View, &mut Command)) {
-    f(view, c);
+/// What an agent does with a batch of its views ([`AgentLink::serve_ready`]).
+pub trait Answer {
+    /// Reads every view left in `views`, in order, and writes the command of the m-th into
+    /// `cmds[m]`, stamped ([`stamp`]) with `recv_ns`, when the batch was read; returns how many. A
+    /// batch of more views than `cmds` holds is refused.
+    fn answer(
+        &mut self,
+        views: &mut ViewBatchReader<'_>,
+        cmds: &mut [Command],
+        recv_ns: u64,
+    ) -> Result<usize, BatchError>;
+}
+
+/// Stamps a command just written: received at `recv_ns`, sent now.
+pub fn stamp(c: &mut Command, recv_ns: u64) {
     c.recv_stamp_ns = recv_ns;
     c.send_stamp_ns = mono_ns();
 }

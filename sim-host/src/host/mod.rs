@@ -342,6 +342,7 @@ fn inproc_agents(
                 misbehave,
                 spawned: true,
                 secret: *secret,
+                threads: cfg.agent_threads.max(1),
             })
         })
         .collect()

@@ -98,6 +98,7 @@ impl Host<'_> {
             placement: if self.plan.host_cpu.is_some() { "spread" } else { "none" }.into(),
             host_cpu: self.plan.host_cpu,
             host_threads: self.shard.as_ref().map_or(1, |s| s.lane_uavs.len()),
+            agent_threads: self.set.agent_threads,
             agents,
             latency: self.lat.report(),
             faults: std::mem::take(&mut self.faults),

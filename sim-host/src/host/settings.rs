@@ -31,6 +31,8 @@ pub(super) struct Settings {
     pub kills: Vec<Kill>,
     pub restart: Restart,
     pub misbehave: Vec<(usize, String)>,
+    /// Threads of each agent's controllers.
+    pub agent_threads: usize,
     pub space: RunSpace,
     /// The run's secret, which every hello must say (set once the run claimed its id).
     pub secret: columba_model::wire::Secret,
@@ -50,6 +52,9 @@ impl Settings {
             }
             Mode::Realtime { factor } => anyhow::bail!("realtime factor {factor}: must be finite and positive"),
         };
+        if cfg.agent_threads > crate::MAX_AGENT_THREADS {
+            anyhow::bail!("{} agent threads: at most {}", cfg.agent_threads, crate::MAX_AGENT_THREADS);
+        }
         if cfg.tick_timeout.is_zero() {
             anyhow::bail!("the tick timeout must be positive");
         }
@@ -73,6 +78,7 @@ impl Settings {
             kills: cfg.kills.clone(),
             restart: cfg.restart,
             misbehave: cfg.misbehave.clone(),
+            agent_threads: cfg.agent_threads.max(1),
             space: cfg.space.clone(),
             secret: Default::default(),
             target: columba_model::math::v3(cfg.scenario.mission.target),

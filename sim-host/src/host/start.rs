@@ -94,6 +94,9 @@ impl Host<'_> {
             link!(self).name().into(),
             "--spawned".into(),
         ];
+        if self.set.agent_threads > 1 {
+            args.extend(["--threads".into(), self.set.agent_threads.to_string()]);
+        }
         if let Wait::Hybrid { spin_us } = self.set.wait {
             args.extend(["--spin-us".into(), spin_us.to_string()]);
         }

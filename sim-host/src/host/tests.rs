@@ -33,6 +33,7 @@ fn config(t_max: f64) -> HostConfig {
         misbehave: vec![],
         placement: crate::placement::PlacementPolicy::None,
         host_threads: 1,
+        agent_threads: 1,
     }
 }
 

@@ -6,10 +6,10 @@
 //! throws the agent's kill switch and sends [`ToAgent::Kill`]; the thread ends at its next poll
 //! (a hung test double unwinds out of its hang), and the host sees the thread finished.
 use crate::doubles::{self, Misbehave};
-use crate::link::{AgentConfig, AgentLink, Served, stamped};
+use crate::link::{AgentConfig, AgentLink, Answer, Served};
 use anyhow::{Context, Result};
 use columba_model::batch::{self, ViewBatchReader, command_batch_words};
-use columba_model::wire::{Command, READY_TICK, View, WIRE_VERSION};
+use columba_model::wire::{Command, READY_TICK, WIRE_VERSION};
 use columba_os::mono_ns;
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, TryRecvError};
 use std::time::Duration;
@@ -41,25 +41,13 @@ pub struct InprocAgent {
     /// Command batch buffers: they travel to the host and back.
     pool: Vec<Vec<u64>>,
     returned: Receiver<Vec<u64>>,
-    view: Box<View>,
     gone: bool,
     misbehave: Option<Misbehave>,
 }
 
 impl InprocAgent {
     pub fn new(agent: usize, rx: Receiver<ToAgent>, tx: Sender<FromAgent>, returned: Receiver<Vec<u64>>) -> Self {
-        InprocAgent {
-            agent,
-            k: 0,
-            rx,
-            tx,
-            pending: None,
-            pool: Vec::new(),
-            returned,
-            view: View::boxed(),
-            gone: false,
-            misbehave: None,
-        }
+        InprocAgent { agent, k: 0, rx, tx, pending: None, pool: Vec::new(), returned, gone: false, misbehave: None }
     }
 
     /// A zeroed command batch buffer for `k` commands.
@@ -92,7 +80,7 @@ impl InprocAgent {
 }
 
 impl AgentLink for InprocAgent {
-    fn serve_ready(&mut self, f: &mut dyn FnMut(&View, &mut Command)) -> Result<Served> {
+    fn serve_ready(&mut self, answer: &mut dyn Answer) -> Result<Served> {
         let mut n = 0;
         loop {
             if killed() {
@@ -120,11 +108,7 @@ impl AgentLink for InprocAgent {
                     let (oh, cmds) = batch::commands_mut(&mut out, self.k);
                     (oh.version, oh.agent, oh.tick, oh.incarnation) =
                         (WIRE_VERSION, self.agent as u32, head.tick, head.incarnation);
-                    let mut m = 0;
-                    while m < cmds.len() && views.next_into(&mut self.view).context("a view batch")?.is_some() {
-                        stamped(recv, &mut cmds[m], &self.view, f);
-                        m += 1;
-                    }
+                    let m = answer.answer(&mut views, cmds, recv).context("a view batch")?;
                     oh.n_commands = m as u32;
                     let last = (m > 0).then(|| cmds[m - 1]);
                     if self.tx.send(FromAgent { agent: self.agent, cmds: out, views: Some(words) }).is_err() {
@@ -139,7 +123,6 @@ impl AgentLink for InprocAgent {
                         (fh.version, fh.agent, fh.tick, fh.incarnation) =
                             (WIRE_VERSION, self.agent as u32, head.tick, head.incarnation);
                         c.uav = ((self.agent + 1) * self.k) as u32;
-                        c.v_c = self.view.own_params.v_min;
                         fc[0] = c;
                         let _ = self.tx.send(FromAgent { agent: self.agent, cmds: b, views: None });
                     }

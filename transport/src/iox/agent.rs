@@ -4,11 +4,11 @@ use super::wake::{AgentEvents, AgentGate};
 use crate::doubles::{self, Misbehave};
 use crate::gate::Gate;
 use crate::ipc::{HOST_NODE, RunSpace, Svc, node_liveness};
-use crate::link::{AgentConfig, AgentLink, PortsTaken, Served, stamped};
+use crate::link::{AgentConfig, AgentLink, Answer, PortsTaken, Served};
 use crate::wake::AgentWake;
 use anyhow::{Context, Result, bail};
 use columba_model::batch::{self, CommandBatch, CommandWord, ViewBatchReader, ViewWord, command_batch_words};
-use columba_model::wire::{Command, READY_TICK, STOP_TICK, View, WIRE_VERSION};
+use columba_model::wire::{Command, READY_TICK, STOP_TICK, WIRE_VERSION};
 use columba_os::mono_ns;
 use iceoryx2::port::listener::ListenerCreateError;
 use iceoryx2::port::notifier::NotifierCreateError;
@@ -28,8 +28,6 @@ pub struct IoxAgent {
     uavs: Vec<usize>,
     view: Subscriber<Svc, [ViewWord], ()>,
     cmd: CmdPub,
-    /// Each view of a batch is read into it for the controller.
-    scratch: Box<View>,
     /// The run's tick gate, when the host made one (it spawned us); else the event services.
     wake: Box<dyn AgentWake>,
     icfg: Config,
@@ -146,7 +144,6 @@ impl IoxAgent {
             uavs: cfg.uavs.clone(),
             view: sub,
             cmd: publisher,
-            scratch: View::boxed(),
             wake,
             spawned: cfg.spawned,
             next_node_check: Instant::now(),
@@ -180,7 +177,7 @@ fn squat<T>(cfg: &AgentConfig, deadline: Instant, mut create: impl FnMut() -> Re
 }
 
 impl AgentLink for IoxAgent {
-    fn serve_ready(&mut self, f: &mut dyn FnMut(&View, &mut Command)) -> Result<Served> {
+    fn serve_ready(&mut self, answer: &mut dyn Answer) -> Result<Served> {
         let mut n = 0;
         self.wake.before_pass();
         while let Some(sample) = self.view.receive()? {
@@ -197,27 +194,17 @@ impl AgentLink for IoxAgent {
                 );
             }
             let k = self.uavs.len();
-            let scratch = &mut self.scratch;
-            let mut err = None;
+            let mut result = Ok(0);
+            let mut last = None;
             let sent = send_batch(&self.cmd, k, |out, cmds| {
                 (out.version, out.agent, out.tick, out.incarnation) =
                     (WIRE_VERSION, self.agent as u32, head.tick, head.incarnation);
-                let mut m = 0;
-                while m < cmds.len() {
-                    match views.next_into(scratch) {
-                        Ok(Some(())) => {}
-                        Ok(None) => break,
-                        Err(e) => {
-                            err = Some(e);
-                            break;
-                        }
-                    }
-                    stamped(recv, &mut cmds[m], scratch, f);
-                    m += 1;
-                }
+                result = answer.answer(&mut views, cmds, recv);
+                let m = *result.as_ref().unwrap_or(&0);
+                last = m.checked_sub(1).map(|l| cmds[l]);
                 m
             })?;
-            if let Some(e) = err {
+            if let Err(e) = result {
                 bail!("a view batch of tick {}: {e}", head.tick);
             }
             n += sent;
@@ -228,13 +215,11 @@ impl AgentLink for IoxAgent {
                 self.tried_foreign = true;
                 self.foreign = grab_command_service(&self.node, &self.space, self.agent + 1, k);
             }
-            if let Some((j, fp)) = &self.foreign {
-                let view = &*self.scratch;
+            if let (Some((j, fp)), Some(c)) = (&self.foreign, last) {
                 send_batch(fp, 1, |out, cmds| {
                     (out.version, out.tick, out.incarnation) = (WIRE_VERSION, head.tick, head.incarnation);
-                    f(view, &mut cmds[0]);
+                    cmds[0] = c;
                     cmds[0].uav = *j;
-                    cmds[0].v_c = view.own_params.v_min;
                     1
                 })?;
             }
@@ -342,13 +327,23 @@ fn of_this_release<T>(r: Result<T, PublishSubscribeOpenError>) -> Result<T, anyh
     })
 }
 
+/// A service of another payload type for this long is another protocol's (not one being created).
+const OTHER_PROTOCOL_AFTER: Duration = Duration::from_millis(500);
+
 fn retry_open<T, E: Into<anyhow::Error>>(deadline: Instant, mut f: impl FnMut() -> Result<T, E>) -> Result<T> {
+    let mut other_since = None;
     loop {
         match f() {
             Ok(v) => return Ok(v),
             Err(e) => {
                 let e: anyhow::Error = e.into();
-                if e.is::<OtherProtocol>() || Instant::now() >= deadline {
+                let now = Instant::now();
+                let other = e.is::<OtherProtocol>();
+                let since = *other_since.get_or_insert(now);
+                if !other {
+                    other_since = None;
+                }
+                if (other && now - since >= OTHER_PROTOCOL_AFTER) || now >= deadline {
                     return Err(e);
                 }
                 std::thread::sleep(Duration::from_millis(20));
@@ -369,7 +364,7 @@ mod tests {
         let claim = space.claim().unwrap();
         let node = NodeBuilder::new().config(&space.config()).create::<Svc>().unwrap();
         let name = ServiceName::new(&space.view_service(0)).unwrap();
-        let _old = node.service_builder(&name).publish_subscribe::<View>().create().unwrap();
+        let _old = node.service_builder(&name).publish_subscribe::<columba_model::wire::View>().create().unwrap();
         let cfg = AgentConfig {
             space: space.clone(),
             agent: 0,
@@ -381,6 +376,7 @@ mod tests {
             misbehave: None,
             spawned: false,
             secret: *claim.secret(),
+            threads: 1,
         };
         let t0 = Instant::now();
         let e = IoxAgent::open(&cfg).err().expect("another protocol's service is refused");

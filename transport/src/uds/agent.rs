@@ -2,10 +2,10 @@
 //! commands as bincode frames (`crate::frame`), every byte copied through the kernel.
 use super::frame::{Frame, frame_bytes, read_frames, words_of, write_frame};
 use crate::doubles::{self, Misbehave};
-use crate::link::{AgentConfig, AgentLink, Served, stamped};
+use crate::link::{AgentConfig, AgentLink, Answer, Served};
 use anyhow::{Context, Result, bail};
 use columba_model::batch::{self, ViewBatchReader, command_batch_words};
-use columba_model::wire::{Command, STOP_TICK, View, WIRE_VERSION};
+use columba_model::wire::{STOP_TICK, WIRE_VERSION};
 use columba_os::mono_ns;
 use std::collections::VecDeque;
 use std::io::{Read, Write};
@@ -20,7 +20,6 @@ pub struct UdsAgent {
     views: VecDeque<(u64, Vec<u8>)>,
     stop: bool,
     closed: bool,
-    view: Box<View>,
     /// A view batch's words, and the command batch written back.
     words: Vec<u64>,
     cmds: Vec<u64>,
@@ -52,7 +51,6 @@ impl UdsAgent {
             views: VecDeque::new(),
             stop: false,
             closed: false,
-            view: View::boxed(),
             words: Vec::new(),
             cmds: vec![0; command_batch_words(cfg.uavs.len())],
             agent: cfg.agent as u32,
@@ -123,7 +121,7 @@ impl AgentLink for UdsAgent {
         true
     }
 
-    fn serve_ready(&mut self, f: &mut dyn FnMut(&View, &mut Command)) -> Result<Served> {
+    fn serve_ready(&mut self, answer: &mut dyn Answer) -> Result<Served> {
         self.pump()?;
         let mut n = 0;
         while let Some((recv, bytes)) = self.views.pop_front() {
@@ -141,11 +139,7 @@ impl AgentLink for UdsAgent {
             let (out, cmds) = batch::commands_mut(&mut self.cmds, self.k);
             (out.version, out.agent, out.tick, out.incarnation) =
                 (WIRE_VERSION, self.agent, head.tick, head.incarnation);
-            let mut m = 0;
-            while m < cmds.len() && views.next_into(&mut self.view).context("a view batch")?.is_some() {
-                stamped(recv, &mut cmds[m], &self.view, f);
-                m += 1;
-            }
+            let m = answer.answer(&mut views, cmds, recv).context("a view batch")?;
             out.n_commands = m as u32;
             n += m;
             let used = command_batch_words(m);
@@ -160,7 +154,6 @@ impl AgentLink for UdsAgent {
                 let (_, mine) = batch::commands(&self.cmds, self.k).expect("written above");
                 fc[0] = mine[m - 1];
                 fc[0].uav = (self.agent as usize * self.k + self.k) as u32;
-                fc[0].v_c = self.view.own_params.v_min;
                 write_frame(&Frame::Commands(frame_bytes(&forged, forged.len())), &mut self.outbuf);
             }
         }

@@ -12,6 +12,7 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ("narrow-gap", include_str!("../../../scenarios/narrow-gap.toml")),
     ("swarm-200", include_str!("../../../scenarios/swarm-200.toml")),
     ("boxes", include_str!("../../../scenarios/boxes.toml")),
+    ("swarm-10k", include_str!("../../../scenarios/swarm-10k.toml")),
 ];
 
 /// The text of a built-in scenario.

@@ -695,7 +695,7 @@ fn assert_swarm(name: &str, s: &Scenario, n: usize, n_inf: usize) {
 fn builtins_are_complete_and_share_the_model_parameters() {
     let p = paper();
     let paper_text = builtin("paper").unwrap();
-    assert_eq!(BUILTIN.len(), 11);
+    assert_eq!(BUILTIN.len(), 12);
     for (name, text) in BUILTIN {
         let s = load_builtin(name);
         assert_eq!(s.name, *name);
@@ -703,7 +703,8 @@ fn builtins_are_complete_and_share_the_model_parameters() {
         assert!(!s.description.is_empty() && text.contains("\n[comm]\n"), "{name}");
         assert_eq!((&s.params, &s.rules, &s.types, &s.comm), (&p.params, &p.rules, &p.types, &p.comm), "{name}");
         assert_eq!((s.seed, s.dynamics, s.mission.target), (p.seed, p.dynamics, p.mission.target), "{name}");
-        assert_eq!(s.mission.t_max, 300.0, "{name}");
+        // The back of swarm-10k's start box is 8.3 km from the target.
+        assert_eq!(s.mission.t_max, if *name == "swarm-10k" { 900.0 } else { 300.0 }, "{name}");
         assert_eq!((s.start.min_spacing, s.start.speed, s.start.heading), (50.0, [14.0, 18.0], [-0.4, 0.4]));
         // Every key of paper.toml up to its obstacles is written out.
         let head = paper_text.lines().take_while(|l| !l.starts_with("[["));
