@@ -61,11 +61,11 @@ pub enum What {
         json: bool,
     },
     /// Distributed lockstep throughput (host + agent processes, blocking waits) for
-    /// N = 10 and 100 (one UAV per agent) and 1000 (50 per agent), beside a raw iceoryx2
-    /// ping-pong measured in the same run.
+    /// N = 10 and 100 (one UAV per agent), 1000 (50 per agent) and 10,000 (`swarm-10k`, 100 per
+    /// agent), beside a raw iceoryx2 ping-pong and the in-process simulator measured in the same run.
     Runtime {
-        /// Configurations N:K (K UAVs per agent).
-        #[arg(long, value_delimiter = ',', default_value = "10:1,100:1,1000:50")]
+        /// Configurations N:K (K UAVs per agent; N = 10000 flies `swarm-10k`).
+        #[arg(long, value_delimiter = ',', default_value = "10:1,100:1,1000:50,10000:100")]
         configs: Vec<String>,
         /// Timed ticks per configuration (after 50 warm-up ticks).
         #[arg(long, default_value_t = 500)]
