@@ -12,7 +12,6 @@ use columba_transport::doubles::{self as misbehave, Misbehave};
 use columba_transport::inproc::agent::{InprocAgent, Killed};
 pub use columba_transport::link::{AgentConfig, AgentLink, Answer, Served, ThreadEnd, stamp};
 use columba_world::pool::{Exec, Pool};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 /// Why the agent stopped.
@@ -34,8 +33,8 @@ pub const MAX_THREADS: usize = 64;
 pub struct Controllers<'a> {
     cfg: &'a AgentConfig,
     own_buffers: bool,
-    /// Views served so far (the hang test double counts them).
-    served: AtomicU64,
+    /// Batches (ticks) served so far (the hang test double counts them).
+    served: u64,
     /// One view to read into per thread.
     scratch: Vec<Box<View>>,
     pool: Option<Pool>,
@@ -47,15 +46,12 @@ impl<'a> Controllers<'a> {
         let threads = cfg.threads.clamp(1, cfg.uavs.len().max(1));
         let pool = (threads > 1).then(|| Pool::new(threads));
         let scratch = (0..threads).map(|_| View::boxed()).collect();
-        Controllers { cfg, own_buffers, served: AtomicU64::new(0), scratch, pool }
+        Controllers { cfg, own_buffers, served: 0, scratch, pool }
     }
 
     /// The command for one view.
-    fn one(cfg: &AgentConfig, own_buffers: bool, served: &AtomicU64, view: &View, c: &mut Command) {
+    fn one(cfg: &AgentConfig, own_buffers: bool, view: &View, c: &mut Command) {
         let bad = cfg.misbehave;
-        if misbehave::is(bad, Misbehave::HangAfterFirstTick) && served.load(Ordering::Relaxed) >= 1 {
-            hang();
-        }
         if misbehave::is(bad, Misbehave::Late) {
             std::thread::sleep(Duration::from_millis(2500));
         }
@@ -73,7 +69,6 @@ impl<'a> Controllers<'a> {
                 _ => {}
             }
         }
-        served.fetch_add(1, Ordering::Relaxed);
     }
 }
 
@@ -81,7 +76,6 @@ impl<'a> Controllers<'a> {
 fn serve_part(
     cfg: &AgentConfig,
     own_buffers: bool,
-    served: &AtomicU64,
     views: &mut ViewBatchReader<'_>,
     cmds: &mut [Command],
     scratch: &mut View,
@@ -90,7 +84,7 @@ fn serve_part(
     let mut m = 0;
     while views.next_into(scratch)?.is_some() {
         let c = cmds.get_mut(m).ok_or(BatchError::Malformed("more views than the agent's UAVs"))?;
-        Controllers::one(cfg, own_buffers, served, scratch, c);
+        Controllers::one(cfg, own_buffers, scratch, c);
         stamp(c, recv_ns);
         m += 1;
     }
@@ -104,10 +98,14 @@ impl Answer for Controllers<'_> {
         cmds: &mut [Command],
         recv_ns: u64,
     ) -> Result<usize, BatchError> {
-        let Controllers { cfg, own_buffers, served, scratch, pool } = self;
-        let (cfg, own_buffers, served) = (*cfg, *own_buffers, &*served);
+        if misbehave::is(self.cfg.misbehave, Misbehave::HangAfterFirstTick) && self.served >= 1 {
+            hang();
+        }
+        self.served += 1;
+        let Controllers { cfg, own_buffers, scratch, pool, .. } = self;
+        let (cfg, own_buffers) = (*cfg, *own_buffers);
         let Some(pool) = pool.as_mut().filter(|_| views.remaining() > 1) else {
-            return serve_part(cfg, own_buffers, served, views, cmds, &mut scratch[0], recv_ns);
+            return serve_part(cfg, own_buffers, views, cmds, &mut scratch[0], recv_ns);
         };
         if views.remaining() > cmds.len() {
             return Err(BatchError::Malformed("more views than the agent's UAVs"));
@@ -120,7 +118,7 @@ impl Answer for Controllers<'_> {
         for ((part, view), result) in parts.iter_mut().zip(scratch.iter_mut()).zip(results.iter_mut()) {
             let (mine, tail) = std::mem::take(&mut rest).split_at_mut(part.remaining());
             rest = tail;
-            jobs.push(move || *result = serve_part(cfg, own_buffers, served, part, mine, view, recv_ns));
+            jobs.push(move || *result = serve_part(cfg, own_buffers, part, mine, view, recv_ns));
         }
         let mut refs: Vec<&mut (dyn FnMut() + Send)> = jobs.iter_mut().map(|j| j as _).collect();
         pool.run(&mut refs);

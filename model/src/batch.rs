@@ -324,13 +324,7 @@ impl<'a> ViewBatchReader<'a> {
             let start = at;
             for _ in 0..count {
                 let rest = &self.buf[at..];
-                if rest.len() < RECORD {
-                    return Err(BatchError::Short { have: rest.len(), need: RECORD });
-                }
-                let mut r = ViewRecord::zeroed();
-                // SAFETY: RECORD bytes are there; ViewRecord is plain numbers.
-                unsafe { copy_into(rest, (&mut r as *mut ViewRecord).cast(), RECORD) };
-                let n = r.bytes as usize;
+                let n = record_head(rest)?.bytes as usize;
                 if n < RECORD || !n.is_multiple_of(8) {
                     return Err(BatchError::Malformed("record length"));
                 }
@@ -356,12 +350,7 @@ impl<'a> ViewBatchReader<'a> {
             };
         }
         let rest = &self.buf[self.at..];
-        if rest.len() < RECORD {
-            return Err(BatchError::Short { have: rest.len(), need: RECORD });
-        }
-        let mut r = ViewRecord::zeroed();
-        // SAFETY: RECORD bytes are there; ViewRecord is plain numbers.
-        unsafe { copy_into(rest, (&mut r as *mut ViewRecord).cast(), RECORD) };
+        let r = record_head(rest)?;
         let (nn, ne, no) = (r.n_neighbours as usize, r.n_extra_leaders as usize, r.n_obstacles as usize);
         if nn > MAX_NEIGHBOURS || ne > MAX_LEADERS || no > MAX_OBSTACLES {
             return Err(BatchError::Malformed("a count beyond its capacity"));
@@ -412,6 +401,17 @@ impl<'a> ViewBatchReader<'a> {
         self.left -= 1;
         Ok(Some(()))
     }
+}
+
+/// The header of the record at the start of `rest`.
+fn record_head(rest: &[u8]) -> Result<ViewRecord, BatchError> {
+    if rest.len() < RECORD {
+        return Err(BatchError::Short { have: rest.len(), need: RECORD });
+    }
+    let mut r = ViewRecord::zeroed();
+    // SAFETY: RECORD bytes are there; ViewRecord is plain numbers.
+    unsafe { copy_into(rest, (&mut r as *mut ViewRecord).cast(), RECORD) };
+    Ok(r)
 }
 
 impl ViewBatch {

@@ -110,12 +110,13 @@ impl AgentLink for InprocAgent {
                         (WIRE_VERSION, self.agent as u32, head.tick, head.incarnation);
                     let m = answer.answer(&mut views, cmds, recv).context("a view batch")?;
                     oh.n_commands = m as u32;
-                    let last = (m > 0).then(|| cmds[m - 1]);
+                    let forge = doubles::is(self.misbehave, Misbehave::OtherUavService);
+                    let last = (forge && m > 0).then(|| cmds[m - 1]);
                     if self.tx.send(FromAgent { agent: self.agent, cmds: out, views: Some(words) }).is_err() {
                         self.gone = true;
                         break;
                     }
-                    if let Some(mut c) = last.filter(|_| doubles::is(self.misbehave, Misbehave::OtherUavService)) {
+                    if let Some(mut c) = last {
                         // Misbehaviour: also command the next agent's first UAV (the host knows
                         // who sent it).
                         let mut b = self.command_batch(1);

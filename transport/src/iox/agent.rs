@@ -201,7 +201,10 @@ impl AgentLink for IoxAgent {
                     (WIRE_VERSION, self.agent as u32, head.tick, head.incarnation);
                 result = answer.answer(&mut views, cmds, recv);
                 let m = *result.as_ref().unwrap_or(&0);
-                last = m.checked_sub(1).map(|l| cmds[l]);
+                // (Kept only for the misbehaviour below: a command is 1.4 kB.)
+                if doubles::is(self.misbehave, Misbehave::OtherUavService) {
+                    last = m.checked_sub(1).map(|l| cmds[l]);
+                }
                 m
             })?;
             if let Err(e) = result {

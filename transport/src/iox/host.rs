@@ -385,48 +385,37 @@ struct IoxLane {
     wake: HostGate<'static>,
 }
 
-impl LaneLink for IoxLane {
-    fn agents(&self) -> std::ops::Range<usize> {
-        self.ports.agents()
-    }
-    fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
-        self.ports.publish(i, fill)
-    }
-    fn send(&mut self, a: usize) -> Result<()> {
-        self.ports.send(a)
-    }
-    fn send_stop(&mut self, a: usize) -> Result<()> {
-        self.ports.send_stop(a)
-    }
-    fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
-        self.ports.drain(a, f)
-    }
-    fn wake(&mut self) -> &mut dyn HostWake {
-        &mut self.wake
-    }
+/// [`LaneLink`] by delegation to a lane's `ports` (a [`PortSet`]) and its wake-ups (`$wake` of
+/// `$s`, the lane).
+macro_rules! lane_over_ports {
+    ($t:ty, |$s:ident| $wake:expr) => {
+        impl LaneLink for $t {
+            fn agents(&self) -> std::ops::Range<usize> {
+                self.ports.agents()
+            }
+            fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
+                self.ports.publish(i, fill)
+            }
+            fn send(&mut self, a: usize) -> Result<()> {
+                self.ports.send(a)
+            }
+            fn send_stop(&mut self, a: usize) -> Result<()> {
+                self.ports.send_stop(a)
+            }
+            fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
+                self.ports.drain(a, f)
+            }
+            fn wake(&mut self) -> &mut dyn HostWake {
+                let $s = self;
+                $wake
+            }
+        }
+    };
 }
 
-/// The host's own lane, the last (its main thread's).
-impl LaneLink for IoxLink<'_> {
-    fn agents(&self) -> std::ops::Range<usize> {
-        self.ports.agents()
-    }
-    fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
-        self.ports.publish(i, fill)
-    }
-    fn send(&mut self, a: usize) -> Result<()> {
-        self.ports.send(a)
-    }
-    fn send_stop(&mut self, a: usize) -> Result<()> {
-        self.ports.send_stop(a)
-    }
-    fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
-        self.ports.drain(a, f)
-    }
-    fn wake(&mut self) -> &mut dyn HostWake {
-        &mut *self.wake
-    }
-}
+lane_over_ports!(IoxLane, |s| &mut s.wake);
+// The host's own lane, the last (its main thread's).
+lane_over_ports!(IoxLink<'_>, |s| &mut *s.wake);
 
 /// Creates the run's iceoryx2 services (the host's own ports: the last lane's agents, or all), a
 /// WaitSet on the agents' `done` events, and then, when `gate` asks for one, the tick gate (after
