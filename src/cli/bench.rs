@@ -375,29 +375,19 @@ fn runtime(
                     ticks,
                 )
                 .map_err(failed)?;
-                rows.push(row);
+                check()?;
+                // The in-process simulator on one core over the row's flight (the same
+                // scenario, seed, warm-up and ticks: the swarm closes up as it flies, so a tick
+                // later in a flight costs more than one at its start), right after the row, so
+                // that both see the machine of the same minute.
+                let s = sim_speed::measure(&[n], 1, RUNTIME_WARMUP, ticks, 1).map_err(failed)?;
+                check()?;
+                rows.push(runtime::RuntimeRow { inproc_ticks_per_s: 1e6 / s[0].tick_us, ..row });
             }
         }
     }
     if let Some(b) = bar {
         b.finish_and_clear();
-    }
-    // The in-process simulator on one core over each row's flight: the same scenario, seed,
-    // warm-up and ticks (the swarm closes up as it flies, so a tick later in a flight costs more
-    // than one at its start).
-    let mut inproc: Vec<(usize, f64)> = Vec::new();
-    for r in &mut rows {
-        let rate = match inproc.iter().find(|(n, _)| *n == r.n) {
-            Some(&(_, rate)) => rate,
-            None => {
-                let s = sim_speed::measure(&[r.n], 1, RUNTIME_WARMUP, ticks, 1).map_err(failed)?;
-                check()?;
-                let rate = 1e6 / s[0].tick_us;
-                inproc.push((r.n, rate));
-                rate
-            }
-        };
-        r.inproc_ticks_per_s = rate;
     }
     if json {
         let v = serde_json::json!({
@@ -465,8 +455,8 @@ fn runtime(
     }
     println!("(tick/pingpong: median tick latency over one raw blocking round trip;");
     println!(" tick/fan-out: over the median fan-out round of as many processes as the row has agents;");
-    println!(" in-proc/s: the in-process simulator on one core over the same flight, ticks/s, and vs in-proc the");
-    println!(" row's ticks/s over it)");
+    println!(" in-proc/s: the in-process simulator on one core over the same flight right after the row, ticks/s,");
+    println!(" and vs in-proc the row's ticks/s over it)");
     println!("the host's tick by phase, mean µs (wall time, whoever ran on the host's core meanwhile; sharded, the");
     println!(" main thread's: it publishes to its own core's agents, waits for every thread, then applies and steps):");
     println!(
