@@ -4,9 +4,10 @@
 //! ([`columba_transport::link::AgentLink`]): iceoryx2 shared memory, Unix domain sockets or
 //! in-process channels.
 use anyhow::Result;
+use columba_model::batch::RecordRef;
 use columba_model::batch::{BatchError, ViewBatchReader};
-use columba_model::wire::{Command, View};
-use columba_model::{control, control_own};
+use columba_model::controller::control_on_state;
+use columba_model::wire::Command;
 use columba_transport::Wait;
 use columba_transport::doubles::{self as misbehave, Misbehave};
 use columba_transport::inproc::agent::{InprocAgent, Killed};
@@ -26,17 +27,17 @@ pub enum AgentExit {
 /// Threads an agent may run its controllers on at most.
 pub const MAX_THREADS: usize = 64;
 
-/// The agent's controllers: each view of a batch answered by [`control`] (or [`control_own`]),
-/// on the agent's own thread or, with [`AgentConfig::threads`] above 1, the batch cut into that
-/// many parts run side by side (each UAV's controller reads only its own view, so the commands
-/// are the same bit for bit).
+/// The agent's controllers: each view of a batch, read where the transport left it, answered by
+/// the controller (`model::control_on_state` on the view's state), on the agent's own thread or,
+/// with [`AgentConfig::threads`] above 1, the batch cut into that many parts run side by side
+/// (each UAV's controller reads only its own view, so the commands are the same bit for bit).
 pub struct Controllers<'a> {
     cfg: &'a AgentConfig,
     own_buffers: bool,
     /// Batches (ticks) served so far (the hang test double counts them).
     served: u64,
-    /// One view to read into per thread.
-    scratch: Vec<Box<View>>,
+    /// Threads the batch is cut over.
+    threads: usize,
     pool: Option<Pool>,
 }
 
@@ -45,21 +46,19 @@ impl<'a> Controllers<'a> {
     pub fn new(cfg: &'a AgentConfig, own_buffers: bool) -> Controllers<'a> {
         let threads = cfg.threads.clamp(1, cfg.uavs.len().max(1));
         let pool = (threads > 1).then(|| Pool::new(threads));
-        let scratch = (0..threads).map(|_| View::boxed()).collect();
-        Controllers { cfg, own_buffers, served: 0, scratch, pool }
+        Controllers { cfg, own_buffers, served: 0, threads, pool }
     }
 
-    /// The command for one view.
-    fn one(cfg: &AgentConfig, own_buffers: bool, view: &View, c: &mut Command) {
+    /// The command for one view: its state into the command (an uninformed UAV's zero tail
+    /// only where the buffer's is not zero already), then the controller.
+    fn one(cfg: &AgentConfig, own_buffers: bool, r: &RecordRef<'_>, c: &mut Command) {
         let bad = cfg.misbehave;
         if misbehave::is(bad, Misbehave::Late) {
             std::thread::sleep(Duration::from_millis(2500));
         }
-        if own_buffers {
-            control_own(view, c);
-        } else {
-            control(view, c);
-        }
+        let view = &r.view;
+        r.state_into(&mut c.state, own_buffers);
+        control_on_state(view, c);
         c.incarnation = cfg.incarnation;
         if misbehave::BUILT_IN {
             match bad {
@@ -72,19 +71,18 @@ impl<'a> Controllers<'a> {
     }
 }
 
-/// Serves `views` into `cmds` on one thread with `scratch`.
+/// Serves `views` into `cmds` on one thread.
 fn serve_part(
     cfg: &AgentConfig,
     own_buffers: bool,
     views: &mut ViewBatchReader<'_>,
     cmds: &mut [Command],
-    scratch: &mut View,
     recv_ns: u64,
 ) -> Result<usize, BatchError> {
     let mut m = 0;
-    while views.next_into(scratch)?.is_some() {
+    while let Some(r) = views.next_ref()? {
         let c = cmds.get_mut(m).ok_or(BatchError::Malformed("more views than the agent's UAVs"))?;
-        Controllers::one(cfg, own_buffers, scratch, c);
+        Controllers::one(cfg, own_buffers, &r, c);
         stamp(c, recv_ns);
         m += 1;
     }
@@ -102,23 +100,23 @@ impl Answer for Controllers<'_> {
             hang();
         }
         self.served += 1;
-        let Controllers { cfg, own_buffers, scratch, pool, .. } = self;
+        let Controllers { cfg, own_buffers, threads, pool, .. } = self;
         let (cfg, own_buffers) = (*cfg, *own_buffers);
         let Some(pool) = pool.as_mut().filter(|_| views.remaining() > 1) else {
-            return serve_part(cfg, own_buffers, views, cmds, &mut scratch[0], recv_ns);
+            return serve_part(cfg, own_buffers, views, cmds, recv_ns);
         };
         if views.remaining() > cmds.len() {
             return Err(BatchError::Malformed("more views than the agent's UAVs"));
         }
-        let mut parts = views.split(scratch.len())?;
-        // Each part its run of command slots and its scratch view.
+        let mut parts = views.split(*threads)?;
+        // Each part its run of command slots.
         let mut results = vec![Ok(0); parts.len()];
         let mut jobs = Vec::with_capacity(parts.len());
         let mut rest = &mut cmds[..];
-        for ((part, view), result) in parts.iter_mut().zip(scratch.iter_mut()).zip(results.iter_mut()) {
+        for (part, result) in parts.iter_mut().zip(results.iter_mut()) {
             let (mine, tail) = std::mem::take(&mut rest).split_at_mut(part.remaining());
             rest = tail;
-            jobs.push(move || *result = serve_part(cfg, own_buffers, part, mine, view, recv_ns));
+            jobs.push(move || *result = serve_part(cfg, own_buffers, part, mine, recv_ns));
         }
         let mut refs: Vec<&mut (dyn FnMut() + Send)> = jobs.iter_mut().map(|j| j as _).collect();
         pool.run(&mut refs);
@@ -238,7 +236,8 @@ pub fn inproc_thread(
 mod tests {
     use super::*;
     use columba_model::batch::{ViewBatchWriter, view_batch_words};
-    use columba_model::wire::STOP_TICK;
+    use columba_model::control;
+    use columba_model::wire::{STOP_TICK, View};
     use columba_transport::ipc::RunSpace;
     use columba_world::{Variant, World};
 
@@ -260,6 +259,12 @@ mod tests {
 
     /// A batch of the views of every UAV of `swarm30` at tick 30 of its flight.
     fn batch() -> (Vec<u64>, usize) {
+        let (words, n, _) = batch_and_commands();
+        (words, n)
+    }
+
+    /// [`batch`], and the command of each of its UAVs by [`control`] on its whole view.
+    fn batch_and_commands() -> (Vec<u64>, usize, Vec<Command>) {
         let scn = columba_world::scenario::load("swarm30").unwrap();
         let mut w = World::new(&scn, 1, Variant::Pigeon).unwrap();
         let n = w.n_uavs();
@@ -277,19 +282,45 @@ mod tests {
         w.prepare_tick();
         let mut words = vec![0u64; view_batch_words(n)];
         let mut b = ViewBatchWriter::new(0);
-        for i in 0..n {
+        let mut want = vec![Command::zeroed(); n];
+        for (i, c) in want.iter_mut().enumerate() {
+            w.fill_view(i, &mut v);
+            control(&v, c);
             w.fill_own_view(i, &mut v);
             b.push(&mut words, &v).unwrap();
         }
         let len = b.finish(&mut words, 1, STOP_TICK);
         words.truncate(len);
-        (words, n)
+        (words, n, want)
+    }
+
+    #[test]
+    fn views_read_in_place_give_the_commands_of_the_whole_views() {
+        let (words, n, want) = batch_and_commands();
+        let informed = want.iter().filter(|c| c.state.stall_hist.iter().any(|&d| d != 0.0)).count();
+        assert!(informed > 0 && informed < n, "informed UAVs with a state tail, and others");
+        let strip = |c: &Command| Command { recv_stamp_ns: 0, send_stamp_ns: 0, incarnation: 0, ..*c };
+        // A buffer of the agent's own starts from zeros; any other may hold an older tick's
+        // commands, tail and all.
+        let mut dirty = Command::zeroed();
+        dirty.state.stall_hist = [1.0; columba_model::wire::STALL_SLOTS];
+        dirty.state.sensed_prev = [7; columba_model::wire::MAX_OBSTACLES];
+        for own in [true, false] {
+            let cfg = config(n, 1);
+            let mut ctl = Controllers::new(&cfg, own);
+            let mut cmds = vec![if own { Command::zeroed() } else { dirty }; n];
+            let mut views = ViewBatchReader::new(&words).unwrap();
+            assert_eq!(ctl.answer(&mut views, &mut cmds, 7).unwrap(), n);
+            for (i, (got, want)) in cmds.iter().zip(&want).enumerate() {
+                assert_eq!(strip(got), strip(want), "own buffers {own}, UAV {i}");
+            }
+        }
     }
 
     fn answer(words: &[u64], n: usize, threads: usize) -> Vec<Command> {
         let cfg = config(n, threads);
         let mut ctl = Controllers::new(&cfg, true);
-        assert_eq!(ctl.scratch.len(), threads, "a scratch view per thread");
+        assert_eq!(ctl.threads, threads);
         assert_eq!(ctl.pool.as_ref().map_or(1, |p| p.threads()), threads);
         let mut cmds = vec![Command::zeroed(); n];
         let mut views = ViewBatchReader::new(words).unwrap();

@@ -13,10 +13,11 @@
 //! [`BatchError`]: a batch comes from another process.
 use crate::wire::{
     Body, Command, ControllerParams, ControllerState, MAX_LEADERS, MAX_NEIGHBOURS, MAX_OBSTACLES, ObstacleWire, View,
+    ViewRef,
 };
 #[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
-use std::mem::{offset_of, size_of};
+use std::mem::{align_of, offset_of, size_of};
 
 /// A word of a view batch: the payload of an agent's view service is a slice of them (the type
 /// name pins the batch layout; an agent of another layout cannot open the service).
@@ -164,6 +165,28 @@ const _: () = assert!(
         && size_of::<Command>().is_multiple_of(8)
 );
 
+// What a reader borrows in place needs no more than a word's alignment.
+const _: () = assert!(
+    align_of::<ViewBatch>() <= 8
+        && align_of::<ViewRecord>() <= 8
+        && align_of::<ControllerState>() <= 8
+        && align_of::<Body>() <= 8
+        && align_of::<ObstacleWire>() <= 8
+);
+
+/// The `n` values of type `T` at byte `at` of `buf`, in place.
+///
+/// # Safety
+/// `T` is a #[repr(C)] wire type of plain numbers (every bit pattern valid) aligned to at most 8;
+/// `buf` starts on a word (it is the bytes of a `&[u64]`), `at` is a multiple of 8, and
+/// `at + n·size_of::<T>() <= buf.len()`.
+unsafe fn in_place<T>(buf: &[u8], at: usize, n: usize) -> &[T] {
+    debug_assert!(at.is_multiple_of(8) && (buf.as_ptr() as usize).is_multiple_of(8));
+    debug_assert!(at + n * size_of::<T>() <= buf.len());
+    // SAFETY: the caller's promise.
+    unsafe { std::slice::from_raw_parts(buf.as_ptr().add(at).cast::<T>(), n) }
+}
+
 fn bytes_of<T>(v: &T) -> &[u8] {
     // SAFETY: T is a #[repr(C)] wire type of plain numbers with explicit padding.
     unsafe { std::slice::from_raw_parts((v as *const T).cast::<u8>(), size_of::<T>()) }
@@ -278,7 +301,31 @@ pub struct ViewBatchReader<'a> {
     buf: &'a [u8],
     at: usize,
     left: u32,
-    head: ViewBatch,
+    head: &'a ViewBatch,
+}
+
+/// A record of a view batch, read in place ([`ViewBatchReader::next_ref`]).
+#[derive(Debug, Clone, Copy)]
+pub struct RecordRef<'a> {
+    /// What the controller reads.
+    pub view: ViewRef<'a>,
+    /// The record's controller state: all of it for an informed UAV, else its head (the tail,
+    /// `stall_hist` and `sensed_prev`, is zero the whole run).
+    state: &'a [u8],
+}
+
+impl RecordRef<'_> {
+    /// Writes the record's controller state into `st`: its bytes, and when the record holds
+    /// only the head, a zero tail unless `tail_is_zero` says `st`'s already is.
+    pub fn state_into(&self, st: &mut ControllerState, tail_is_zero: bool) {
+        // SAFETY: `state` is STATE_HEAD or STATE_ALL bytes (checked by `next_ref`), a prefix of
+        // a ControllerState, which is plain numbers.
+        unsafe { copy_into(self.state, (st as *mut ControllerState).cast(), self.state.len()) };
+        if self.state.len() == STATE_HEAD && !tail_is_zero {
+            st.stall_hist = [0.0; crate::wire::STALL_SLOTS];
+            st.sensed_prev = [0; MAX_OBSTACLES];
+        }
+    }
 }
 
 impl<'a> ViewBatchReader<'a> {
@@ -288,9 +335,8 @@ impl<'a> ViewBatchReader<'a> {
         if buf.len() < HEAD {
             return Err(BatchError::Short { have: buf.len(), need: HEAD });
         }
-        let mut head = ViewBatch::zeroed();
-        // SAFETY: HEAD bytes are there; ViewBatch is plain numbers.
-        unsafe { copy_into(buf, (&mut head as *mut ViewBatch).cast(), HEAD) };
+        // SAFETY: HEAD bytes are there, at the start of a word buffer; ViewBatch is plain numbers.
+        let head = unsafe { &in_place::<ViewBatch>(buf, 0, 1)[0] };
         let bytes = head.bytes as usize;
         if bytes < HEAD || !bytes.is_multiple_of(8) {
             return Err(BatchError::Malformed("batch length"));
@@ -301,8 +347,8 @@ impl<'a> ViewBatchReader<'a> {
         Ok(ViewBatchReader { buf: &buf[..bytes], at: HEAD, left: head.n_views, head })
     }
 
-    pub fn header(&self) -> &ViewBatch {
-        &self.head
+    pub fn header(&self) -> &'a ViewBatch {
+        self.head
     }
 
     /// Views not yet read.
@@ -340,8 +386,8 @@ impl<'a> ViewBatchReader<'a> {
         Ok(out)
     }
 
-    /// The next view into `v` (every field the controller reads), or `None` after the last.
-    pub fn next_into(&mut self, v: &mut View) -> Result<Option<()>, BatchError> {
+    /// The next view, read in place, or `None` after the last.
+    pub fn next_ref(&mut self) -> Result<Option<RecordRef<'a>>, BatchError> {
         if self.left == 0 {
             return if self.at == self.buf.len() {
                 Ok(None)
@@ -349,7 +395,8 @@ impl<'a> ViewBatchReader<'a> {
                 Err(BatchError::Malformed("bytes after the last view"))
             };
         }
-        let rest = &self.buf[self.at..];
+        let buf = self.buf;
+        let rest = &buf[self.at..];
         let r = record_head(rest)?;
         let (nn, ne, no) = (r.n_neighbours as usize, r.n_extra_leaders as usize, r.n_obstacles as usize);
         if nn > MAX_NEIGHBOURS || ne > MAX_LEADERS || no > MAX_OBSTACLES {
@@ -366,52 +413,69 @@ impl<'a> ViewBatchReader<'a> {
         if rest.len() < n {
             return Err(BatchError::Short { have: rest.len(), need: n });
         }
-        let h = &self.head;
+        let at = self.at;
+        let h = self.head;
+        // SAFETY: the record's n bytes are in `buf` (checked above), which is the bytes of a word
+        // buffer; every part starts on a word (the sizes are multiples of 8, asserted at compile
+        // time) and is plain numbers; the counts are within the capacities.
+        let record = r;
+        let (neighbours, extra_leaders, obstacles) = unsafe {
+            let body = at + RECORD + sb;
+            (
+                in_place::<Body>(buf, body, nn),
+                in_place::<Body>(buf, body + nn * BODY, ne),
+                in_place::<ObstacleWire>(buf, body + (nn + ne) * BODY, no),
+            )
+        };
+        let view = ViewRef {
+            uav: record.uav,
+            tick: h.tick,
+            t: h.t,
+            incarnation: h.incarnation,
+            own: &record.own,
+            own_params: &record.own_params,
+            params: &h.params,
+            neighbours,
+            extra_leaders,
+            obstacles,
+        };
+        self.at += n;
+        self.left -= 1;
+        Ok(Some(RecordRef { view, state: &buf[at + RECORD..at + RECORD + sb] }))
+    }
+
+    /// The next view into `v` (every field the controller reads), or `None` after the last.
+    pub fn next_into(&mut self, v: &mut View) -> Result<Option<()>, BatchError> {
+        let Some(r) = self.next_ref()? else { return Ok(None) };
+        let (h, rv) = (self.head, r.view);
         v.version = h.version;
         v.tick = h.tick;
         v.t = h.t;
         v.send_stamp_ns = h.send_stamp_ns;
         v.incarnation = h.incarnation;
         v.params = h.params;
-        v.uav = r.uav;
-        v.n_neighbours = r.n_neighbours;
-        v.n_extra_leaders = r.n_extra_leaders;
-        v.n_obstacles = r.n_obstacles;
-        v.own = r.own;
-        v.own_params = r.own_params;
-        let mut at = RECORD;
-        // SAFETY: every destination is an array or value of plain numbers at least as long as
-        // the bytes copied (the counts were checked against the capacities above), and the
-        // record's n bytes are in `rest`.
-        unsafe {
-            copy_into(&rest[at..], (&mut v.state as *mut ControllerState).cast(), sb);
-            at += sb;
-            copy_into(&rest[at..], v.neighbours.as_mut_ptr().cast(), nn * BODY);
-            at += nn * BODY;
-            copy_into(&rest[at..], v.extra_leaders.as_mut_ptr().cast(), ne * BODY);
-            at += ne * BODY;
-            copy_into(&rest[at..], v.obstacles.as_mut_ptr().cast(), no * OBSTACLE);
-        }
-        if sb == STATE_HEAD {
-            // An uninformed UAV's tail is zero the whole run (ControllerState::copy_head_from).
-            v.state.stall_hist = [0.0; crate::wire::STALL_SLOTS];
-            v.state.sensed_prev = [0; MAX_OBSTACLES];
-        }
-        self.at += n;
-        self.left -= 1;
+        v.uav = rv.uav;
+        v.n_neighbours = rv.neighbours.len() as u32;
+        v.n_extra_leaders = rv.extra_leaders.len() as u32;
+        v.n_obstacles = rv.obstacles.len() as u32;
+        v.own = *rv.own;
+        v.own_params = *rv.own_params;
+        r.state_into(&mut v.state, false);
+        v.neighbours[..rv.neighbours.len()].copy_from_slice(rv.neighbours);
+        v.extra_leaders[..rv.extra_leaders.len()].copy_from_slice(rv.extra_leaders);
+        v.obstacles[..rv.obstacles.len()].copy_from_slice(rv.obstacles);
         Ok(Some(()))
     }
 }
 
-/// The header of the record at the start of `rest`.
-fn record_head(rest: &[u8]) -> Result<ViewRecord, BatchError> {
+/// The record header at the start of `rest`, in place (`rest` starts on a word of a batch).
+fn record_head(rest: &[u8]) -> Result<&ViewRecord, BatchError> {
     if rest.len() < RECORD {
         return Err(BatchError::Short { have: rest.len(), need: RECORD });
     }
-    let mut r = ViewRecord::zeroed();
-    // SAFETY: RECORD bytes are there; ViewRecord is plain numbers.
-    unsafe { copy_into(rest, (&mut r as *mut ViewRecord).cast(), RECORD) };
-    Ok(r)
+    // SAFETY: RECORD bytes are there; every record starts on a word of a word buffer (record
+    // lengths are multiples of 8, checked by each reader); ViewRecord is plain numbers.
+    Ok(unsafe { &in_place::<ViewRecord>(rest, 0, 1)[0] })
 }
 
 impl ViewBatch {

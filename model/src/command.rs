@@ -1,7 +1,7 @@
 //! From forces to commands (docs/model.md §6, steps 4–6) and Eq. 2's damping cancellation.
 use crate::math::{Vec2, Vec3, heading_unit, v3};
 use crate::trig::atan2;
-use crate::wire::{Command, DYNAMICS_POINT_MASS, View, WIRE_VERSION};
+use crate::wire::{Command, DYNAMICS_POINT_MASS, ViewRef, WIRE_VERSION};
 
 /// Step 4: propagate Eq. 1 (with u of Eq. 2, whose k·v cancels the damping) over T_c:
 /// v_d = v + (T_c/m) Σf.
@@ -59,7 +59,12 @@ pub fn point_mass_input(force: Vec3, v: Vec3, damping: f64) -> Vec3 {
 /// the inputs of the view's dynamics (point mass: u; fixed wing: V_c, ψ_c, h_c).
 /// `adjust_speed(v_d, V_c)` may change the fixed-wing speed command (the pigeon model's [SCALE]
 /// rules); `activated` and the controller state are the caller's.
-pub fn command_from_force(view: &View, force: Vec3, cmd: &mut Command, adjust_speed: impl FnOnce(Vec3, f64) -> f64) {
+pub fn command_from_force(
+    view: &ViewRef<'_>,
+    force: Vec3,
+    cmd: &mut Command,
+    adjust_speed: impl FnOnce(Vec3, f64) -> f64,
+) {
     let p = &view.params;
     let me = &view.own;
     let own = &view.own_params;

@@ -14,7 +14,7 @@ use crate::trig::atan2;
 use crate::wire::{
     Body, Command, DYNAMICS_POINT_MASS, FLAG_LEADER, FLAG_LOST, FLAG_MODE_H, MAX_NEIGHBOURS, MAX_OBSTACLES,
     OVERRIDE_ALTITUDE, OVERRIDE_COURSE, VARIANT_EGALITARIAN, VARIANT_HIERARCHICAL, VARIANT_NO_TEMP_TARGETS,
-    VARIANT_OLFATI_SABER, View, rule,
+    VARIANT_OLFATI_SABER, View, ViewRef, rule,
 };
 
 /// Runs the pigeon controller on `view` and writes the command (with the updated controller
@@ -22,7 +22,7 @@ use crate::wire::{
 /// incarnation are left to the caller.
 pub fn control(view: &View, cmd: &mut Command) {
     cmd.state = view.state;
-    control_on_state(view, cmd);
+    control_on_state(&view.parts(), cmd);
 }
 
 /// [`control`] into a buffer that holds only this UAV's commands, all written by this function,
@@ -32,13 +32,14 @@ pub fn control(view: &View, cmd: &mut Command) {
 /// fewer to read and write.
 pub fn control_own(view: &View, cmd: &mut Command) {
     cmd.state.copy_from(&view.state, view.own_params.informed != 0);
-    control_on_state(view, cmd);
+    control_on_state(&view.parts(), cmd);
 }
 
-/// [`control`] for a `cmd` whose `state` already equals `view.state` (the in-process simulator
-/// reuses its buffers and copies only the part of the state that differs). Of the state, only an
-/// informed UAV's controller touches `stall_hist` and `sensed_prev` (docs/model.md §4).
-pub fn control_on_state(view: &View, cmd: &mut Command) {
+/// [`control`] for a `cmd` whose `state` already equals the view's state (the in-process
+/// simulator reuses its buffers and copies only the part of the state that differs; an agent
+/// copies the state out of a batch's record). Of the state, only an informed UAV's controller
+/// touches `stall_hist` and `sensed_prev` (docs/model.md §4).
+pub fn control_on_state(view: &ViewRef<'_>, cmd: &mut Command) {
     if view.params.variant == VARIANT_OLFATI_SABER {
         return super::olfati::control_olfati(view, cmd);
     }
@@ -84,7 +85,7 @@ pub struct Terms {
 
 /// The pigeon controller's forces for `view`, updating `st` (which must start as `view.state`)
 /// as [`control`] does. Not for the Olfati-Saber variant.
-pub fn force_terms(view: &View, st: &mut crate::wire::ControllerState) -> Terms {
+pub fn force_terms(view: &ViewRef<'_>, st: &mut crate::wire::ControllerState) -> Terms {
     let p = &view.params;
     let me = &view.own;
     let own = &view.own_params;
@@ -379,7 +380,7 @@ fn select(c: bool, a: f64, b: f64) -> f64 {
 }
 
 /// Steps 4–6 of docs/model.md §6: the command from the summed force, with the [SCALE] speed rules.
-fn write_command(view: &View, terms: &Terms, cmd: &mut Command) {
+fn write_command(view: &ViewRef<'_>, terms: &Terms, cmd: &mut Command) {
     let p = &view.params;
     let own = &view.own_params;
     let informed = own.informed != 0;
@@ -405,7 +406,7 @@ const SAFETY_TRAFFIC_WINDOW: f64 = 5.0;
 /// docs/scale.md `safety`: the speed and heading checked against the sensed obstacles at the
 /// UAV's altitude (`model::safety::guard`), replaced where they leave no way out; then the
 /// altitude setpoint resolved against the neighbours (`model::safety::vertical_advisory`).
-fn apply_safety(view: &View, cmd: &mut Command) {
+fn apply_safety(view: &ViewRef<'_>, cmd: &mut Command) {
     let p = &view.params;
     let own = &view.own_params;
     let me = &view.own;

@@ -23,7 +23,7 @@
 use super::command::command_from_force;
 use crate::geometry::Obstacle;
 use crate::math::{Vec3, v3};
-use crate::wire::{Body, Command, FLAG_LOST, OlfatiParams, View};
+use crate::wire::{Body, Command, FLAG_LOST, OlfatiParams, ViewRef};
 
 /// σ-norm (Eq. 8): ‖z‖_σ = (√(1 + ε‖z‖²) − 1)/ε.
 pub fn sigma_norm(z: Vec3, eps: f64) -> f64 {
@@ -192,7 +192,7 @@ pub fn navigational_feedback(q: Vec3, p: Vec3, q_r: Vec3, p_r: Vec3, c1: f64, c2
 }
 
 /// The whole control input u_i of algorithm 3 from one UAV's view (before the mapping to commands).
-pub fn olfati_force(view: &View) -> Vec3 {
+pub fn olfati_force(view: &ViewRef<'_>) -> Vec3 {
     let o = &view.params.olfati;
     let me = &view.own;
     let (q, p) = (v3(me.pos), v3(me.vel));
@@ -231,7 +231,7 @@ pub fn olfati_force(view: &View) -> Vec3 {
 
 /// One control tick of the baseline: Σf of algorithm 3, mapped to commands as the pigeon model
 /// (docs/model.md §6 steps 4–5). The controller state is echoed untouched (mode E, no temporary target).
-pub fn control_olfati(view: &View, cmd: &mut Command) {
+pub fn control_olfati(view: &ViewRef<'_>, cmd: &mut Command) {
     let force = olfati_force(view);
     cmd.state.mode_h = 0;
     cmd.state.temp_active = 0;

@@ -501,6 +501,55 @@ impl View {
     pub fn boxed() -> Box<View> {
         Box::new(View::zeroed())
     }
+
+    /// What the controller reads of this view, borrowed.
+    pub fn parts(&self) -> ViewRef<'_> {
+        ViewRef {
+            uav: self.uav,
+            tick: self.tick,
+            t: self.t,
+            incarnation: self.incarnation,
+            own: &self.own,
+            own_params: &self.own_params,
+            params: &self.params,
+            neighbours: self.neighbours(),
+            extra_leaders: self.extra_leaders(),
+            obstacles: self.obstacles(),
+        }
+    }
+}
+
+/// A view as the controller reads it, borrowed: from a [`View`] ([`View::parts`]), or in place
+/// from a record of a view batch (`batch::ViewBatchReader::next_ref`), so an agent reads its
+/// views where the host wrote them. The controller state is not in it: the controller updates
+/// the command's copy (`controller::control_on_state`).
+#[derive(Debug, Clone, Copy)]
+pub struct ViewRef<'a> {
+    pub uav: u32,
+    pub tick: u64,
+    pub t: f64,
+    pub incarnation: u32,
+    pub own: &'a Body,
+    pub own_params: &'a OwnParams,
+    pub params: &'a ControllerParams,
+    pub(crate) neighbours: &'a [Body],
+    pub(crate) extra_leaders: &'a [Body],
+    pub(crate) obstacles: &'a [ObstacleWire],
+}
+
+impl<'a> ViewRef<'a> {
+    /// As [`View::neighbours`].
+    pub fn neighbours(&self) -> &'a [Body] {
+        self.neighbours
+    }
+    /// As [`View::extra_leaders`].
+    pub fn extra_leaders(&self) -> &'a [Body] {
+        self.extra_leaders
+    }
+    /// As [`View::obstacles`].
+    pub fn obstacles(&self) -> &'a [ObstacleWire] {
+        self.obstacles
+    }
 }
 
 impl ObstacleWire {

@@ -42,7 +42,7 @@ fn main() {
         ticker.tick_observed(&mut world, &|i, view, c| {
             if uavs.contains(&i) {
                 let mut st = view.state;
-                let tr = force_terms(view, &mut st);
+                let tr = force_terms(&view.parts(), &mut st);
                 let s = &view.own;
                 println!(
                     "{t:.1},{i},{:.1},{:.1},{:.2},{:.1},{},{},{},{:.0},{:.0},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.1},{:.1}",

@@ -290,7 +290,7 @@ impl Lane {
             whole = false;
             tail_initial = !informed;
             cmd.state.copy_from(&view.state, informed);
-            control_on_state(view, cmd);
+            control_on_state(&view.parts(), cmd);
             observe(i, view, cmd);
         }
     }
