@@ -200,6 +200,13 @@ pub fn run_uds(cfg: &AgentConfig) -> Result<AgentExit> {
     serve(&mut link, cfg)
 }
 
+/// Runs the agent over Zenoh (a host on this or another machine) until the host says stop or
+/// disappears.
+pub fn run_zenoh(cfg: &AgentConfig, opts: &columba_transport::zenoh::ZenohOpts) -> Result<AgentExit> {
+    let mut link = columba_transport::zenoh::agent::ZenohAgent::connect(cfg, opts)?;
+    serve(&mut link, cfg)
+}
+
 /// Runs an in-process agent's thread: hello, then serve until stopped or killed. `crash-at-start`
 /// ends the thread before its hello; `ignore-sigterm` (no signal reaches a thread) ignores the
 /// host's stop, so only the kill switch ends it.

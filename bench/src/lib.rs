@@ -50,6 +50,12 @@ pub fn lockstep_config(
         placement: columba_host::placement::PlacementPolicy::Auto,
         host_threads: 0,
         agent_threads: 1,
+        // A port of its own per run: runs follow one another, each with a fresh listener.
+        zenoh: columba_transport::zenoh::ZenohOpts {
+            endpoint: columba_transport::zenoh::free_loopback_endpoint()
+                .unwrap_or_else(|_| columba_transport::zenoh::DEFAULT_ENDPOINT.into()),
+            config_file: None,
+        },
     }
 }
 

@@ -130,6 +130,100 @@ pub fn peer(run_id: &str, spin: bool) -> Result<()> {
     }
 }
 
+/// The Zenoh peer process (`columba bench peer --zenoh ENDPOINT`): a client session that puts
+/// every ping it receives back as a pong, from Zenoh's callback, until seq = u64::MAX.
+pub fn zenoh_peer(run_id: &str, endpoint: &str) -> Result<()> {
+    use zenoh::Wait;
+    let opts = columba_transport::zenoh::ZenohOpts { endpoint: endpoint.into(), config_file: None };
+    let s = zenoh::open(opts.config(false)?).wait().map_err(|e| anyhow!("{e}"))?;
+    let pong = zenoh_publisher(&s, &format!("columba/{run_id}/bench/pong"))?;
+    let (tx, rx) = crossbeam::channel::bounded::<()>(1);
+    let _sub = s
+        .declare_subscriber(format!("columba/{run_id}/bench/ping"))
+        .callback(move |m| {
+            let b = m.payload().to_bytes();
+            if b.len() >= 8 && u64::from_le_bytes(b[..8].try_into().expect("8 bytes")) == u64::MAX {
+                let _ = tx.try_send(());
+            } else {
+                let _ = pong.put(b.into_owned()).wait();
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow!("{e}"))?;
+    let hello = zenoh_publisher(&s, &format!("columba/{run_id}/bench/pong"))?;
+    hello.put((u64::MAX - 1).to_le_bytes().repeat(8)).wait().map_err(|e| anyhow!("{e}"))?;
+    rx.recv_timeout(Duration::from_secs(600)).map_err(|_| anyhow!("no end of the ping-pong"))?;
+    Ok(())
+}
+
+fn zenoh_publisher(s: &zenoh::Session, key: &str) -> Result<zenoh::pubsub::Publisher<'static>> {
+    use zenoh::Wait;
+    use zenoh::qos::{CongestionControl, Priority};
+    s.declare_publisher(key.to_string())
+        .congestion_control(CongestionControl::Block)
+        .priority(Priority::RealTime)
+        .express(true)
+        .wait()
+        .map_err(|e| anyhow!("{e}"))
+}
+
+/// Raw Zenoh ping-pong over loopback TCP with a peer process, blocking: this process's router
+/// session puts a 64-byte ping as the runtime's host does, the peer's client session puts it
+/// back from its callback; stops early as [`iceoryx2_pingpong_until`] does.
+pub fn zenoh_pingpong_until(
+    exe: &std::path::Path,
+    round_trips: usize,
+    stop: &AtomicBool,
+    budget: Option<Duration>,
+) -> Result<OneWay> {
+    use zenoh::Wait;
+    let until = budget.map(|b| Instant::now() + b);
+    let run = RunSpace::generate().run_id;
+    let endpoint = columba_transport::zenoh::free_loopback_endpoint()?;
+    let opts = columba_transport::zenoh::ZenohOpts { endpoint: endpoint.clone(), config_file: None };
+    let s = zenoh::open(opts.config(true)?).wait().map_err(|e| anyhow!("{e}"))?;
+    let ping = zenoh_publisher(&s, &format!("columba/{run}/bench/ping"))?;
+    let (tx, rx) = crossbeam::channel::unbounded::<u64>();
+    let _sub = s
+        .declare_subscriber(format!("columba/{run}/bench/pong"))
+        .callback(move |m| {
+            let b = m.payload().to_bytes();
+            if b.len() >= 8 {
+                let _ = tx.send(u64::from_le_bytes(b[..8].try_into().expect("8 bytes")));
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow!("{e}"))?;
+    let mut child = std::process::Command::new(exe)
+        .args(["bench", "peer", "--run", &run, "--zenoh", &endpoint])
+        .spawn()
+        .context("spawning the Zenoh ping-pong peer")?;
+    let result = (|| {
+        let next = || rx.recv_timeout(Duration::from_secs(10)).map_err(|_| anyhow!("no pong in 10 s"));
+        anyhow::ensure!(next()? == u64::MAX - 1, "unexpected hello");
+        let mut rtt = Vec::with_capacity(round_trips);
+        let warmup = round_trips / 10;
+        for seq in 0..(round_trips + warmup) as u64 {
+            anyhow::ensure!(!stop.load(Ordering::Relaxed), "interrupted");
+            if until.is_some_and(|u| Instant::now() >= u) && rtt.len() >= 100 {
+                break;
+            }
+            let t0 = mono_ns();
+            let mut msg = [0u8; 64];
+            msg[..8].copy_from_slice(&seq.to_le_bytes());
+            ping.put(msg.to_vec()).wait().map_err(|e| anyhow!("{e}"))?;
+            anyhow::ensure!(next()? == seq, "out of order pong");
+            if seq as usize >= warmup {
+                rtt.push(mono_ns() - t0);
+            }
+        }
+        Ok(one_way(rtt))
+    })();
+    let _ = ping.put(u64::MAX.to_le_bytes().repeat(8)).wait();
+    let _ = child.wait();
+    result
+}
+
 /// Raw iceoryx2 ping-pong with a peer process; `cpus` pins (host, peer) when given.
 pub fn iceoryx2_pingpong(
     exe: &std::path::Path,

@@ -20,6 +20,8 @@ pub struct Machine {
 pub struct Floor {
     pub iceoryx2_spin_one_way: OneWay,
     pub iceoryx2_block_one_way: OneWay,
+    /// A raw Zenoh put ping-pong over loopback TCP, blocking (`pingpong::zenoh_pingpong_until`).
+    pub zenoh_block_one_way: OneWay,
     pub pipe_same_core_one_way: OneWay,
     pub pipe_cross_core_one_way: OneWay,
 }
@@ -114,6 +116,7 @@ pub fn floor(exe: &std::path::Path, round_trips: usize, stop: &AtomicBool) -> an
     Ok(Floor {
         iceoryx2_spin_one_way: iceoryx2_pingpong_until(exe, true, round_trips, Some((c0, c1)), stop, b)?,
         iceoryx2_block_one_way: iceoryx2_pingpong_until(exe, false, round_trips, None, stop, b)?,
+        zenoh_block_one_way: crate::pingpong::zenoh_pingpong_until(exe, round_trips / 2, stop, b)?,
         pipe_same_core_one_way: pipe_pingpong_until(round_trips, (c0, c0), stop, b)?,
         pipe_cross_core_one_way: pipe_pingpong_until(round_trips, (c0, c1), stop, b)?,
     })
@@ -136,6 +139,7 @@ pub fn configs(quick: bool, cores: usize) -> (Vec<Config>, Vec<Skipped>) {
         for t in [Transport::Iceoryx2, Transport::Uds] {
             out.push(Config { transport: t, wait: Wait::Spin, n: 1, k: 1 });
         }
+        out.push(Config { transport: Transport::Zenoh, wait: Wait::Block, n: 10, k: 1 });
         return (out, skipped);
     }
     for t in transports {
@@ -160,6 +164,13 @@ pub fn configs(quick: bool, cores: usize) -> (Vec<Config>, Vec<Skipped>) {
                 out.push(Config { transport: t, wait: w, n, k });
             }
         }
+    }
+    // Zenoh: the round trip of one UAV, blocking and spinning, the ticks of 10 and 100 UAVs and
+    // of 1000 packed 50 to an agent.
+    for (w, n, k) in
+        [(Wait::Block, 1, 1), (Wait::Spin, 1, 1), (Wait::Block, 10, 1), (Wait::Block, 100, 1), (Wait::Block, 1000, 50)]
+    {
+        out.push(Config { transport: Transport::Zenoh, wait: w, n, k });
     }
     (out, skipped)
 }
@@ -356,6 +367,16 @@ pub fn ratios(rows: &[Row], f: &Floor, cores: usize) -> Vec<Ratio> {
             });
         }
     }
+    for w in ["block", "spin"] {
+        if let Some(r) = find("zenoh", w, 1) {
+            out.push(Ratio {
+                what: format!("zenoh {w} round trip (N=1) / raw Zenoh blocking ping-pong round trip"),
+                value: r.round_trip_p50_us / (2.0 * f.zenoh_block_one_way.p50_us),
+                target: "-".into(),
+                met: true,
+            });
+        }
+    }
     if let Some(r) = find("iceoryx2", "block", 100) {
         let per_uav = r.tick_p50_us * cores as f64 / 100.0;
         let pipe_rtt = 2.0 * f.pipe_same_core_one_way.p50_us;
@@ -367,14 +388,18 @@ pub fn ratios(rows: &[Row], f: &Floor, cores: usize) -> Vec<Ratio> {
             met: v <= 1.5,
         });
     }
-    // The target is for an agent of one UAV; a packed agent maps the services of all its UAVs
-    // and is reported beside it, without a target.
+    // The target is for an agent of one UAV on this machine; a packed agent maps the services of
+    // all its UAVs, and a Zenoh agent carries a session with its runtime: both are reported
+    // beside it, without a target.
     let rss = |packed: bool| {
         rows.iter()
-            .filter(|r| r.transport != "inproc" && (r.uavs_per_agent > 1) == packed)
+            .filter(|r| !["inproc", "zenoh"].contains(&r.transport.as_str()) && (r.uavs_per_agent > 1) == packed)
             .map(|r| r.agent_rss_mb)
             .reduce(f64::max)
     };
+    if let Some(r) = rows.iter().filter(|r| r.transport == "zenoh").map(|r| r.agent_rss_mb).reduce(f64::max) {
+        out.push(Ratio { what: "largest zenoh agent RSS (MB)".into(), value: r, target: "-".into(), met: true });
+    }
     if let Some(r) = rss(true) {
         out.push(Ratio { what: "largest packed agent RSS (MB)".into(), value: r, target: "-".into(), met: true });
     }

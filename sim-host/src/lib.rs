@@ -53,6 +53,8 @@ pub enum Transport {
     Uds,
     /// Agents as threads of the host, crossbeam channels: the no-process-boundary lower bound.
     Inproc,
+    /// Eclipse Zenoh sessions (`HostConfig::zenoh`): agents on this or other machines.
+    Zenoh,
 }
 
 impl Transport {
@@ -61,6 +63,7 @@ impl Transport {
             Transport::Iceoryx2 => "iceoryx2",
             Transport::Uds => "uds",
             Transport::Inproc => "inproc",
+            Transport::Zenoh => "zenoh",
         }
     }
 }
@@ -126,6 +129,8 @@ pub struct HostConfig {
     pub host_threads: usize,
     /// Threads each agent runs its controllers on (`columba agent --threads`).
     pub agent_threads: usize,
+    /// Zenoh only: where the host's session listens, and a Zenoh configuration file.
+    pub zenoh: columba_transport::zenoh::ZenohOpts,
 }
 
 /// One agent as reported in the result (its last incarnation).

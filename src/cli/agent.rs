@@ -31,9 +31,17 @@ pub struct Args {
     /// How long to wait for the host's services (s).
     #[arg(long, default_value_t = 10.0)]
     pub open_timeout_s: f64,
-    /// iceoryx2 (default) or uds (the socket baseline; the host must use the same).
+    /// iceoryx2 (default), uds (the socket baseline) or zenoh (a host on this or another
+    /// machine, --connect); the host must use the same.
     #[arg(long, default_value = "iceoryx2")]
     pub transport: String,
+    /// Zenoh only: the host's endpoint (its --listen).
+    #[arg(long, value_name = "ENDPOINT", default_value = columba_transport::zenoh::DEFAULT_ENDPOINT)]
+    pub connect: String,
+    /// Zenoh only: a Zenoh configuration file (JSON5: TLS, access control, ...) the endpoint is
+    /// added to.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<std::path::PathBuf>,
     /// The run's secret: a file holding its 32 hex digits, yours and readable by you only
     /// (default: the host hands it to the agents it spawns; an agent started by hand reads
     /// `secret` in the run's root, `/dev/shm/cb-RUN/secret`).
@@ -100,7 +108,11 @@ pub fn run(a: Args) -> Result<u8, Failure> {
     let result = match a.transport.as_str() {
         "iceoryx2" => columba_agent::run(&cfg),
         "uds" => columba_agent::run_uds(&cfg),
-        t => return Err(bad(format!("--transport {t}: expected iceoryx2 or uds"))),
+        "zenoh" => columba_agent::run_zenoh(
+            &cfg,
+            &columba_transport::zenoh::ZenohOpts { endpoint: a.connect.clone(), config_file: a.zenoh_config.clone() },
+        ),
+        t => return Err(bad(format!("--transport {t}: expected iceoryx2, uds or zenoh"))),
     };
     match result {
         Ok(AgentExit::Stopped) => Ok(EXIT_OK),

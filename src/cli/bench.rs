@@ -140,6 +140,9 @@ pub enum What {
         run: String,
         #[arg(long)]
         spin: bool,
+        /// The Zenoh ping-pong's endpoint (else iceoryx2's).
+        #[arg(long)]
+        zenoh: Option<String>,
     },
 }
 
@@ -148,8 +151,12 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         return sweep(&a);
     };
     match what {
-        What::Peer { run, spin } => {
-            columba_bench::pingpong::peer(&run, spin).map_err(Failure::runtime)?;
+        What::Peer { run, spin, zenoh } => {
+            match zenoh {
+                Some(ep) => columba_bench::pingpong::zenoh_peer(&run, &ep),
+                None => columba_bench::pingpong::peer(&run, spin),
+            }
+            .map_err(Failure::runtime)?;
             Ok(EXIT_OK)
         }
         What::Runtime { configs, ticks, wait, wake, placement, host_threads, agent_threads, json } => {
@@ -619,11 +626,13 @@ fn sweep(a: &Args) -> Result<u8, Failure> {
     let f = &report.floor;
     println!("machine: {} cores, {}, kernel {}", m.cores, m.model, m.kernel);
     println!(
-        "floor (one way, p50/p99 µs): iceoryx2 spin {:.1}/{:.1}, iceoryx2 block {:.1}/{:.1}, pipe same core {:.1}/{:.1}, pipe across cores {:.1}/{:.1}",
+        "floor (one way, p50/p99 µs): iceoryx2 spin {:.1}/{:.1}, iceoryx2 block {:.1}/{:.1}, zenoh block (loopback TCP) {:.1}/{:.1}, pipe same core {:.1}/{:.1}, pipe across cores {:.1}/{:.1}",
         f.iceoryx2_spin_one_way.p50_us,
         f.iceoryx2_spin_one_way.p99_us,
         f.iceoryx2_block_one_way.p50_us,
         f.iceoryx2_block_one_way.p99_us,
+        f.zenoh_block_one_way.p50_us,
+        f.zenoh_block_one_way.p99_us,
         f.pipe_same_core_one_way.p50_us,
         f.pipe_same_core_one_way.p99_us,
         f.pipe_cross_core_one_way.p50_us,

@@ -39,6 +39,8 @@ pub enum TransportArg {
     Uds,
     /// Agents as threads with crossbeam channels (the no-process-boundary lower bound).
     Inproc,
+    /// Eclipse Zenoh: the host listens (--listen), agents connect, on this or other machines.
+    Zenoh,
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq)]
@@ -104,6 +106,14 @@ pub struct RunArgs {
     /// UAV controllers per agent process.
     #[arg(long, default_value_t = 1)]
     pub uavs_per_agent: usize,
+    /// Zenoh only: the endpoint the host's session listens on (`tcp/ADDR:PORT`; for agents on
+    /// other machines an address they reach, e.g. `tcp/0.0.0.0:7447`).
+    #[arg(long, value_name = "ENDPOINT", default_value = columba_transport::zenoh::DEFAULT_ENDPOINT)]
+    pub listen: String,
+    /// Zenoh only: a Zenoh configuration file (JSON5: TLS, access control, ...) the endpoint is
+    /// added to; the agents the host spawns get it too.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
     /// Threads each spawned agent runs its controllers on (agents of many UAVs; the commands are
     /// the same bit for bit).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=columba_host::MAX_AGENT_THREADS as u64))]
@@ -222,7 +232,13 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         TransportArg::Iceoryx2 => columba_host::Transport::Iceoryx2,
         TransportArg::Uds => columba_host::Transport::Uds,
         TransportArg::Inproc => columba_host::Transport::Inproc,
+        TransportArg::Zenoh => columba_host::Transport::Zenoh,
     };
+    if transport != columba_host::Transport::Zenoh
+        && (a.zenoh_config.is_some() || a.listen != columba_transport::zenoh::DEFAULT_ENDPOINT)
+    {
+        return Err(bad("--listen and --zenoh-config are for --transport zenoh".into()));
+    }
     if transport == columba_host::Transport::Inproc && h.agents == AgentsArg::External {
         return Err(bad("--transport inproc runs agents as threads of the host: no external agents".into()));
     }
@@ -284,13 +300,25 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         },
         host_threads: a.host_threads,
         agent_threads: a.agent_threads as usize,
+        zenoh: columba_transport::zenoh::ZenohOpts { endpoint: a.listen.clone(), config_file: a.zenoh_config.clone() },
     };
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir).map_err(|e| bad(format!("--out {}: {e}", dir.display())))?;
     }
     if cfg.agents == Agents::External {
         eprintln!("columba host: run id {} waiting for {n_agents} agents, e.g.", space.run_id);
-        eprintln!("  columba agent --run {} --uav 0", space.run_id);
+        if cfg.transport == columba_host::Transport::Zenoh {
+            eprintln!(
+                "  columba agent --transport zenoh --connect {} --run {} --uav 0 [--secret-file F]",
+                cfg.zenoh.endpoint, space.run_id
+            );
+            eprintln!(
+                "  (the run's secret is in {}; an agent on another machine needs a copy, --secret-file)",
+                space.root.join(columba_transport::ipc::SECRET_FILE).display()
+            );
+        } else {
+            eprintln!("  columba agent --run {} --uav 0", space.run_id);
+        }
     }
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {

@@ -7,6 +7,7 @@
 //!   ([`gate`]) or iceoryx2 event services.
 //! - [`uds`]: Unix domain sockets with bincode frames, the copy-through-the-kernel baseline.
 //! - [`inproc`]: agents as threads of the host, crossbeam channels, the no-process lower bound.
+//! - [`zenoh`]: Eclipse Zenoh sessions, for agents on other machines (the same batches as puts).
 //! - [`wake`]: how a tick's wake-ups travel on iceoryx2 (events, the tick gate), as one trait per side.
 //! - [`ipc`]: one run's iceoryx2 namespace (prefix, root, service and node names), dead-node
 //!   cleanup and the removal of the run's files.
@@ -20,6 +21,7 @@ pub mod ipc;
 pub mod link;
 pub mod uds;
 pub mod wake;
+pub mod zenoh;
 
 /// How a process waits for its next message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

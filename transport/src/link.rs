@@ -29,6 +29,11 @@ pub enum LossPath {
     Faulty,
     /// It exited at start because another process held its ports ([`PortsTaken`]).
     PortsTaken,
+    /// Its Zenoh liveliness token went away: its session closed or its link died (zenoh).
+    Liveliness,
+    /// An agent started by hand said the hello of its next incarnation (its supervisor restarted
+    /// it) before any transport reported the one before lost.
+    Replaced,
 }
 
 /// An agent's exit status when another process holds one of its ports (an iceoryx2 service
@@ -52,6 +57,8 @@ impl LossPath {
             LossPath::ThreadExit => "thread-exit",
             LossPath::Faulty => "faulty",
             LossPath::PortsTaken => "ports-taken",
+            LossPath::Liveliness => "liveliness",
+            LossPath::Replaced => "replaced",
         }
     }
 }
@@ -326,6 +333,11 @@ pub trait HostLink {
     /// The link's own lane, the last, served by the host's main thread.
     fn own_lane(&mut self) -> Option<&mut dyn LaneLink> {
         None
+    }
+    /// Arguments every agent process the host spawns gets besides the run's (zenoh: where to
+    /// connect).
+    fn agent_args(&self) -> Vec<String> {
+        Vec::new()
     }
     /// A descriptor every agent process the host spawns inherits, and the environment variable
     /// that tells the agent its number (iceoryx2: the tick gate's memory).

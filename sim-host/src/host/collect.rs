@@ -99,6 +99,24 @@ impl Host<'_> {
                 self.faults.count_rejected(Reject::Version);
             } else if !m.says_secret(&self.set.secret) {
                 self.faults.count_rejected(Reject::WrongSecret);
+            } else if self.set.exe.is_none()
+                && m.incarnation == agent.incarnation + 1
+                && m.uav as usize == i
+                && agent.restarts < self.set.restart.max_restarts
+            {
+                // An agent started by hand comes back as its next incarnation (its own
+                // supervisor restarted it): it owes every hello again, this one the first. One
+                // that is still live to the host was replaced before any transport said so.
+                if matches!(agent.status, Status::Live | Status::Starting) {
+                    self.lose(a, LossPath::Replaced);
+                }
+                let agent = &mut self.agents[a];
+                agent.incarnation += 1;
+                agent.restarts += 1;
+                agent.status = Status::Starting;
+                agent.started = Instant::now();
+                agent.hello_missing = agent.uavs.len();
+                return self.screen(i, m);
             } else if m.incarnation == agent.incarnation && m.uav as usize == i && agent.status == Status::Starting {
                 self.uavs[i].publisher = Some(m.publisher);
                 agent.hello_missing = agent.hello_missing.saturating_sub(1);
@@ -171,6 +189,9 @@ impl Host<'_> {
         let tick = self.now.tick;
         for i in agent.uavs.clone() {
             self.uavs[i].live = true;
+            // Ready in the middle of a tick: it was not sent this tick's views (an incarnation
+            // before it may have been), so it owes no answer to it.
+            self.uavs[i].viewed = false;
             self.uavs[i].since_tick = tick;
             self.lost_changes.push((i, false));
         }

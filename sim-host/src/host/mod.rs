@@ -270,6 +270,12 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
             let ticker = one_thread(&world);
             fly_over(cfg, set, &mut link, world, ticker, own, stop, t_start, &mut on_tick, None)
         }
+        Transport::Zenoh => {
+            let mut link =
+                columba_transport::zenoh::host::ZenohHost::create(&cfg.space.run_id, Packing::new(n, k), &cfg.zenoh)?;
+            let ticker = one_thread(&world);
+            fly_over(cfg, set, &mut link, world, ticker, own, stop, t_start, &mut on_tick, None)
+        }
         Transport::Inproc => {
             let agents = inproc_agents(cfg, n, k, &set.secret)?;
             let mut link = columba_transport::inproc::host::InprocHost::new(agents, n, columba_agent::inproc_thread);

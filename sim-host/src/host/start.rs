@@ -94,6 +94,7 @@ impl Host<'_> {
             link!(self).name().into(),
             "--spawned".into(),
         ];
+        args.extend(link!(self).agent_args());
         if self.set.agent_threads > 1 {
             args.extend(["--threads".into(), self.set.agent_threads.to_string()]);
         }

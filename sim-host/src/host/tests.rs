@@ -34,6 +34,7 @@ fn config(t_max: f64) -> HostConfig {
         placement: crate::placement::PlacementPolicy::None,
         host_threads: 1,
         agent_threads: 1,
+        zenoh: Default::default(),
     }
 }
 

@@ -1,0 +1,250 @@
+//! The host side of the Zenoh transport: a router session listening on the run's endpoint, a
+//! view publisher and a command subscriber per agent, and a liveliness subscriber that reports
+//! agents whose sessions went away. Incoming commands are sorted into per-agent inboxes by
+//! Zenoh's callback threads; the host's waits block on their channel.
+use super::{ZenohOpts, agent_of_alive_key, cmd_key, host_key, view_key, words_of};
+use crate::link::{DeadAgent, HostLink, LossPath, Packing};
+use anyhow::{Result, anyhow};
+use columba_model::batch::{self, ViewBatchWriter, command_batch_words, view_batch_words};
+use columba_model::wire::{Command, STOP_TICK, View};
+use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, unbounded};
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
+
+/// How long the host waits at the end for its agents to read their stops and go.
+const STOP_GRACE: Duration = Duration::from_secs(2);
+
+/// What Zenoh's callback threads hand the host.
+enum Event {
+    /// A command batch's words from agent `agent`'s key, and the session that put it.
+    Commands { agent: usize, words: Vec<u64>, from: u128 },
+    /// An agent's liveliness token went away (its session closed or its link died).
+    Gone { agent: usize, at: Instant },
+    /// An agent's liveliness token appeared.
+    Alive { agent: usize },
+}
+
+pub struct ZenohHost {
+    opts: ZenohOpts,
+    views: Vec<zenoh::pubsub::Publisher<'static>>,
+    _subs: Vec<zenoh::pubsub::Subscriber<()>>,
+    _alive: zenoh::pubsub::Subscriber<()>,
+    _token: zenoh::liveliness::LivelinessToken,
+    rx: Receiver<Event>,
+    packing: Packing,
+    /// Per agent: commands (hellos included) and the session that sent them.
+    inbox: Vec<VecDeque<(Command, u128)>>,
+    scratch: Box<View>,
+    /// Per agent: its view batch of the tick being written.
+    batches: Vec<(Vec<u64>, Option<ViewBatchWriter>)>,
+    /// Agents whose token went away, not yet reported; agents whose token is there.
+    dead: Vec<DeadAgent>,
+    alive: Vec<bool>,
+    /// Last: the entities above are undeclared before it closes.
+    _session: zenoh::Session,
+}
+
+impl ZenohHost {
+    /// Opens the host's session on `opts.endpoint` and declares every agent's keys.
+    pub fn create(run: &str, packing: Packing, opts: &ZenohOpts) -> Result<ZenohHost> {
+        let session = zenoh::open(opts.config(true)?)
+            .wait()
+            .map_err(|e| anyhow!("opening the Zenoh session on {}: {e}", opts.endpoint))?;
+        let n_agents = packing.agents();
+        let (tx, rx) = unbounded();
+        let mut views = Vec::with_capacity(n_agents);
+        let mut subs = Vec::with_capacity(n_agents);
+        for a in 0..n_agents {
+            let k = packing.uavs(a).len();
+            views.push(
+                session
+                    .declare_publisher(view_key(run, a))
+                    .congestion_control(CongestionControl::Block)
+                    .priority(Priority::RealTime)
+                    .express(true)
+                    .wait()
+                    .map_err(|e| anyhow!("view publisher of agent {a}: {e}"))?,
+            );
+            let tx: Sender<Event> = tx.clone();
+            // A command batch is at most k commands; a hello batch as long.
+            let max = command_batch_words(k);
+            subs.push(
+                session
+                    .declare_subscriber(cmd_key(run, a))
+                    .callback(move |s| {
+                        let from = s.attachment().and_then(|b| <[u8; 16]>::try_from(&*b.to_bytes()).ok());
+                        let mut words = Vec::new();
+                        if let (Some(from), Some(())) = (from, words_of(s.payload(), max, &mut words)) {
+                            let _ = tx.send(Event::Commands { agent: a, words, from: u128::from_le_bytes(from) });
+                        }
+                    })
+                    .wait()
+                    .map_err(|e| anyhow!("command subscriber of agent {a}: {e}"))?,
+            );
+        }
+        let run_id = run.to_string();
+        let alive = session
+            .liveliness()
+            .declare_subscriber(format!("columba/{run}/agent/*/alive"))
+            .callback(move |s| {
+                let Some(agent) = agent_of_alive_key(&run_id, s.key_expr().as_str()) else { return };
+                let e = match s.kind() {
+                    zenoh::sample::SampleKind::Put => Event::Alive { agent },
+                    zenoh::sample::SampleKind::Delete => Event::Gone { agent, at: Instant::now() },
+                };
+                let _ = tx.send(e);
+            })
+            .wait()
+            .map_err(|e| anyhow!("liveliness subscriber: {e}"))?;
+        // Declared last: an agent that sees it finds every subscriber above.
+        let token = session.liveliness().declare_token(host_key(run)).wait().map_err(|e| anyhow!("host token: {e}"))?;
+        Ok(ZenohHost {
+            opts: opts.clone(),
+            _session: session,
+            views,
+            _subs: subs,
+            _alive: alive,
+            _token: token,
+            rx,
+            packing,
+            inbox: vec![VecDeque::new(); n_agents],
+            scratch: View::boxed(),
+            batches: (0..n_agents).map(|a| (vec![0; view_batch_words(packing.uavs(a).len())], None)).collect(),
+            dead: Vec::new(),
+            alive: vec![false; n_agents],
+        })
+    }
+
+    fn take(&mut self, e: Event) {
+        match e {
+            Event::Commands { agent, words, from } => {
+                let k = self.packing.uavs(agent).len();
+                match batch::commands(&words, k) {
+                    Ok((_, cmds)) => self.inbox[agent].extend(cmds.iter().map(|c| (*c, from))),
+                    Err(e) => eprintln!("columba host: a command batch of agent {agent} refused: {e}"),
+                }
+            }
+            Event::Gone { agent, at } => {
+                self.alive[agent] = false;
+                self.dead.push(DeadAgent { agent, seen_at: at, pid: None });
+            }
+            Event::Alive { agent } => self.alive[agent] = true,
+        }
+    }
+
+    /// Sorts everything the callbacks handed over into the inboxes.
+    fn pump(&mut self) {
+        while let Ok(e) = self.rx.try_recv() {
+            self.take(e);
+        }
+    }
+
+    fn put(&self, a: usize, words: &[u64]) -> Result<()> {
+        self.views[a]
+            .put(batch::as_bytes(words).to_vec())
+            .wait()
+            .map_err(|e| anyhow!("send the view batch of agent {a}: {e}"))
+    }
+}
+
+impl HostLink for ZenohHost {
+    fn name(&self) -> &'static str {
+        "zenoh"
+    }
+    fn wake_name(&self) -> &'static str {
+        "zenoh"
+    }
+    fn processes(&self) -> bool {
+        true
+    }
+    fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
+        let a = self.packing.agent_of(i);
+        fill(&mut self.scratch);
+        let (words, w) = &mut self.batches[a];
+        w.get_or_insert_with(|| ViewBatchWriter::new(a as u32))
+            .push(words, &self.scratch)
+            .map_err(|e| anyhow!("view batch of agent {a}: {e}"))
+    }
+    fn send(&mut self, a: usize) -> Result<()> {
+        let Some(w) = self.batches[a].1.take() else { return Ok(()) };
+        let n = w.finish(&mut self.batches[a].0, columba_os::mono_ns(), STOP_TICK);
+        self.put(a, &self.batches[a].0[..n])
+    }
+    fn send_stop(&mut self, a: usize) -> Result<()> {
+        self.batches[a].1 = None;
+        let mut words = vec![0u64; view_batch_words(0)];
+        let n = ViewBatchWriter::new(a as u32).finish(&mut words, columba_os::mono_ns(), STOP_TICK);
+        self.put(a, &words[..n])
+    }
+    fn wake(&mut self, _a: usize) -> Result<()> {
+        // The put itself wakes the agent.
+        Ok(())
+    }
+    fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
+        self.pump();
+        while let Some((c, from)) = self.inbox[a].pop_front() {
+            f(&c, from);
+        }
+        Ok(())
+    }
+    fn has_command(&mut self, a: usize) -> bool {
+        if self.inbox[a].is_empty() {
+            self.pump();
+        }
+        !self.inbox[a].is_empty()
+    }
+    fn wait(&mut self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()> {
+        self.pump();
+        crate::link::agents_with_inbox(&self.inbox, woken);
+        if !woken.is_empty() || !self.dead.is_empty() {
+            return Ok(());
+        }
+        match self.rx.recv_timeout(timeout) {
+            Ok(e) => self.take(e),
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => anyhow::bail!("the Zenoh session's callbacks are gone"),
+        }
+        self.pump();
+        crate::link::agents_with_inbox(&self.inbox, woken);
+        Ok(())
+    }
+    fn dead_path(&self) -> LossPath {
+        LossPath::Liveliness
+    }
+    fn dead_agents(&mut self, dead: &mut Vec<DeadAgent>) {
+        self.pump();
+        dead.append(&mut self.dead);
+    }
+    fn agent_args(&self) -> Vec<String> {
+        self.opts.agent_args()
+    }
+    fn stop_all(&mut self, n_agents: usize) {
+        for a in 0..n_agents.min(self.views.len()) {
+            let _ = self.send_stop(a);
+        }
+        // Puts leave asynchronously, and a session that closes with the process drops what it
+        // has not sent: wait until every agent's token is gone (it read its stop and exited),
+        // for at most STOP_GRACE.
+        let until = Instant::now() + STOP_GRACE;
+        loop {
+            self.pump();
+            let now = Instant::now();
+            if !self.alive.iter().any(|&a| a) || now >= until {
+                break;
+            }
+            if let Ok(e) = self.rx.recv_timeout(until - now) {
+                self.take(e);
+            }
+        }
+    }
+}
+
+impl ZenohHost {
+    /// Whether agent `a`'s session holds its liveliness token now.
+    pub fn is_alive(&mut self, a: usize) -> bool {
+        self.pump();
+        self.alive.get(a).copied().unwrap_or(false)
+    }
+}
