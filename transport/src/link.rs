@@ -5,8 +5,8 @@ use crate::Wait;
 use crate::doubles::Misbehave;
 use crate::ipc::RunSpace;
 use anyhow::Result;
-use columba_model::batch::{BatchError, ViewBatchReader};
-use columba_model::wire::{Command, View};
+use columba_model::batch::{BatchError, ViewBatch, ViewBatchReader, ViewBatchWriter, view_batch_words};
+use columba_model::wire::{Command, STOP_TICK, View, WIRE_VERSION};
 use columba_os::mono_ns;
 use serde::Serialize;
 use std::time::Duration;
@@ -351,6 +351,64 @@ pub trait HostLink {
             let _ = self.wake(a);
         }
         self.flush_wakes();
+    }
+}
+
+/// Whether a view batch tells the agent to stop (tick [`STOP_TICK`]); a batch of another
+/// protocol version is an error that says what to run.
+pub(crate) fn batch_is_stop(head: &ViewBatch) -> Result<bool> {
+    if head.tick == STOP_TICK {
+        return Ok(true);
+    }
+    if head.version != WIRE_VERSION {
+        anyhow::bail!(
+            "the host speaks protocol version {} and this agent {WIRE_VERSION}: run an agent of the host's columba release",
+            head.version
+        );
+    }
+    Ok(false)
+}
+
+/// A host's view batch of the tick per agent, written into its own memory (the socket and Zenoh
+/// transports, which then send the bytes): `fill` writes a scratch view, and only what it holds
+/// goes into the batch.
+pub(crate) struct OutBatches {
+    scratch: Box<View>,
+    batches: Vec<(Vec<u64>, Option<ViewBatchWriter>)>,
+}
+
+impl OutBatches {
+    pub(crate) fn new(packing: Packing) -> OutBatches {
+        let batches = (0..packing.agents()).map(|a| (vec![0; view_batch_words(packing.uavs(a).len())], None)).collect();
+        OutBatches { scratch: View::boxed(), batches }
+    }
+
+    /// Adds UAV `i`'s view to agent `a`'s batch.
+    pub(crate) fn publish(&mut self, a: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
+        fill(&mut self.scratch);
+        let (words, w) = &mut self.batches[a];
+        w.get_or_insert_with(|| ViewBatchWriter::new(a as u32))
+            .push(words, &self.scratch)
+            .map_err(|e| anyhow::anyhow!("view batch of agent {a}: {e}"))
+    }
+
+    /// Agent `a`'s batch, finished and stamped now, if any view was added.
+    pub(crate) fn finish(&mut self, a: usize) -> Option<&[u64]> {
+        let w = self.batches[a].1.take()?;
+        let n = w.finish(&mut self.batches[a].0, mono_ns(), STOP_TICK);
+        Some(&self.batches[a].0[..n])
+    }
+
+    /// Drops agent `a`'s batch of the tick.
+    pub(crate) fn clear(&mut self, a: usize) {
+        self.batches[a].1 = None;
+    }
+}
+
+/// Calls `f` with every command in `inbox`, oldest first, emptying it.
+pub(crate) fn drain_inbox(inbox: &mut std::collections::VecDeque<(Command, u128)>, f: &mut dyn FnMut(&Command, u128)) {
+    while let Some((c, from)) = inbox.pop_front() {
+        f(&c, from);
     }
 }
 

@@ -8,7 +8,7 @@ use crate::link::{AgentConfig, AgentLink, Answer, PortsTaken, Served};
 use crate::wake::AgentWake;
 use anyhow::{Context, Result, bail};
 use columba_model::batch::{self, CommandBatch, CommandWord, ViewBatchReader, ViewWord, command_batch_words};
-use columba_model::wire::{Command, READY_TICK, STOP_TICK, WIRE_VERSION};
+use columba_model::wire::{Command, READY_TICK, WIRE_VERSION};
 use columba_os::mono_ns;
 use iceoryx2::port::listener::ListenerCreateError;
 use iceoryx2::port::notifier::NotifierCreateError;
@@ -184,14 +184,8 @@ impl AgentLink for IoxAgent {
             let recv = mono_ns();
             let mut views = ViewBatchReader::new(batch::words(sample.payload())).context("a view batch")?;
             let head = *views.header();
-            if head.tick == STOP_TICK {
+            if crate::link::batch_is_stop(&head)? {
                 return Ok(Served::Stop);
-            }
-            if head.version != WIRE_VERSION {
-                bail!(
-                    "the host speaks protocol version {} and this agent {WIRE_VERSION}: run an agent of the host's columba release",
-                    head.version
-                );
             }
             let k = self.uavs.len();
             let mut result = Ok(0);

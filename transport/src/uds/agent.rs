@@ -3,9 +3,9 @@
 use super::frame::{Frame, frame_bytes, read_frames, words_of, write_frame};
 use crate::doubles::{self, Misbehave};
 use crate::link::{AgentConfig, AgentLink, Answer, Served};
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use columba_model::batch::{self, ViewBatchReader, command_batch_words};
-use columba_model::wire::{STOP_TICK, WIRE_VERSION};
+use columba_model::wire::WIRE_VERSION;
 use columba_os::mono_ns;
 use std::collections::VecDeque;
 use std::io::{Read, Write};
@@ -128,12 +128,9 @@ impl AgentLink for UdsAgent {
             words_of(&bytes, &mut self.words).context("a view frame of partial words")?;
             let mut views = ViewBatchReader::new(&self.words).context("a view batch")?;
             let head = *views.header();
-            if head.tick == STOP_TICK {
+            if crate::link::batch_is_stop(&head)? {
                 self.stop = true;
                 break;
-            }
-            if head.version != WIRE_VERSION {
-                bail!("the host speaks protocol version {} and this agent {WIRE_VERSION}", head.version);
             }
             self.cmds.fill(0);
             let (out, cmds) = batch::commands_mut(&mut self.cmds, self.k);

@@ -3,10 +3,10 @@
 //! of the kernel. Agents are `columba agent --transport uds` processes.
 use super::frame::{Frame, frame_bytes, read_frames, words_of, write_frame};
 use crate::ipc::RunSpace;
-use crate::link::{HostLink, Packing};
+use crate::link::{HostLink, OutBatches, Packing, drain_inbox};
 use anyhow::{Context, Result};
-use columba_model::batch::{self, ViewBatchWriter, view_batch_words};
-use columba_model::wire::{Command, STOP_TICK, View};
+use columba_model::batch;
+use columba_model::wire::{Command, View};
 use columba_os::PollFd;
 use std::collections::VecDeque;
 use std::io::{Read, Write};
@@ -36,9 +36,7 @@ pub struct UdsHost {
     /// whose stream carried them ([`UNKNOWN`] before its hello): the publisher the host checks.
     /// A command from a stream not yet identified waits with the agent of its UAV.
     inbox: Vec<VecDeque<(Command, u128)>>,
-    scratch: Box<View>,
-    /// Per agent: its view batch of the tick being written.
-    batches: Vec<(Vec<u64>, Option<ViewBatchWriter>)>,
+    batches: OutBatches,
     dead: Vec<usize>,
 }
 
@@ -56,8 +54,7 @@ impl UdsHost {
             conns: (0..n_agents).map(|_| None).collect(),
             packing,
             inbox: vec![VecDeque::new(); n_agents],
-            scratch: View::boxed(),
-            batches: (0..n_agents).map(|a| (vec![0; view_batch_words(packing.uavs(a).len())], None)).collect(),
+            batches: OutBatches::new(packing),
             dead: Vec::new(),
         })
     }
@@ -187,18 +184,12 @@ impl HostLink for UdsHost {
         if self.conns[a].is_none() {
             return Ok(());
         }
-        fill(&mut self.scratch);
-        let (words, w) = &mut self.batches[a];
-        w.get_or_insert_with(|| ViewBatchWriter::new(a as u32))
-            .push(words, &self.scratch)
-            .map_err(|e| anyhow::anyhow!("view batch of agent {a}: {e}"))
+        self.batches.publish(a, fill)
     }
     fn send(&mut self, a: usize) -> Result<()> {
-        let (words, w) = &mut self.batches[a];
-        let Some(w) = w.take() else { return Ok(()) };
-        let n = w.finish(words, columba_os::mono_ns(), STOP_TICK);
+        let Some(words) = self.batches.finish(a) else { return Ok(()) };
         if let Some(c) = self.conns[a].as_mut() {
-            write_frame(&Frame::Views(frame_bytes(words, n)), &mut c.outbuf);
+            write_frame(&Frame::Views(frame_bytes(words, words.len())), &mut c.outbuf);
         }
         Ok(())
     }
@@ -217,9 +208,7 @@ impl HostLink for UdsHost {
     }
     fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
         self.pump();
-        while let Some((c, from)) = self.inbox[a].pop_front() {
-            f(&c, from);
-        }
+        drain_inbox(&mut self.inbox[a], f);
         Ok(())
     }
     fn has_command(&mut self, a: usize) -> bool {

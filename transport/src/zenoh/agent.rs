@@ -7,7 +7,7 @@ use crate::doubles::{self, Misbehave};
 use crate::link::{AgentConfig, AgentLink, Answer, Served};
 use anyhow::{Context, Result, anyhow, bail};
 use columba_model::batch::{self, ViewBatchReader, command_batch_words, view_batch_words};
-use columba_model::wire::{Command, STOP_TICK, WIRE_VERSION};
+use columba_model::wire::{Command, WIRE_VERSION};
 use columba_os::mono_ns;
 use crossbeam::channel::{Receiver, RecvTimeoutError, unbounded};
 use std::sync::Arc;
@@ -159,14 +159,8 @@ impl AgentLink for ZenohAgent {
             let Event::Views(recv, words) = e else { continue };
             let mut views = ViewBatchReader::new(&words).context("a view batch")?;
             let head = *views.header();
-            if head.tick == STOP_TICK {
+            if crate::link::batch_is_stop(&head)? {
                 return Ok(Served::Stop);
-            }
-            if head.version != WIRE_VERSION {
-                bail!(
-                    "the host speaks protocol version {} and this agent {WIRE_VERSION}: run an agent of the host's columba release",
-                    head.version
-                );
             }
             self.cmds.fill(0);
             let (out, cmds) = batch::commands_mut(&mut self.cmds, self.k);

@@ -3,10 +3,11 @@
 //! agents whose sessions went away. Incoming commands are sorted into per-agent inboxes by
 //! Zenoh's callback threads; the host's waits block on their channel.
 use super::{ZenohOpts, agent_of_alive_key, cmd_key, host_key, view_key, words_of};
-use crate::link::{DeadAgent, HostLink, LossPath, Packing};
+use crate::link::{DeadAgent, HostLink, LossPath, OutBatches, Packing, drain_inbox};
 use anyhow::{Result, anyhow};
 use columba_model::batch::{self, ViewBatchWriter, command_batch_words, view_batch_words};
 use columba_model::wire::{Command, STOP_TICK, View};
+
 use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, unbounded};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
@@ -36,9 +37,7 @@ pub struct ZenohHost {
     packing: Packing,
     /// Per agent: commands (hellos included) and the session that sent them.
     inbox: Vec<VecDeque<(Command, u128)>>,
-    scratch: Box<View>,
-    /// Per agent: its view batch of the tick being written.
-    batches: Vec<(Vec<u64>, Option<ViewBatchWriter>)>,
+    batches: OutBatches,
     /// Agents whose token went away, not yet reported; agents whose token is there.
     dead: Vec<DeadAgent>,
     alive: Vec<bool>,
@@ -110,8 +109,7 @@ impl ZenohHost {
             rx,
             packing,
             inbox: vec![VecDeque::new(); n_agents],
-            scratch: View::boxed(),
-            batches: (0..n_agents).map(|a| (vec![0; view_batch_words(packing.uavs(a).len())], None)).collect(),
+            batches: OutBatches::new(packing),
             dead: Vec::new(),
             alive: vec![false; n_agents],
         })
@@ -140,13 +138,11 @@ impl ZenohHost {
             self.take(e);
         }
     }
+}
 
-    fn put(&self, a: usize, words: &[u64]) -> Result<()> {
-        self.views[a]
-            .put(batch::as_bytes(words).to_vec())
-            .wait()
-            .map_err(|e| anyhow!("send the view batch of agent {a}: {e}"))
-    }
+/// Puts agent `a`'s view batch (or stop) on its key.
+fn put(p: &zenoh::pubsub::Publisher<'static>, a: usize, words: &[u64]) -> Result<()> {
+    p.put(batch::as_bytes(words).to_vec()).wait().map_err(|e| anyhow!("send the view batch of agent {a}: {e}"))
 }
 
 impl HostLink for ZenohHost {
@@ -160,23 +156,19 @@ impl HostLink for ZenohHost {
         true
     }
     fn publish(&mut self, i: usize, fill: &mut dyn FnMut(&mut View)) -> Result<()> {
-        let a = self.packing.agent_of(i);
-        fill(&mut self.scratch);
-        let (words, w) = &mut self.batches[a];
-        w.get_or_insert_with(|| ViewBatchWriter::new(a as u32))
-            .push(words, &self.scratch)
-            .map_err(|e| anyhow!("view batch of agent {a}: {e}"))
+        self.batches.publish(self.packing.agent_of(i), fill)
     }
     fn send(&mut self, a: usize) -> Result<()> {
-        let Some(w) = self.batches[a].1.take() else { return Ok(()) };
-        let n = w.finish(&mut self.batches[a].0, columba_os::mono_ns(), STOP_TICK);
-        self.put(a, &self.batches[a].0[..n])
+        match self.batches.finish(a) {
+            Some(words) => put(&self.views[a], a, words),
+            None => Ok(()),
+        }
     }
     fn send_stop(&mut self, a: usize) -> Result<()> {
-        self.batches[a].1 = None;
+        self.batches.clear(a);
         let mut words = vec![0u64; view_batch_words(0)];
         let n = ViewBatchWriter::new(a as u32).finish(&mut words, columba_os::mono_ns(), STOP_TICK);
-        self.put(a, &words[..n])
+        put(&self.views[a], a, &words[..n])
     }
     fn wake(&mut self, _a: usize) -> Result<()> {
         // The put itself wakes the agent.
@@ -184,9 +176,7 @@ impl HostLink for ZenohHost {
     }
     fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
         self.pump();
-        while let Some((c, from)) = self.inbox[a].pop_front() {
-            f(&c, from);
-        }
+        drain_inbox(&mut self.inbox[a], f);
         Ok(())
     }
     fn has_command(&mut self, a: usize) -> bool {
@@ -238,13 +228,5 @@ impl HostLink for ZenohHost {
                 self.take(e);
             }
         }
-    }
-}
-
-impl ZenohHost {
-    /// Whether agent `a`'s session holds its liveliness token now.
-    pub fn is_alive(&mut self, a: usize) -> bool {
-        self.pump();
-        self.alive.get(a).copied().unwrap_or(false)
     }
 }
