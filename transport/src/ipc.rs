@@ -42,8 +42,12 @@ impl RunSpace {
 
     /// A fresh run id from the pid and the clock.
     pub fn generate() -> RunSpace {
+        // Ids made in the same clock reading by two threads of one process differ by the count.
+        static MADE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let n = MADE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
-        let id = format!("{:x}-{:x}", std::process::id(), (t as u64) & 0xff_ffff);
+        let id =
+            format!("{:x}-{:x}", std::process::id(), (t as u64).wrapping_add(n.wrapping_mul(0x9e37_79b1)) & 0xff_ffff);
         RunSpace::new(&id).expect("generated ids are valid")
     }
 
