@@ -322,12 +322,14 @@ fn external(t: &str, id: &str) -> Vec<std::process::Child> {
 
 fn an_external_agent_killed_is_lost_by_its_transport(t: &str) {
     let dir = tempfile::tempdir().unwrap();
-    // Realtime at wall rate: the deadline (two 100 ms periods) is slower than the transport's check.
+    // Realtime at half the wall rate: the deadline (two 200 ms periods) is slower than the
+    // transport's check (iceoryx2: a dead-node listing every 100 ms or more, on an idle-priority
+    // thread, and the host's look every 100 ms).
     let scn = short_paper(dir.path(), 3.0);
     let id = tid(t, "extdead");
     let host = columba()
         .args(["host", "--agents", "external", "--json", "--transport", t, "--mode", "realtime"])
-        .args(["--realtime-factor", "1", "--run-id", &id, "--scenario"])
+        .args(["--realtime-factor", "0.5", "--run-id", &id, "--scenario"])
         .arg(&scn)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
