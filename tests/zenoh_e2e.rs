@@ -1,8 +1,10 @@
 //! The Zenoh transport end to end, over loopback TCP: lockstep runs give `columba sim`'s
 //! trajectory (one UAV per agent, and packed agents on several threads); an agent started by
 //! hand that is SIGKILLed is lost by its liveliness token and rejoins as its next incarnation;
-//! agents see their host SIGKILLed and exit within a second. Each test listens on a port of its
-//! own and leaves no process and no file behind.
+//! agents see their host SIGKILLed and exit within a second. Mixed runs (shared-memory agents
+//! and Zenoh agents in one run, `--remote-agents`) give the same trajectory, and their remote
+//! agents are supervised as in a Zenoh run. Each test listens on a port of its own and leaves no
+//! process and no file behind.
 mod common;
 use common::*;
 use std::process::{Child, Stdio};
@@ -153,5 +155,109 @@ fn remote_agents_exit_within_a_second_of_their_host_being_killed() {
     }
     // The killed host could not remove its root: the test does.
     std::fs::remove_dir_all(format!("/dev/shm/cb-{id}")).unwrap();
+    assert_nothing_left(&id);
+}
+
+/// The transports of a run's agents, in agent order, and whether each has latency figures.
+fn agent_transports(v: &serde_json::Value) -> Vec<(String, bool)> {
+    v["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| {
+            let l = &a["latency"];
+            let measured = l["compute"]["count"].as_u64() > Some(0) && l["round_trip"]["p50_us"].as_f64() > Some(0.0);
+            (a["transport"].as_str().unwrap().to_string(), measured)
+        })
+        .collect()
+}
+
+#[test]
+fn a_mixed_run_of_shared_memory_and_zenoh_agents_matches_sim() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 40.0);
+    let expected: Vec<(String, bool)> =
+        (0..10).map(|a| (if a < 5 { "iceoryx2" } else { "zenoh" }.to_string(), true)).collect();
+    // The host spawns all ten, 5-9 over its Zenoh endpoint; woken by the tick gate.
+    let id = run_id("zmix");
+    let ep = endpoint();
+    let out = columba()
+        .args(["run", "--remote-agents", "5-9", "--spawn-remote", "--listen", &ep, "--json", "--run-id", &id])
+        .arg("--scenario")
+        .arg(&scn)
+        .output()
+        .unwrap();
+    let v = json(&out);
+    assert_eq!((v["transport"].as_str(), v["wake"].as_str()), (Some("iceoryx2+zenoh"), Some("gate+zenoh")));
+    assert_eq!(v["trajectory_hash"].as_str().unwrap(), sim_hash(&scn), "mixed lockstep = sim");
+    assert_eq!(agent_transports(&v), expected, "{}", v["agents"]);
+    assert!(v["faults"]["losses"].as_array().unwrap().is_empty(), "{}", v["faults"]);
+    assert!(v["agents"].as_array().unwrap().iter().all(|a| a["exit"] == "exit 0"), "{}", v["agents"]);
+    assert_clean_exit(&v, &id);
+
+    // Agents 5-9 started by hand (as on other machines), the host's woken by iceoryx2 events.
+    let id = run_id("zmixh");
+    let ep = endpoint();
+    let host = spawn_on(
+        &["host", "--remote-agents", "5-9", "--listen", &ep, "--wake", "events", "--json", "--run-id", &id],
+        &scn,
+    );
+    wait_claimed(&id);
+    let mut remote: Vec<Child> = (5..10).map(|u| agent(&ep, &id, u, &[])).collect();
+    let v = json(&host.wait_with_output().unwrap());
+    assert_eq!(v["wake"].as_str(), Some("events+zenoh"));
+    assert_eq!(v["trajectory_hash"].as_str().unwrap(), sim_hash(&scn), "mixed lockstep, agents by hand = sim");
+    assert_eq!(agent_transports(&v), expected, "{}", v["agents"]);
+    for a in &v["agents"].as_array().unwrap()[5..] {
+        assert_eq!((a["exit"].as_str(), a["pid"].is_null()), (Some("external"), true), "{a}");
+    }
+    for (u, a) in remote.iter_mut().enumerate() {
+        let s = wait_exit(a, Duration::from_secs(5)).unwrap_or_else(|| panic!("remote agent {} still running", u + 5));
+        assert!(s.success(), "remote agent {}: {s}", u + 5);
+    }
+    assert_nothing_left(&id);
+}
+
+#[test]
+fn a_remote_agent_of_a_mixed_run_is_lost_by_liveliness_and_rejoins_while_the_local_ones_fly_on() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 30.0);
+    let id = run_id("zmixl");
+    let ep = endpoint();
+    // Realtime: the run goes on while remote agent 7 is gone; a deadline of two periods would
+    // lose it too, so the token must be seen first (it is, well within a second).
+    let host = spawn_on(
+        &["host", "--remote-agents", "6-9", "--listen", &ep, "--run-id", &id, "--json", "--mode", "realtime"]
+            .iter()
+            .chain(&["--realtime-factor", "4"])
+            .copied()
+            .collect::<Vec<_>>(),
+        &scn,
+    );
+    wait_claimed(&id);
+    let mut remote: Vec<Child> = (6..10).map(|u| agent(&ep, &id, u, &[])).collect();
+    std::thread::sleep(Duration::from_millis(2500));
+    remote[1].kill().unwrap();
+    remote[1].wait().unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    // Its supervisor starts it again as the next incarnation.
+    remote[1] = agent(&ep, &id, 7, &["--incarnation", "1"]);
+    let v = json(&host.wait_with_output().unwrap());
+    let l = losses(&v);
+    assert_eq!(l.len(), 1, "{}", v["faults"]);
+    assert_eq!(l[0].0, 7, "{}", v["faults"]);
+    assert!(["liveliness", "deadline"].contains(&l[0].1.as_str()), "{}", v["faults"]);
+    let r = &v["faults"]["restarts"];
+    assert_eq!(r.as_array().unwrap().len(), 1, "{}", v["faults"]);
+    assert_eq!((r[0]["agent"].as_u64(), r[0]["incarnation"].as_u64()), (Some(7), Some(1)));
+    let a = &v["agents"].as_array().unwrap();
+    assert!(a[..6].iter().all(|a| a["transport"] == "iceoryx2" && a["exit"] == "exit 0"), "{}", v["agents"]);
+    assert!(a[6..].iter().all(|a| a["transport"] == "zenoh"), "{}", v["agents"]);
+    for (u, a) in remote.iter_mut().enumerate() {
+        let s = wait_exit(a, Duration::from_secs(5)).unwrap_or_else(|| panic!("remote agent {} still running", u + 6));
+        assert!(s.success(), "remote agent {}: {s}", u + 6);
+    }
     assert_nothing_left(&id);
 }

@@ -56,6 +56,9 @@ pub fn lockstep_config(
                 .unwrap_or_else(|_| columba_transport::zenoh::DEFAULT_ENDPOINT.into()),
             config_file: None,
         },
+        remote_agents: Vec::new(),
+        spawn_remote: false,
+        zenoh_launcher: Vec::new(),
     }
 }
 

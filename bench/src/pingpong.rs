@@ -167,19 +167,21 @@ fn zenoh_publisher(s: &zenoh::Session, key: &str) -> Result<zenoh::pubsub::Publi
         .map_err(|e| anyhow!("{e}"))
 }
 
-/// Raw Zenoh ping-pong over loopback TCP with a peer process, blocking: this process's router
-/// session puts a 64-byte ping as the runtime's host does, the peer's client session puts it
-/// back from its callback; stops early as [`iceoryx2_pingpong_until`] does.
+/// Raw Zenoh ping-pong over TCP (loopback, or where `net` says) with a peer process, blocking:
+/// this process's router session puts a 64-byte ping as the runtime's host does, the peer's
+/// client session puts it back from its callback; stops early as [`iceoryx2_pingpong_until`]
+/// does.
 pub fn zenoh_pingpong_until(
     exe: &std::path::Path,
     round_trips: usize,
     stop: &AtomicBool,
     budget: Option<Duration>,
+    net: &crate::sweep::ZenohNet,
 ) -> Result<OneWay> {
     use zenoh::Wait;
     let until = budget.map(|b| Instant::now() + b);
     let run = RunSpace::generate().run_id;
-    let endpoint = columba_transport::zenoh::free_loopback_endpoint()?;
+    let endpoint = net.endpoint()?;
     let opts = columba_transport::zenoh::ZenohOpts { endpoint: endpoint.clone(), config_file: None };
     let s = zenoh::open(opts.config(true)?).wait().map_err(|e| anyhow!("{e}"))?;
     let ping = zenoh_publisher(&s, &format!("columba/{run}/bench/ping"))?;
@@ -194,7 +196,8 @@ pub fn zenoh_pingpong_until(
         })
         .wait()
         .map_err(|e| anyhow!("{e}"))?;
-    let mut child = std::process::Command::new(exe)
+    let mut child = net
+        .command(exe)
         .args(["bench", "peer", "--run", &run, "--zenoh", &endpoint])
         .spawn()
         .context("spawning the Zenoh ping-pong peer")?;

@@ -92,6 +92,44 @@ pub struct Config {
     pub k: usize,
 }
 
+/// Where the Zenoh rows and the raw Zenoh ping-pong run: the host's address (default loopback)
+/// and a command the agents and the ping-pong peer run under (`ip netns exec NS`: the other end
+/// of a veth pair, a second machine as far as the network goes).
+#[derive(Debug, Clone, Default)]
+pub struct ZenohNet {
+    pub listen_ip: Option<String>,
+    pub launcher: Vec<String>,
+}
+
+impl ZenohNet {
+    /// A `tcp/IP:PORT` endpoint with a port free on the host's address now.
+    pub fn endpoint(&self) -> anyhow::Result<String> {
+        match &self.listen_ip {
+            None => columba_transport::zenoh::free_loopback_endpoint(),
+            Some(ip) => {
+                let addr: std::net::IpAddr = ip.parse().map_err(|_| anyhow::anyhow!("{ip}: not an IP address"))?;
+                let port = std::net::TcpListener::bind((addr, 0))?.local_addr()?.port();
+                Ok(match addr {
+                    std::net::IpAddr::V4(_) => format!("tcp/{addr}:{port}"),
+                    std::net::IpAddr::V6(_) => format!("tcp/[{addr}]:{port}"),
+                })
+            }
+        }
+    }
+
+    /// `exe` under the launcher.
+    pub fn command(&self, exe: &std::path::Path) -> std::process::Command {
+        match self.launcher.split_first() {
+            Some((first, rest)) => {
+                let mut c = std::process::Command::new(first);
+                c.args(rest).arg(exe);
+                c
+            }
+            None => std::process::Command::new(exe),
+        }
+    }
+}
+
 pub fn machine() -> Machine {
     let model = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
@@ -110,13 +148,13 @@ pub fn machine() -> Machine {
 pub const FLOOR_BUDGET: Duration = Duration::from_secs(15);
 
 /// The floor; stops early (with an error) when `stop` is set (SIGINT/SIGTERM).
-pub fn floor(exe: &std::path::Path, round_trips: usize, stop: &AtomicBool) -> anyhow::Result<Floor> {
+pub fn floor(exe: &std::path::Path, round_trips: usize, stop: &AtomicBool, net: &ZenohNet) -> anyhow::Result<Floor> {
     let b = Some(FLOOR_BUDGET);
     let (c0, c1) = crate::pingpong::floor_cores();
     Ok(Floor {
         iceoryx2_spin_one_way: iceoryx2_pingpong_until(exe, true, round_trips, Some((c0, c1)), stop, b)?,
         iceoryx2_block_one_way: iceoryx2_pingpong_until(exe, false, round_trips, None, stop, b)?,
-        zenoh_block_one_way: crate::pingpong::zenoh_pingpong_until(exe, round_trips / 2, stop, b)?,
+        zenoh_block_one_way: crate::pingpong::zenoh_pingpong_until(exe, round_trips / 2, stop, b, net)?,
         pipe_same_core_one_way: pipe_pingpong_until(round_trips, (c0, c0), stop, b)?,
         pipe_cross_core_one_way: pipe_pingpong_until(round_trips, (c0, c1), stop, b)?,
     })
@@ -223,12 +261,22 @@ pub struct Budget {
 
 /// Runs one repeat of a configuration; `stop` (SIGINT/SIGTERM) ends it early, and so does the
 /// wall budget. Errors when interrupted by `stop`.
-pub fn measure_once(exe: &std::path::Path, c: Config, b: Budget, stop: &Arc<AtomicBool>) -> anyhow::Result<Row> {
+pub fn measure_once(
+    exe: &std::path::Path,
+    c: Config,
+    b: Budget,
+    stop: &Arc<AtomicBool>,
+    net: &ZenohNet,
+) -> anyhow::Result<Row> {
     let end = b.warmup + b.ticks;
     let mut scn = crate::scaled::scaled_swarm(c.n, end + 1)?;
     // Half a tick of slack, so that the tick that ends the measurement always runs.
     scn.mission.t_max = (end as f64 + 0.5) * scn.params.dt_ctrl;
-    let cfg = crate::lockstep_config(scn, exe, c.transport, columba_host::Wake::Gate, c.wait, c.k, b.warmup);
+    let mut cfg = crate::lockstep_config(scn, exe, c.transport, columba_host::Wake::Gate, c.wait, c.k, b.warmup);
+    if c.transport == Transport::Zenoh {
+        cfg.zenoh.endpoint = net.endpoint()?;
+        cfg.zenoh_launcher = net.launcher.clone();
+    }
     // The host stops on this flag: set by `stop` or when the wall budget is spent.
     let row_stop = Arc::new(AtomicBool::new(false));
     let done = Arc::new(AtomicBool::new(false));
@@ -320,11 +368,12 @@ pub fn measure(
     b: Budget,
     repeats: usize,
     stop: &Arc<AtomicBool>,
+    net: &ZenohNet,
 ) -> anyhow::Result<Row> {
     let mut rows = Vec::with_capacity(repeats);
     for k in 0..repeats.max(1) {
         let t0 = Instant::now();
-        let row = measure_once(exe, c, b, stop)?;
+        let row = measure_once(exe, c, b, stop, net)?;
         let cut = row.note.is_some();
         rows.push(row);
         // A row over its budget once will be over it again, and one whose first repeat took

@@ -422,10 +422,67 @@ pub fn set_thread_idle() {
     }
 }
 
+/// A counter in the kernel that other threads signal and a poller waits on (`eventfd`, close on
+/// exec, non-blocking): a thread that cannot touch a waiter's own primitives wakes it through
+/// this descriptor.
+#[derive(Debug)]
+pub struct EventFd(std::os::fd::OwnedFd);
+
+impl EventFd {
+    pub fn new() -> std::io::Result<EventFd> {
+        use std::os::fd::FromRawFd;
+        // SAFETY: eventfd takes no pointers; a non-negative result is a descriptor we now own.
+        let fd = unsafe { libc::eventfd(0, libc::EFD_CLOEXEC | libc::EFD_NONBLOCK) };
+        if fd < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        // SAFETY: `fd` is a fresh descriptor owned by nobody else.
+        Ok(EventFd(unsafe { std::os::fd::OwnedFd::from_raw_fd(fd) }))
+    }
+
+    /// Makes the descriptor readable (until [`EventFd::drain`]).
+    pub fn signal(&self) {
+        use std::os::fd::AsRawFd;
+        let one = 1u64;
+        // SAFETY: writes 8 bytes from a u64 we own to our descriptor; a full counter (EAGAIN)
+        // leaves it readable, which is all a signal needs.
+        unsafe { libc::write(self.0.as_raw_fd(), (&one as *const u64).cast(), 8) };
+    }
+
+    /// Makes it unreadable again; whether it was signalled.
+    pub fn drain(&self) -> bool {
+        use std::os::fd::AsRawFd;
+        let mut n = 0u64;
+        // SAFETY: reads at most 8 bytes into a u64 we own; non-blocking, so an unsignalled
+        // descriptor returns EAGAIN at once.
+        unsafe { libc::read(self.0.as_raw_fd(), (&mut n as *mut u64).cast(), 8) == 8 }
+    }
+
+    pub fn raw(&self) -> i32 {
+        use std::os::fd::AsRawFd;
+        self.0.as_raw_fd()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::sync::atomic::Ordering;
+
+    #[test]
+    fn an_event_fd_is_readable_from_its_signal_to_its_drain() {
+        let e = EventFd::new().unwrap();
+        let readable = |e: &EventFd| {
+            let mut p = [PollFd { fd: e.raw(), read: true, write: false, ready: false }];
+            poll(&mut p, 0) == 1
+        };
+        assert!(!readable(&e) && !e.drain());
+        e.signal();
+        e.signal();
+        assert!(readable(&e));
+        assert!(e.drain());
+        assert!(!readable(&e) && !e.drain());
+    }
 
     #[test]
     fn clocks_move_forward() {

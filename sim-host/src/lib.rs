@@ -129,21 +129,35 @@ pub struct HostConfig {
     pub host_threads: usize,
     /// Threads each agent runs its controllers on (`columba agent --threads`).
     pub agent_threads: usize,
-    /// Zenoh only: where the host's session listens, and a Zenoh configuration file.
+    /// Zenoh (a whole run, or the remote agents of a mixed one): where the host's session
+    /// listens, and a Zenoh configuration file.
     pub zenoh: columba_transport::zenoh::ZenohOpts,
+    /// iceoryx2 only: agents served over Zenoh instead (a mixed run); started by hand on their
+    /// machines unless `spawn_remote`.
+    pub remote_agents: Vec<usize>,
+    /// The host spawns the remote agents too, on its own machine (over its Zenoh endpoint).
+    pub spawn_remote: bool,
+    /// A command the host runs each Zenoh agent it spawns under (e.g. `ip netns exec NS`); it
+    /// must exec the agent in its own process.
+    pub zenoh_launcher: Vec<String>,
 }
 
 /// One agent as reported in the result (its last incarnation).
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct AgentInfo {
     pub agent: usize,
-    pub pid: u32,
+    /// Its process (the host's for threads; none for an agent started by hand).
+    pub pid: Option<u32>,
     pub uavs: Vec<usize>,
     pub incarnation: u32,
-    /// How the process ended (`exit 0`, `signal 9`, …).
+    /// How the process ended (`exit 0`, `signal 9`, … ; `external` if started by hand).
     pub exit: AgentEnd,
     /// The cores it was allowed to run on (read back from the kernel after the spawn).
     pub cpus: Vec<usize>,
+    /// The transport it was served over (`iceoryx2`, `zenoh`, ...).
+    pub transport: String,
+    /// Its controller's compute time and its UAVs' round trips over the run.
+    pub latency: latency::AgentLatency,
 }
 
 /// A UAV whose agent was lost.

@@ -30,6 +30,9 @@ pub struct Launch {
     pub placement: Option<crate::placement::ChildPlacement>,
     pub env: Vec<(&'static str, String)>,
     pub keep_fd: Option<i32>,
+    /// A command to run the agent under, which execs it in its own process (`ip netns exec NS`,
+    /// `taskset`, `nice`): its process is the agent's.
+    pub launcher: Vec<String>,
 }
 
 #[derive(Default)]
@@ -48,7 +51,14 @@ impl Supervisor {
         incarnation: u32,
         launch: Launch,
     ) -> std::io::Result<u32> {
-        let mut cmd = Command::new(exe);
+        let mut cmd = match launch.launcher.split_first() {
+            Some((first, rest)) => {
+                let mut c = Command::new(first);
+                c.args(rest).arg(exe);
+                c
+            }
+            None => Command::new(exe),
+        };
         cmd.args(args).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit());
         cmd.envs(launch.env);
         columba_os::ChildSetup { own_group: true, placement: launch.placement, keep_fd: launch.keep_fd }

@@ -37,6 +37,16 @@ pub struct Args {
     /// the ticks it made (and a note).
     #[arg(long, default_value_t = 30.0)]
     pub row_budget_s: f64,
+    /// Only the rows of these transports (iceoryx2, uds, inproc, zenoh; the floor is measured whole).
+    #[arg(long, value_delimiter = ',')]
+    pub transports: Vec<String>,
+    /// The Zenoh rows' host listens on this address of the machine (default loopback).
+    #[arg(long, value_name = "IP")]
+    pub zenoh_listen: Option<String>,
+    /// A command the Zenoh agents and the raw Zenoh ping-pong peer run under, which execs them
+    /// (`"ip netns exec NS"`: tools/bench_netns.sh runs the Zenoh rows across two namespaces).
+    #[arg(long, value_name = "CMD")]
+    pub zenoh_launcher: Option<String>,
 }
 
 #[derive(clap::Subcommand)]
@@ -544,13 +554,28 @@ fn sweep(a: &Args) -> Result<u8, Failure> {
     };
     let exe = std::env::current_exe().map_err(Failure::runtime)?;
     let machine = sweep::machine();
+    let net = sweep::ZenohNet {
+        listen_ip: a.zenoh_listen.clone(),
+        launcher: a.zenoh_launcher.as_deref().unwrap_or("").split_whitespace().map(String::from).collect(),
+    };
+    net.endpoint().map_err(|e| Failure::bad_input(e.context("--zenoh-listen")))?;
+    for t in &a.transports {
+        if !["iceoryx2", "uds", "inproc", "zenoh"].contains(&t.as_str()) {
+            return Err(Failure::bad_input(anyhow::anyhow!(
+                "--transports {t}: expected iceoryx2, uds, inproc or zenoh"
+            )));
+        }
+    }
     let t0 = std::time::Instant::now();
-    let floor = match sweep::floor(&exe, 5000, &stop) {
+    let floor = match sweep::floor(&exe, 5000, &stop, &net) {
         Ok(f) => f,
         Err(_) if stop.load(Ordering::Relaxed) => return interrupted(),
         Err(e) => return Err(Failure::runtime(e)),
     };
-    let (configs, skipped) = sweep::configs(quick, machine.cores);
+    let (mut configs, skipped) = sweep::configs(quick, machine.cores);
+    if !a.transports.is_empty() {
+        configs.retain(|c| a.transports.iter().any(|t| t == c.transport.name()));
+    }
     let mut results = Vec::new();
     for (k, c) in configs.iter().enumerate() {
         let budget = sweep::Budget { warmup: 30, ticks: sweep::ticks_for(c.n, a.ticks, 20_000), wall: row_budget };
@@ -568,7 +593,7 @@ fn sweep(a: &Args) -> Result<u8, Failure> {
                 a.repeats
             );
         }
-        match sweep::measure(&exe, *c, budget, a.repeats, &stop) {
+        match sweep::measure(&exe, *c, budget, a.repeats, &stop, &net) {
             Ok(r) => results.push(r),
             Err(_) if stop.load(Ordering::Relaxed) => return interrupted(),
             Err(e) => eprintln!("  {} {} N={}: {}", c.transport.name(), c.wait.name(), c.n, super::one_clause_each(&e)),

@@ -114,6 +114,14 @@ pub struct RunArgs {
     /// added to; the agents the host spawns get it too.
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
+    /// iceoryx2 runs: these agents (`5-9`, `0,3,8-11`) are served over Zenoh (--listen,
+    /// --zenoh-config) and started by hand on their machines; the others over shared memory.
+    #[arg(long, value_name = "AGENTS")]
+    pub remote_agents: Option<String>,
+    /// With --remote-agents: the host spawns the remote agents too, on this machine, connected
+    /// over its Zenoh endpoint (a mixed run on one machine).
+    #[arg(long)]
+    pub spawn_remote: bool,
     /// Threads each spawned agent runs its controllers on (agents of many UAVs; the commands are
     /// the same bit for bit).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=columba_host::MAX_AGENT_THREADS as u64))]
@@ -208,7 +216,8 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         None => RunSpace::generate(),
     };
     let n_agents = n.div_ceil(a.uavs_per_agent.min(n));
-    let ready_default = if h.agents == AgentsArg::External { 600.0 } else { 10.0 + 0.05 * n_agents as f64 };
+    let by_hand = h.agents == AgentsArg::External || (a.remote_agents.is_some() && !a.spawn_remote);
+    let ready_default = if by_hand { 600.0 } else { 10.0 + 0.05 * n_agents as f64 };
     let ready = super::wait_s("--ready-timeout-s", a.ready_timeout_s.unwrap_or(ready_default))?;
     let mut kills = Vec::new();
     for k in &a.kills {
@@ -234,16 +243,37 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         TransportArg::Inproc => columba_host::Transport::Inproc,
         TransportArg::Zenoh => columba_host::Transport::Zenoh,
     };
-    if transport != columba_host::Transport::Zenoh
-        && (a.zenoh_config.is_some() || a.listen != columba_transport::zenoh::DEFAULT_ENDPOINT)
-    {
-        return Err(bad("--listen and --zenoh-config are for --transport zenoh".into()));
+    let remote_agents = match &a.remote_agents {
+        Some(r) => agent_list(r, n_agents).map_err(|e| bad(format!("--remote-agents {r}: {e}")))?,
+        None => Vec::new(),
+    };
+    if !remote_agents.is_empty() && transport != columba_host::Transport::Iceoryx2 {
+        return Err(bad("--remote-agents mixes Zenoh agents into an iceoryx2 run (--transport iceoryx2)".into()));
+    }
+    if a.spawn_remote && remote_agents.is_empty() {
+        return Err(bad("--spawn-remote needs --remote-agents".into()));
+    }
+    let zenoh_used = transport == columba_host::Transport::Zenoh || !remote_agents.is_empty();
+    if !zenoh_used && (a.zenoh_config.is_some() || a.listen != columba_transport::zenoh::DEFAULT_ENDPOINT) {
+        return Err(bad("--listen and --zenoh-config are for --transport zenoh or --remote-agents".into()));
     }
     if transport == columba_host::Transport::Inproc && h.agents == AgentsArg::External {
         return Err(bad("--transport inproc runs agents as threads of the host: no external agents".into()));
     }
     if h.agents == AgentsArg::External && (!kills.is_empty() || chaos.is_some()) {
         return Err(bad("--kill and --chaos need agents spawned by the host".into()));
+    }
+    let k = a.uavs_per_agent.min(n);
+    for kill in &kills {
+        if !a.spawn_remote && remote_agents.contains(&(kill.uav / k)) {
+            return Err(bad(format!(
+                "--kill {}@{}: UAV {} is flown by remote agent {}, which the host did not spawn",
+                kill.uav,
+                kill.t,
+                kill.uav,
+                kill.uav / k
+            )));
+        }
     }
     let mut misbehave = Vec::new();
     for m in &a.misbehave {
@@ -301,9 +331,34 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         host_threads: a.host_threads,
         agent_threads: a.agent_threads as usize,
         zenoh: columba_transport::zenoh::ZenohOpts { endpoint: a.listen.clone(), config_file: a.zenoh_config.clone() },
+        remote_agents,
+        spawn_remote: a.spawn_remote,
+        zenoh_launcher: Vec::new(),
     };
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir).map_err(|e| bad(format!("--out {}: {e}", dir.display())))?;
+    }
+    let remote_by_hand = !cfg.remote_agents.is_empty() && !cfg.spawn_remote && cfg.agents != Agents::External;
+    if remote_by_hand {
+        let k = cfg.uavs_per_agent;
+        eprintln!(
+            "columba host: run id {} waiting for remote agents {} over Zenoh on {}, e.g.",
+            space.run_id,
+            a.remote_agents.as_deref().unwrap_or_default(),
+            cfg.zenoh.endpoint
+        );
+        let first = cfg.remote_agents[0];
+        let last_uav = ((first + 1) * k).min(n) - 1;
+        eprintln!(
+            "  columba agent --transport zenoh --connect {} --run {} --agent {first} --uavs {}-{last_uav} [--secret-file F]",
+            cfg.zenoh.endpoint,
+            space.run_id,
+            first * k
+        );
+        eprintln!(
+            "  (the run's secret is in {}; an agent on another machine needs a copy, --secret-file)",
+            space.root.join(columba_transport::ipc::SECRET_FILE).display()
+        );
     }
     if cfg.agents == Agents::External {
         eprintln!("columba host: run id {} waiting for {n_agents} agents, e.g.", space.run_id);
@@ -398,6 +453,24 @@ fn print_human(r: &HostReport) {
             p.p50_us, p.p99_us, p.p999_us, p.max_us
         );
     }
+    // A mixed run: each transport's agents apart.
+    let mut transports: Vec<&str> = r.agents.iter().map(|a| a.transport.as_str()).collect();
+    transports.sort_unstable();
+    transports.dedup();
+    if transports.len() > 1 {
+        for t in transports {
+            let of: Vec<&columba_host::AgentInfo> = r.agents.iter().filter(|a| a.transport == t).collect();
+            let mut p50: Vec<f64> = of.iter().map(|a| a.latency.round_trip.p50_us).collect();
+            p50.sort_by(f64::total_cmp);
+            let p99 = of.iter().map(|a| a.latency.round_trip.p99_us).fold(0.0, f64::max);
+            println!(
+                "  {t:<10} {} agents, round trip p50 {:.1} µs (median of theirs), p99 {:.1} µs (worst of theirs)",
+                of.len(),
+                p50[p50.len() / 2],
+                p99
+            );
+        }
+    }
     let h = &r.host_phases;
     println!(
         "  host tick  prepare {:.1} µs, publish {:.1} µs, wait {:.1} µs, apply {:.1} µs, step {:.1} µs (means); \
@@ -418,5 +491,42 @@ fn print_human(r: &HostReport) {
     }
     if r.interrupted {
         println!("  interrupted");
+    }
+}
+
+/// The agents of a list such as `5-9` or `0,3,8-11`, each below `n_agents`, sorted, once each.
+fn agent_list(s: &str, n_agents: usize) -> Result<Vec<usize>, String> {
+    let mut out = Vec::new();
+    for part in s.split(',') {
+        let part = part.trim();
+        let num = |t: &str| t.trim().parse::<usize>().map_err(|_| format!("{t:?} is not an agent index"));
+        let (lo, hi) = match part.split_once('-') {
+            Some((lo, hi)) => (num(lo)?, num(hi)?),
+            None => (num(part)?, num(part)?),
+        };
+        if hi < lo {
+            return Err(format!("{part}: LAST below FIRST"));
+        }
+        if hi >= n_agents {
+            return Err(format!("agent {hi} out of range (the run has {n_agents} agents, 0-{})", n_agents - 1));
+        }
+        out.extend(lo..=hi);
+    }
+    out.sort_unstable();
+    out.dedup();
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::agent_list;
+
+    #[test]
+    fn agent_lists_take_ranges_and_single_agents_and_refuse_the_rest() {
+        assert_eq!(agent_list("5-9", 10).unwrap(), vec![5, 6, 7, 8, 9]);
+        assert_eq!(agent_list("8-9, 0,3,3", 10).unwrap(), vec![0, 3, 8, 9]);
+        assert!(agent_list("5-10", 10).unwrap_err().contains("out of range"));
+        assert!(agent_list("9-5", 10).unwrap_err().contains("LAST below FIRST"));
+        assert!(agent_list("a", 10).is_err() && agent_list("", 10).is_err() && agent_list("1-", 10).is_err());
     }
 }

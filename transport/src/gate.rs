@@ -300,6 +300,14 @@ impl Gate {
         }
     }
 
+    /// Host, from another of its threads: bumps lane `lane`'s host word and wakes its waiter (news
+    /// from outside the gate, e.g. another transport's answers, so the wait returns).
+    pub fn nudge_lane(&self, lane: usize) {
+        let host = self.host_at(lane);
+        host.fetch_add(1, Ordering::Release);
+        futex::wake(host, 1, true);
+    }
+
     /// Host: pushes onto `out` every agent of lane `lane` whose answered bit is set and not in
     /// `taken` (one bit per agent, as in the gate; cleared by the caller when it arms a tick),
     /// and adds them to `taken`. A bit means the agent counted down, so its commands of the tick
@@ -376,9 +384,7 @@ impl Gate {
             }
         }
         if ((v - 1) as u32).is_multiple_of(self.step) {
-            let host = self.host_at(self.my_lane);
-            host.fetch_add(1, Ordering::Release);
-            futex::wake(host, 1, true);
+            self.nudge_lane(self.my_lane);
         }
     }
 }
@@ -400,6 +406,23 @@ mod tests {
                 return false;
             }
         }
+    }
+
+    #[test]
+    fn a_nudge_from_another_thread_ends_the_hosts_wait() {
+        let host = std::sync::Arc::new(Gate::create(2, 1, 1).unwrap());
+        host.arm_lane(0, 1, 2);
+        let seen = host.lane_word(0);
+        let h = host.clone();
+        let t = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(30));
+            h.nudge_lane(0);
+        });
+        let t0 = Instant::now();
+        assert!(host.wait_lane(0, seen, Duration::from_secs(10)), "woken, not timed out");
+        assert!(t0.elapsed() < Duration::from_secs(5));
+        assert!(!host.lane_done(0, 1), "a nudge answers nothing");
+        t.join().unwrap();
     }
 
     #[test]

@@ -8,6 +8,7 @@
 //! - [`uds`]: Unix domain sockets with bincode frames, the copy-through-the-kernel baseline.
 //! - [`inproc`]: agents as threads of the host, crossbeam channels, the no-process lower bound.
 //! - [`zenoh`]: Eclipse Zenoh sessions, for agents on other machines (the same batches as puts).
+//! - [`mixed`]: one run over both, the local agents on iceoryx2 and the remote ones on Zenoh.
 //! - [`wake`]: how a tick's wake-ups travel on iceoryx2 (events, the tick gate), as one trait per side.
 //! - [`ipc`]: one run's iceoryx2 namespace (prefix, root, service and node names), dead-node
 //!   cleanup and the removal of the run's files.
@@ -19,6 +20,7 @@ pub mod inproc;
 pub mod iox;
 pub mod ipc;
 pub mod link;
+pub mod mixed;
 pub mod uds;
 pub mod wake;
 pub mod zenoh;

@@ -69,8 +69,9 @@ impl std::fmt::Display for LossPath {
     }
 }
 
-/// How an agent ended (`agents[].exit`): `running`, `exit C`, `signal S`, or for a thread
-/// `thread`, `thread killed`, `thread failed`, `thread panicked`, `thread running`.
+/// How an agent ended (`agents[].exit`): `running`, `exit C`, `signal S`, for a thread
+/// `thread`, `thread killed`, `thread failed`, `thread panicked`, `thread running`, and
+/// `external` for an agent started by hand.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum AgentEnd {
     /// Its process is still running.
@@ -81,6 +82,8 @@ pub enum AgentEnd {
     Signalled(i32),
     /// How its thread ended (in-process agents).
     Thread(ThreadEnd),
+    /// Started by hand: the host does not see its process.
+    External,
 }
 
 /// How an in-process agent's thread ended.
@@ -120,6 +123,7 @@ impl std::fmt::Display for AgentEnd {
             AgentEnd::Thread(ThreadEnd::Failed) => f.write_str("thread failed"),
             AgentEnd::Thread(ThreadEnd::Panicked) => f.write_str("thread panicked"),
             AgentEnd::Thread(ThreadEnd::Running) => f.write_str("thread running"),
+            AgentEnd::External => f.write_str("external"),
         }
     }
 }
@@ -276,8 +280,8 @@ pub trait HostLink {
     fn send(&mut self, a: usize) -> Result<()>;
     /// Sends agent `a` the batch that tells it to exit.
     fn send_stop(&mut self, a: usize) -> Result<()>;
-    /// Before a tick's views: `live` agents will be woken and must answer `tick`.
-    fn begin_tick(&mut self, _tick: u64, _live: u32) {}
+    /// Before a tick's views: the agents `a` with `live[a]` will be woken and must answer `tick`.
+    fn begin_tick(&mut self, _tick: u64, _live: &[bool]) {}
     /// How agents are woken (`gate`, `events`, `socket`, `channel`).
     fn wake_name(&self) -> &'static str;
     /// Wakes agent `a` after its views of the tick are out (a transport may hold the wake-up
@@ -306,8 +310,8 @@ pub trait HostLink {
     }
     /// Agents the transport knows to be dead (iceoryx2: dead nodes; uds: closed sockets).
     fn dead_agents(&mut self, dead: &mut Vec<DeadAgent>);
-    /// The loss path reported for [`HostLink::dead_agents`].
-    fn dead_path(&self) -> LossPath {
+    /// The loss path reported for [`HostLink::dead_agents`] of agent `a`.
+    fn dead_path(&self, _a: usize) -> LossPath {
         LossPath::NodeDead
     }
     /// Frees what dead agents left (before a restart reopens their ports).
@@ -334,14 +338,19 @@ pub trait HostLink {
     fn own_lane(&mut self) -> Option<&mut dyn LaneLink> {
         None
     }
-    /// Arguments every agent process the host spawns gets besides the run's (zenoh: where to
-    /// connect).
-    fn agent_args(&self) -> Vec<String> {
+    /// The transport agent `a` is served over (`columba agent --transport NAME`; a mixed run
+    /// serves some over another than [`HostLink::name`]).
+    fn agent_transport(&self, _a: usize) -> &'static str {
+        self.name()
+    }
+    /// Arguments agent process `a` gets besides the run's when the host spawns it (zenoh: where
+    /// to connect).
+    fn agent_args(&self, _a: usize) -> Vec<String> {
         Vec::new()
     }
-    /// A descriptor every agent process the host spawns inherits, and the environment variable
-    /// that tells the agent its number (iceoryx2: the tick gate's memory).
-    fn inherited_fd(&self) -> Option<(i32, &'static str)> {
+    /// A descriptor agent process `a` inherits when the host spawns it, and the environment
+    /// variable that tells the agent its number (iceoryx2: the tick gate's memory).
+    fn inherited_fd(&self, _a: usize) -> Option<(i32, &'static str)> {
         None
     }
     /// Tells every agent to exit.

@@ -99,7 +99,7 @@ impl Host<'_> {
                 self.faults.count_rejected(Reject::Version);
             } else if !m.says_secret(&self.set.secret) {
                 self.faults.count_rejected(Reject::WrongSecret);
-            } else if self.set.exe.is_none()
+            } else if !self.set.spawns(a)
                 && m.incarnation == agent.incarnation + 1
                 && m.uav as usize == i
                 && agent.restarts < self.set.restart.max_restarts
@@ -152,7 +152,7 @@ impl Host<'_> {
                 if !self.uavs[i].answered {
                     self.uavs[i].answered = true;
                     self.pending = self.pending.saturating_sub(1);
-                    self.lat.record_command(self.uavs[i].sent_ns, m.recv_stamp_ns, m.send_stamp_ns, m.recv_ns);
+                    self.lat.record_command(a, self.uavs[i].sent_ns, m.recv_stamp_ns, m.send_stamp_ns, m.recv_ns);
                     self.last_cmd_ns = self.last_cmd_ns.max(m.recv_ns);
                 }
                 self.uavs[i].last_tick = Some(m.tick);

@@ -138,6 +138,8 @@ struct Host<'a> {
     kills_done: Vec<bool>,
     chaos: Option<ChaosProcess>,
     woken: Vec<usize>,
+    /// Per agent: live at the tick's start (what the link arms its wake-ups for).
+    live_agents: Vec<bool>,
     last_cmd_ns: u64,
     /// Each UAV's own parameters (type limits) for command validation.
     own: Vec<columba_model::wire::OwnParams>,
@@ -190,6 +192,7 @@ struct Sharding {
 fn shard_plan(cfg: &HostConfig, n_agents: usize, k: usize) -> Option<(crate::placement::Plan, Vec<usize>)> {
     let eligible = cfg.host_threads != 1
         && cfg.transport == Transport::Iceoryx2
+        && cfg.remote_agents.is_empty()
         && cfg.wake == Wake::Gate
         && cfg.wait == Wait::Block
         && cfg.mode == Mode::Lockstep
@@ -257,7 +260,15 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
                 }),
                 _ => None,
             };
-            with_link(&cfg.space, Packing::new(n, k), gate, |link| {
+            // A mixed run: Zenoh's callbacks end the host's waits on iceoryx2 through this.
+            let nudge = match cfg.remote_agents.is_empty() {
+                true => None,
+                false => Some(Arc::new(columba_os::EventFd::new().context("the mixed run's nudge descriptor")?)),
+            };
+            with_link(&cfg.space, Packing::new(n, k), gate, nudge.clone(), |link| {
+                if let Some(ev) = nudge {
+                    return fly_mixed(cfg, set, link, ev, world, own, stop, t_start, &mut on_tick);
+                }
                 let (ticker, shard) = match sharded {
                     Some((plan, lanes)) => sharded_tick(cfg, &world, &*link, plan, &lanes, lane_uavs)?,
                     None => (one_thread(&world), None),
@@ -317,6 +328,42 @@ fn sharded_tick(
         agent_uavs: (0..n_agents).map(|a| a * k..((a + 1) * k).min(n)).collect(),
     };
     Ok((ticker, Some((plan, sharding))))
+}
+
+/// A mixed run over `local` (iceoryx2) and a Zenoh link for the remote agents, whose callbacks
+/// signal `ev` and nudge the tick gate's host word.
+#[allow(clippy::too_many_arguments)]
+fn fly_mixed(
+    cfg: &HostConfig,
+    set: settings::Settings,
+    local: &mut columba_transport::iox::host::IoxLink<'_>,
+    ev: Arc<columba_os::EventFd>,
+    world: World,
+    own: Vec<columba_model::wire::OwnParams>,
+    stop: Arc<AtomicBool>,
+    t_start: Instant,
+    on_tick: &mut impl FnMut(&World),
+) -> Result<HostReport> {
+    let n = world.n_uavs();
+    let packing = Packing::new(n, cfg.uavs_per_agent.clamp(1, n));
+    let gate = local.gate();
+    let nudge: columba_transport::zenoh::host::Nudge = Arc::new(move || {
+        ev.signal();
+        if let Some(g) = &gate {
+            g.nudge_lane(0);
+        }
+    });
+    let remote = columba_transport::zenoh::host::ZenohHost::create_for(
+        &cfg.space.run_id,
+        packing,
+        &cfg.zenoh,
+        &set.remote,
+        Some(nudge),
+    )?;
+    let is_remote = set.remote.clone();
+    let mut link = columba_transport::mixed::MixedLink::new(local, remote, packing, is_remote);
+    let ticker = one_thread(&world);
+    fly_over(cfg, set, &mut link, world, ticker, own, stop, t_start, on_tick, None)
 }
 
 /// The tick of an unsharded host: every UAV on this thread.
@@ -409,7 +456,8 @@ fn fly_over<'a>(
             })
             .collect(),
         faults: Faults::default(),
-        lat: Latencies::default(),
+        lat: Latencies::new(n_agents),
+        live_agents: vec![false; n_agents],
         rt: Realtime::default(),
         age_sum: 0,
         age_count: 0,

@@ -29,30 +29,34 @@ impl Host<'_> {
         interrupted: bool,
     ) -> HostReport {
         let link = link!(self);
-        let threads: Vec<AgentInfo> = (0..self.agents.len())
-            .filter(|_| !link.processes())
-            .map(|a| AgentInfo {
-                agent: a,
-                pid: std::process::id(),
-                uavs: self.agents[a].uavs.clone().collect(),
-                incarnation: self.agents[a].incarnation,
-                exit: link.exit_of(a),
-                cpus: Vec::new(),
+        // Every agent, spawned or not: its last process where the host spawned one.
+        let agents = (0..self.agents.len())
+            .map(|a| {
+                let slot = &self.agents[a];
+                let base = AgentInfo {
+                    agent: a,
+                    pid: None,
+                    uavs: slot.uavs.clone().collect(),
+                    incarnation: slot.incarnation,
+                    exit: AgentEnd::External,
+                    cpus: Vec::new(),
+                    transport: link.agent_transport(a).into(),
+                    latency: self.lat.agent(a),
+                };
+                if !link.processes() {
+                    return AgentInfo { pid: Some(std::process::id()), exit: link.exit_of(a), ..base };
+                }
+                match self.sup.agents.iter().find(|p| p.agent == a) {
+                    Some(p) => AgentInfo {
+                        pid: Some(p.pid),
+                        incarnation: p.incarnation,
+                        exit: p.exit.map_or(AgentEnd::Running, AgentEnd::of),
+                        cpus: p.cpus.clone(),
+                        ..base
+                    },
+                    None => base,
+                }
             })
-            .collect();
-        let agents = self
-            .sup
-            .agents
-            .iter()
-            .map(|p| AgentInfo {
-                agent: p.agent,
-                pid: p.pid,
-                uavs: p.uavs.clone().collect(),
-                incarnation: p.incarnation,
-                exit: p.exit.map_or(AgentEnd::Running, AgentEnd::of),
-                cpus: p.cpus.clone(),
-            })
-            .chain(threads)
             .collect();
         let mut summary = world.summary(t_start.elapsed().as_secs_f64());
         let target = self.set.target;

@@ -13,6 +13,12 @@ pub(super) struct Settings {
     pub mode: &'static str,
     /// The binary whose `agent` subcommand the host spawns; none: agents are started by hand.
     pub exe: Option<PathBuf>,
+    /// Per agent: served over Zenoh in a mixed run.
+    pub remote: Vec<bool>,
+    /// The host spawns the remote agents too.
+    pub spawn_remote: bool,
+    /// What the host runs the Zenoh agents it spawns under.
+    pub zenoh_launcher: Vec<String>,
     pub wait: Wait,
     /// Whether agents and host wake each other (everyone but pure spinners).
     pub notifies: bool,
@@ -62,11 +68,24 @@ impl Settings {
             Agents::Spawn { exe } => Some(exe.clone()),
             Agents::External => None,
         };
+        let mut remote = vec![false; n_agents];
+        for &a in &cfg.remote_agents {
+            if a >= n_agents {
+                anyhow::bail!("remote agent {a}: the run has {n_agents} agents (0-{})", n_agents.saturating_sub(1));
+            }
+            remote[a] = true;
+        }
+        if !cfg.remote_agents.is_empty() && cfg.transport != Transport::Iceoryx2 {
+            anyhow::bail!("remote agents mix Zenoh into an iceoryx2 run, not into a {} one", cfg.transport.name());
+        }
         Ok(Settings {
             period,
             mode: cfg.mode.name(),
             pins: cfg.placement.spreads(n_agents, k) && period.is_none() && exe.is_some(),
             exe,
+            remote,
+            spawn_remote: cfg.spawn_remote,
+            zenoh_launcher: cfg.zenoh_launcher.clone(),
             wait: cfg.wait,
             notifies: cfg.wait.notifies(),
             spin: cfg.wait.spin_budget(),
@@ -86,8 +105,9 @@ impl Settings {
         })
     }
 
-    /// Whether the host spawns its agents.
-    pub fn spawns(&self) -> bool {
-        self.exe.is_some()
+    /// Whether the host spawns agent `a` (else it is started by hand, and restarted by its own
+    /// supervisor).
+    pub fn spawns(&self, a: usize) -> bool {
+        self.exe.is_some() && (!self.remote.get(a).copied().unwrap_or(false) || self.spawn_remote)
     }
 }

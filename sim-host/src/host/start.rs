@@ -68,7 +68,7 @@ impl Host<'_> {
     }
 
     pub(super) fn spawn(&mut self, a: usize) -> Result<()> {
-        let Some(exe) = self.set.exe.clone() else { return Ok(()) };
+        let Some(exe) = self.set.exe.clone().filter(|_| self.set.spawns(a)) else { return Ok(()) };
         let started = Instant::now();
         if !link!(self).processes() {
             // In-process agents are threads the transport starts.
@@ -91,10 +91,10 @@ impl Host<'_> {
             "--incarnation".into(),
             slot.incarnation.to_string(),
             "--transport".into(),
-            link!(self).name().into(),
+            link!(self).agent_transport(a).into(),
             "--spawned".into(),
         ];
-        args.extend(link!(self).agent_args());
+        args.extend(link!(self).agent_args(a));
         if self.set.agent_threads > 1 {
             args.extend(["--threads".into(), self.set.agent_threads.to_string()]);
         }
@@ -108,9 +108,12 @@ impl Host<'_> {
         }
         let placement = self.plan.agent_cpu.get(a).map(|&c| crate::placement::ChildPlacement::new(c));
         let mut launch = crate::supervisor::Launch { placement, ..Default::default() };
+        if link!(self).agent_transport(a) == "zenoh" {
+            launch.launcher = self.set.zenoh_launcher.clone();
+        }
         // The secret by environment, never on the command line.
         launch.env.push((columba_transport::ipc::SECRET_ENV, columba_transport::ipc::secret_hex(&self.set.secret)));
-        if let Some((fd, var)) = link!(self).inherited_fd() {
+        if let Some((fd, var)) = link!(self).inherited_fd(a) {
             launch.env.push((var, fd.to_string()));
             launch.keep_fd = Some(fd);
         }

@@ -73,7 +73,7 @@ impl Host<'_> {
             }
             None => self.unended.push(a),
         }
-        agent.status = match decide(&self.set.restart, agent.restarts, exited_ok, self.set.spawns(), now) {
+        agent.status = match decide(&self.set.restart, agent.restarts, exited_ok, self.set.spawns(a), now) {
             Decision::RestartAt(at) => Status::Restarting(at),
             Decision::LostForGood => Status::Lost,
         };
@@ -116,7 +116,6 @@ impl Host<'_> {
             let mut dead = Vec::new();
             link!(self).dead_agents(&mut dead);
             let any = !dead.is_empty();
-            let path = link!(self).dead_path();
             for d in dead {
                 let a = d.agent;
                 // Seen before the current incarnation started: that was the one before.
@@ -128,10 +127,11 @@ impl Host<'_> {
                 }
                 // A node that died in a process the host did not spawn as this agent says
                 // nothing about the agent (an impostor's, named like it): nobody is killed.
-                if self.set.spawns() && d.pid.is_some_and(|p| p != self.agents[a].pid) {
+                if self.set.spawns(a) && d.pid.is_some_and(|p| p != self.agents[a].pid) {
                     self.faults.impostor_nodes += 1;
                     continue;
                 }
+                let path = link!(self).dead_path(a);
                 self.lose(a, path);
             }
             if any {
@@ -171,7 +171,9 @@ impl Host<'_> {
             }
         }
         let dt = self.set.dt_ctrl;
-        let live: Vec<usize> = (0..self.agents.len()).filter(|&a| self.agents[a].status == Status::Live).collect();
+        // Only agents the host spawned can be killed.
+        let live: Vec<usize> =
+            (0..self.agents.len()).filter(|&a| self.agents[a].status == Status::Live && self.set.spawns(a)).collect();
         if let Some(c) = self.chaos.as_mut()
             && let Some(pick) = c.draw(dt, live.len())
         {

@@ -35,6 +35,9 @@ fn config(t_max: f64) -> HostConfig {
         host_threads: 1,
         agent_threads: 1,
         zenoh: Default::default(),
+        remote_agents: Vec::new(),
+        spawn_remote: false,
+        zenoh_launcher: Vec::new(),
     }
 }
 

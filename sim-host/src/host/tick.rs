@@ -25,7 +25,7 @@ impl Host<'_> {
             let tick = world.tick();
             if tick == self.set.warmup_ticks && tick > 0 {
                 loop_start = Instant::now();
-                self.lat = Latencies::default();
+                self.lat = Latencies::new(self.agents.len());
                 self.phase_ns = [0; PHASES];
                 self.phase_ticks = 0;
                 self.last_batch_sum = 0;
@@ -79,8 +79,10 @@ impl Host<'_> {
     /// compute while the host still works for the others; every few agents, the answers already in.
     fn publish_all(&mut self, f: &Frozen, lists: &mut Lists, cmds: &mut [Command], tick: u64) -> Result<()> {
         if self.set.notifies {
-            let live = self.agents.iter().filter(|a| a.status == Status::Live).count();
-            link!(self).begin_tick(tick, live as u32);
+            for (l, a) in self.live_agents.iter_mut().zip(&self.agents) {
+                *l = a.status == Status::Live;
+            }
+            link!(self).begin_tick(tick, &self.live_agents);
         }
         let mut since_look = 0;
         for a in 0..self.agents.len() {

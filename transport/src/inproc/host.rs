@@ -253,7 +253,7 @@ impl HostLink for InprocHost {
         }
         Ok(())
     }
-    fn dead_path(&self) -> LossPath {
+    fn dead_path(&self, _a: usize) -> LossPath {
         LossPath::ThreadExit
     }
     fn dead_agents(&mut self, dead: &mut Vec<crate::link::DeadAgent>) {

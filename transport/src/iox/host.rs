@@ -9,7 +9,7 @@ use crate::wake::HostWake;
 use anyhow::{Context, Result};
 use columba_model::batch::{self, CommandWord, ViewBatchWriter, ViewWord, view_batch_words};
 use columba_model::wire::{Command, STOP_TICK, View};
-use columba_os::mono_ns;
+use columba_os::{EventFd, mono_ns};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -286,27 +286,61 @@ impl IoxHost {
     }
 }
 
-/// Blocks the host until agents signal that their commands are sent.
+/// An [`EventFd`] as a WaitSet sees it: the host's threads outside iceoryx2 (another
+/// transport's callbacks) signal it to end the host's wait.
+#[derive(Debug)]
+pub struct NudgeFd {
+    ev: Arc<EventFd>,
+    fd: FileDescriptor,
+}
+
+impl NudgeFd {
+    pub fn new(ev: Arc<EventFd>) -> Result<NudgeFd> {
+        let fd = FileDescriptor::non_owning_new(ev.raw()).ok_or_else(|| anyhow::anyhow!("the nudge descriptor"))?;
+        Ok(NudgeFd { ev, fd })
+    }
+}
+
+impl FileDescriptorBased for NudgeFd {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.fd
+    }
+}
+
+impl SynchronousMultiplexing for NudgeFd {}
+
+/// Blocks the host until agents signal that their commands are sent (or a nudge).
 pub struct DoneWaiter<'a> {
     waitset: &'a WaitSet<Svc>,
     host: &'a IoxHost,
     _guards: Vec<WaitSetGuard<'a, 'a, Svc>>,
     by_attachment: HashMap<WaitSetAttachmentId<Svc>, usize>,
+    nudge: Option<(&'a NudgeFd, WaitSetAttachmentId<Svc>)>,
 }
 
 impl<'a> DoneWaiter<'a> {
-    pub fn new(waitset: &'a WaitSet<Svc>, host: &'a IoxHost) -> Result<DoneWaiter<'a>> {
-        let mut guards = Vec::with_capacity(host.agents.len());
+    pub fn new(waitset: &'a WaitSet<Svc>, host: &'a IoxHost, nudge: Option<&'a NudgeFd>) -> Result<DoneWaiter<'a>> {
+        let mut guards = Vec::with_capacity(host.agents.len() + 1);
         let mut by_attachment = HashMap::new();
         for (a, ports) in host.agents.iter().enumerate() {
             let g = waitset.attach_notification(&ports.done).map_err(|e| anyhow::anyhow!("waitset attach: {e:?}"))?;
             by_attachment.insert(WaitSetAttachmentId::from_guard(&g), a);
             guards.push(g);
         }
-        Ok(DoneWaiter { waitset, host, _guards: guards, by_attachment })
+        let nudge = match nudge {
+            Some(n) => {
+                let g = waitset.attach_notification(n).map_err(|e| anyhow::anyhow!("waitset attach: {e:?}"))?;
+                let id = WaitSetAttachmentId::from_guard(&g);
+                guards.push(g);
+                Some((n, id))
+            }
+            None => None,
+        };
+        Ok(DoneWaiter { waitset, host, _guards: guards, by_attachment, nudge })
     }
 
-    /// Blocks until some agent signalled done or `timeout` passed; `woken` gets those agents.
+    /// Blocks until some agent signalled done, a nudge, or `timeout` passed; `woken` gets those
+    /// agents.
     pub fn wait(&self, timeout: Duration, woken: &mut Vec<usize>) -> Result<()> {
         woken.clear();
         self.waitset
@@ -316,6 +350,10 @@ impl<'a> DoneWaiter<'a> {
                         // Drain, or the WaitSet wakes again at once.
                         let _ = self.host.agents[a].done.try_wait(|_| {});
                         woken.push(a);
+                    } else if let Some((n, nid)) = &self.nudge
+                        && *nid == id
+                    {
+                        n.ev.drain();
                     }
                     CallbackProgression::Continue
                 },
@@ -418,22 +456,25 @@ lane_over_ports!(IoxLane, |s| &mut s.wake);
 lane_over_ports!(IoxLink<'_>, |s| &mut *s.wake);
 
 /// Creates the run's iceoryx2 services (the host's own ports: the last lane's agents, or all), a
-/// WaitSet on the agents' `done` events, and then, when `gate` asks for one, the tick gate (after
-/// the services, so no live run owns the namespace); runs `f` with the link.
+/// WaitSet on the agents' `done` events (and on `nudge`, which ends the host's waits when other
+/// threads signal it), and then, when `gate` asks for one, the tick gate (after the services, so
+/// no live run owns the namespace); runs `f` with the link.
 pub fn with_link<R>(
     space: &RunSpace,
     packing: Packing,
     gate: Option<GateSpec>,
+    nudge: Option<Arc<EventFd>>,
     f: impl FnOnce(&mut IoxLink<'_>) -> Result<R>,
 ) -> Result<R> {
     let n_agents = packing.agents();
     let own = gate.as_ref().map_or(0..n_agents, |g| lane_agents(&g.lanes, n_agents).pop().unwrap_or(0..n_agents));
     let (iox, ports) = IoxHost::create(space, packing, own)?;
+    let nudge = nudge.map(NudgeFd::new).transpose()?;
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
-    let events = HostEvents { host: &iox, waiter: DoneWaiter::new(&waitset, &iox)? };
+    let events = HostEvents { host: &iox, waiter: DoneWaiter::new(&waitset, &iox, nudge.as_ref())? };
     let mut lanes = None;
     let mut made = None;
     let wake: Box<dyn HostWake> = match gate {
@@ -540,6 +581,13 @@ impl Drop for NodeWatch {
     }
 }
 
+impl IoxLink<'_> {
+    /// The run's tick gate, if it has one.
+    pub fn gate(&self) -> Option<Arc<Gate>> {
+        self.gate.clone()
+    }
+}
+
 impl crate::link::HostLink for IoxLink<'_> {
     fn name(&self) -> &'static str {
         "iceoryx2"
@@ -559,8 +607,8 @@ impl crate::link::HostLink for IoxLink<'_> {
     fn wake_name(&self) -> &'static str {
         self.wake.name()
     }
-    fn begin_tick(&mut self, tick: u64, live: u32) {
-        self.wake.begin_tick(tick, live);
+    fn begin_tick(&mut self, tick: u64, live: &[bool]) {
+        self.wake.begin_tick(tick, live.iter().filter(|&&l| l).count() as u32);
     }
     fn wake(&mut self, a: usize) -> Result<()> {
         self.wake.wake(a)
@@ -586,7 +634,7 @@ impl crate::link::HostLink for IoxLink<'_> {
     fn dead_agents(&mut self, dead: &mut Vec<DeadAgent>) {
         self.watch.take(dead);
     }
-    fn inherited_fd(&self) -> Option<(i32, &'static str)> {
+    fn inherited_fd(&self, _a: usize) -> Option<(i32, &'static str)> {
         self.gate.as_ref().map(|g| (g.fd(), crate::gate::GATE_FD_ENV))
     }
     /// Lane `l`'s agents on a node of the calling thread's, `columba-host-shard-{l + 1}`.

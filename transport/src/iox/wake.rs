@@ -104,8 +104,9 @@ impl HostWake for HostGate<'_> {
             // the answered bits were last looked at.
             woke = g.wait_lane(self.lane, self.host_seen, timeout);
         } else if self.done_polled {
-            // Everyone answered and was polled (realtime waits out its period): nothing to wait for.
-            std::thread::sleep(timeout);
+            // Everyone answered and was polled (realtime waits out its period): nothing to wait
+            // for but a nudge (the answers of another transport's agents, [`Gate::nudge_lane`]).
+            g.wait_lane(self.lane, self.host_seen, timeout);
         }
         self.host_seen = g.lane_word(self.lane);
         woken.clear();

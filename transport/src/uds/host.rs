@@ -251,7 +251,7 @@ impl HostLink for UdsHost {
         }
         Ok(())
     }
-    fn dead_path(&self) -> crate::link::LossPath {
+    fn dead_path(&self, _a: usize) -> crate::link::LossPath {
         crate::link::LossPath::Disconnected
     }
     fn dead_agents(&mut self, dead: &mut Vec<crate::link::DeadAgent>) {
