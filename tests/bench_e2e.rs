@@ -173,3 +173,34 @@ fn bench_sim_reports_speed_and_where_the_time_goes() {
         assert_eq!(bad.status.code(), Some(2), "{}", String::from_utf8_lossy(&bad.stderr));
     }
 }
+
+#[test]
+fn the_zenoh_rows_run_alone_on_the_address_given_with_their_peers_under_the_launcher() {
+    use std::os::unix::fs::PermissionsExt;
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("launched");
+    let launcher = dir.path().join("launch");
+    std::fs::write(&launcher, format!("#!/bin/sh\necho \"$*\" >> '{}'\nexec \"$@\"\n", log.display())).unwrap();
+    std::fs::set_permissions(&launcher, std::fs::Permissions::from_mode(0o700)).unwrap();
+    let out = columba()
+        .args(["bench", "--quick", "--json", "--ticks", "20", "--repeats", "1", "--transports", "zenoh"])
+        .args(["--zenoh-listen", "127.0.0.1", "--zenoh-launcher"])
+        .arg(&launcher)
+        .output()
+        .unwrap();
+    let v = json(&out);
+    let rows = v["results"].as_array().unwrap();
+    assert!(!rows.is_empty() && rows.iter().all(|r| r["transport"] == "zenoh"), "{}", v["results"]);
+    assert!(v["skipped"].as_array().unwrap().iter().all(|s| s["transport"] == "zenoh"), "{}", v["skipped"]);
+    assert!(v["floor"]["zenoh_block_one_way"]["p50_us"].as_f64().unwrap() > 0.0, "{}", v["floor"]);
+    // The raw ping-pong's peer and every Zenoh agent went through the launcher.
+    let launched = std::fs::read_to_string(&log).unwrap();
+    assert!(launched.lines().any(|l| l.contains("bench peer") && l.contains("--zenoh tcp/127.0.0.1:")), "{launched}");
+    let agents = launched.lines().filter(|l| l.contains(" agent ") && l.contains("--transport zenoh")).count();
+    assert_eq!(agents, rows.iter().map(|r| r["agents"].as_u64().unwrap() as usize).sum::<usize>(), "{launched}");
+    // A bad address is refused before anything runs.
+    let out =
+        columba().args(["bench", "--quick", "--transports", "zenoh", "--zenoh-listen", "nowhere"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+}

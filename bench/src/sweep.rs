@@ -416,11 +416,20 @@ pub fn ratios(rows: &[Row], f: &Floor, cores: usize) -> Vec<Ratio> {
             });
         }
     }
-    for w in ["block", "spin"] {
-        if let Some(r) = find("zenoh", w, 1) {
+    // Every Zenoh row: its UAVs' round trip and its tick against the raw Zenoh round trip.
+    let raw_zenoh_rtt = 2.0 * f.zenoh_block_one_way.p50_us;
+    for r in rows.iter().filter(|r| r.transport == "zenoh") {
+        let row = format!("{} N={} K={}", r.wait, r.n, r.uavs_per_agent);
+        out.push(Ratio {
+            what: format!("zenoh {row}: round trip / raw Zenoh blocking ping-pong round trip"),
+            value: r.round_trip_p50_us / raw_zenoh_rtt,
+            target: "-".into(),
+            met: true,
+        });
+        if r.n > 1 {
             out.push(Ratio {
-                what: format!("zenoh {w} round trip (N=1) / raw Zenoh blocking ping-pong round trip"),
-                value: r.round_trip_p50_us / (2.0 * f.zenoh_block_one_way.p50_us),
+                what: format!("zenoh {row}: tick / raw Zenoh blocking ping-pong round trip"),
+                value: r.tick_p50_us / raw_zenoh_rtt,
                 target: "-".into(),
                 met: true,
             });

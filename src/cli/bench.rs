@@ -572,9 +572,10 @@ fn sweep(a: &Args) -> Result<u8, Failure> {
         Err(_) if stop.load(Ordering::Relaxed) => return interrupted(),
         Err(e) => return Err(Failure::runtime(e)),
     };
-    let (mut configs, skipped) = sweep::configs(quick, machine.cores);
+    let (mut configs, mut skipped) = sweep::configs(quick, machine.cores);
     if !a.transports.is_empty() {
         configs.retain(|c| a.transports.iter().any(|t| t == c.transport.name()));
+        skipped.retain(|s| a.transports.contains(&s.transport));
     }
     let mut results = Vec::new();
     for (k, c) in configs.iter().enumerate() {
@@ -651,11 +652,12 @@ fn sweep(a: &Args) -> Result<u8, Failure> {
     let f = &report.floor;
     println!("machine: {} cores, {}, kernel {}", m.cores, m.model, m.kernel);
     println!(
-        "floor (one way, p50/p99 µs): iceoryx2 spin {:.1}/{:.1}, iceoryx2 block {:.1}/{:.1}, zenoh block (loopback TCP) {:.1}/{:.1}, pipe same core {:.1}/{:.1}, pipe across cores {:.1}/{:.1}",
+        "floor (one way, p50/p99 µs): iceoryx2 spin {:.1}/{:.1}, iceoryx2 block {:.1}/{:.1}, zenoh block (TCP {}) {:.1}/{:.1}, pipe same core {:.1}/{:.1}, pipe across cores {:.1}/{:.1}",
         f.iceoryx2_spin_one_way.p50_us,
         f.iceoryx2_spin_one_way.p99_us,
         f.iceoryx2_block_one_way.p50_us,
         f.iceoryx2_block_one_way.p99_us,
+        a.zenoh_listen.as_deref().map_or("over loopback".to_string(), |ip| format!("to {ip}")),
         f.zenoh_block_one_way.p50_us,
         f.zenoh_block_one_way.p99_us,
         f.pipe_same_core_one_way.p50_us,
