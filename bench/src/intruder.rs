@@ -65,7 +65,9 @@ impl Intruder {
                 return c;
             };
             let mut gate = None;
-            while !s.load(Ordering::Relaxed) {
+            // Until the host removed the run's files (an open after that would make the run's
+            // directories again).
+            while !s.load(Ordering::Relaxed) && space.claimed() {
                 c.passes += 1;
                 pass(&node, &space, n_agents, &mut c);
                 if gate.is_none() {
@@ -110,6 +112,9 @@ fn pass(node: &Node<Svc>, space: &RunSpace, n_agents: usize, c: &mut IntruderCou
         }
     };
     for a in 0..n_agents {
+        if !space.claimed() {
+            return;
+        }
         if let Ok(name) = ServiceName::new(&space.view_service(a))
             && let Ok(svc) = node.service_builder(&name).publish_subscribe::<[ViewWord]>().open()
         {
@@ -122,6 +127,9 @@ fn pass(node: &Node<Svc>, space: &RunSpace, n_agents: usize, c: &mut IntruderCou
         }
     }
     for a in 0..n_agents {
+        if !space.claimed() {
+            return;
+        }
         for s in [space.wake_service(a), space.done_service(a)] {
             if let Ok(name) = ServiceName::new(&s)
                 && let Ok(svc) = node.service_builder(&name).event().open()

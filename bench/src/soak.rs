@@ -15,6 +15,8 @@ pub struct SoakReport {
     pub hangs: usize,
     pub orphan_processes: usize,
     pub leaked_files: usize,
+    /// The first leaked files, by path.
+    pub leaked_paths: Vec<String>,
     pub injected_kills: u64,
     pub detected_kills: u64,
     pub restarts: u64,
@@ -127,12 +129,25 @@ pub fn soak(
             // SAFETY: kill(2) of a leftover process, so the soak itself leaves nothing behind.
             unsafe { libc::kill(p as i32, libc::SIGKILL) };
         }
-        let leaked = space.leftovers();
+        let mut leaked = space.leftovers();
+        // An intruder's open racing the host's removal of the run's files can make the run's
+        // empty directories again: those are the intruder's, and hold no file of the run.
+        if intruder {
+            leaked.retain(|p| !(p == &space.root && holds_no_file(p)));
+        }
         r.leaked_files += leaked.len();
+        let room = 10usize.saturating_sub(r.leaked_paths.len());
+        r.leaked_paths.extend(leaked.iter().take(room).map(|p| p.display().to_string()));
         space.remove_files();
     }
     let _ = std::fs::remove_dir_all(&dir);
     r.detection_ms_mean = if r.detected_kills > 0 { det_sum / r.detected_kills as f64 } else { 0.0 };
     r.wall_s = t0.elapsed().as_secs_f64();
     Ok(r)
+}
+
+/// Whether a directory tree holds directories only (never following links).
+fn holds_no_file(dir: &std::path::Path) -> bool {
+    let Ok(rd) = std::fs::read_dir(dir) else { return false };
+    rd.flatten().all(|e| e.file_type().is_ok_and(|t| t.is_dir()) && holds_no_file(&e.path()))
 }
