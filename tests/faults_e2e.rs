@@ -204,12 +204,31 @@ fn nan_commands_are_rejected_and_make_the_agent_faulty(t: &str) {
     let v = misbehaving(t, "nan", 3.0);
     assert_eq!(losses(&v), vec![(6, "faulty".to_string())]);
     assert_eq!(v["faults"]["rejected"]["not-finite"], 3);
+    let d = &v["faults"]["rejected_detail"];
+    assert_eq!(d.as_array().unwrap().len(), 3, "{d}");
+    assert_eq!(
+        (d[0]["reason"].as_str(), d[0]["uav"].as_u64(), d[0]["field"].as_str()),
+        (Some("not-finite"), Some(6), Some("v_c"))
+    );
 }
 
 fn commands_outside_the_type_limits_are_rejected(t: &str) {
     let v = misbehaving(t, "out-of-limits", 3.0);
     assert_eq!(losses(&v), vec![(6, "faulty".to_string())]);
     assert_eq!(v["faults"]["rejected"]["out-of-limits"], 3);
+    // Each rejection says which field failed, its value and the range it had to be in: the
+    // agent asks for twice its type's top speed.
+    let d = &v["faults"]["rejected_detail"];
+    assert_eq!(d.as_array().unwrap().len(), 3, "{d}");
+    for e in d.as_array().unwrap() {
+        assert_eq!(
+            (e["reason"].as_str(), e["uav"].as_u64(), e["agent"].as_u64()),
+            (Some("out-of-limits"), Some(6), Some(6))
+        );
+        assert_eq!(e["field"].as_str(), Some("v_c"), "{e}");
+        let (lo, hi) = (e["limit"][0].as_f64().unwrap(), e["limit"][1].as_f64().unwrap());
+        assert!(0.0 < lo && lo < hi && (e["value"].as_f64().unwrap() - 2.0 * hi).abs() < 1e-9, "{e}");
+    }
 }
 
 fn commands_for_the_wrong_tick_are_rejected(t: &str) {

@@ -214,9 +214,44 @@ pub struct Faults {
     pub restarts: Vec<RestartEvent>,
     /// Rejected commands by reason ([`validate::Reject::name`]).
     pub rejected: std::collections::BTreeMap<String, u64>,
+    /// The first [`MAX_REJECT_DETAIL`] judged commands rejected, each with what failed.
+    pub rejected_detail: Vec<RejectDetail>,
     pub outcomes: Vec<Outcome>,
     /// Dead nodes named like a spawned agent but made by another process: not believed.
     pub impostor_nodes: u32,
+}
+
+/// How many rejections `faults.rejected_detail` keeps (the counts in `faults.rejected` are whole).
+pub const MAX_REJECT_DETAIL: usize = 64;
+
+/// A rejected command: whose, when, why, and the field that failed with its value and the range
+/// it had to be in (`[lo, hi]`; a single allowed value as `[v, v]`; none for a value with no
+/// range, such as a NaN).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct RejectDetail {
+    pub reason: String,
+    pub uav: usize,
+    pub agent: usize,
+    /// The host's tick when it was judged.
+    pub tick: u64,
+    pub field: String,
+    pub value: f64,
+    pub limit: Option<[f64; 2]>,
+}
+
+impl std::fmt::Display for RejectDetail {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "UAV {} (agent {}) at tick {}: {}: {} = {}",
+            self.uav, self.agent, self.tick, self.reason, self.field, self.value
+        )?;
+        match self.limit {
+            Some([lo, hi]) if lo == hi => write!(f, ", expected {lo}"),
+            Some([lo, hi]) => write!(f, ", allowed [{lo}, {hi}]"),
+            None => Ok(()),
+        }
+    }
 }
 
 impl Faults {

@@ -72,7 +72,7 @@ pub fn counts_as_answer(cmd_tick: u64, reason: Option<Reject>, tick: u64) -> boo
 
 /// What the host keeps of a command it took (the command itself is copied once, straight from
 /// the transport into the UAV's command slot, and only if it applies).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Received {
     pub version: u32,
     pub tick: u64,
@@ -85,6 +85,9 @@ pub struct Received {
     pub publisher: u128,
     /// When the host took it.
     pub recv_ns: u64,
+    /// Its dynamics kind and setpoints (`v_c, psi_c, h_c`, then `u`), for a rejection's detail.
+    pub kind: u32,
+    pub setpoints: [f64; 6],
 }
 
 impl Received {
@@ -103,6 +106,71 @@ impl Received {
             send_stamp_ns: c.send_stamp_ns,
             publisher,
             recv_ns,
+            kind: c.kind,
+            setpoints: [c.v_c, c.psi_c, c.h_c, c.u[0], c.u[1], c.u[2]],
+        }
+    }
+}
+
+/// The names of [`Received::setpoints`].
+const SETPOINTS: [&str; 6] = ["v_c", "psi_c", "h_c", "u[0]", "u[1]", "u[2]"];
+
+/// The range each limited setpoint of a UAV of type limits `own` at height `z` must fall in (the
+/// altitude within `climb_max · t_h` of `z`, any wrapped heading), by index of
+/// [`Received::setpoints`]; a point-mass command's `u` is free.
+fn limits(own: &OwnParams, z: f64, t_h: f64) -> [(usize, f64, f64); 3] {
+    let pi = std::f64::consts::PI;
+    let climb = own.climb_max * t_h;
+    [(0, own.v_min, own.v_max), (1, -pi, pi), (2, z - climb, z + climb)]
+}
+
+/// The slack of each limit of [`limits`] (speed and heading, altitude).
+const LIMIT_EPS: [f64; 3] = [1e-9, 1e-9, 1e-6];
+
+/// What a rejected command was held against: the field, its value and the range it must be in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detail {
+    pub field: &'static str,
+    pub value: f64,
+    pub limit: Option<[f64; 2]>,
+}
+
+/// Why `m`, for UAV `uav` at the host's `tick` of agent incarnation `incarnation`, was rejected
+/// for `reason`: the field that failed, with its value and allowed range where it has one (the
+/// arguments of [`reject`]).
+#[allow(clippy::too_many_arguments)]
+pub fn detail(
+    m: &Received,
+    reason: Reject,
+    uav: usize,
+    tick: u64,
+    incarnation: u32,
+    own: &OwnParams,
+    z: f64,
+    t_h: f64,
+) -> Detail {
+    let exact = |field, value: u64, want: u64| Detail { field, value: value as f64, limit: Some([want as f64; 2]) };
+    match reason {
+        Reject::Version => exact("version", m.version as u64, WIRE_VERSION as u64),
+        Reject::WrongUav => exact("uav", m.uav as u64, uav as u64),
+        Reject::OldIncarnation => exact("incarnation", m.incarnation as u64, incarnation as u64),
+        Reject::WrongTick | Reject::Late | Reject::DuplicateHello => exact("tick", m.tick, tick),
+        Reject::NotFinite => {
+            let k = m.setpoints.iter().position(|v| !v.is_finite()).unwrap_or(0);
+            Detail { field: SETPOINTS[k], value: m.setpoints[k], limit: None }
+        }
+        Reject::OutOfLimits => {
+            let failed = limits(own, z, t_h)
+                .into_iter()
+                .zip(LIMIT_EPS)
+                .find(|&((k, lo, hi), eps)| !(m.setpoints[k] >= lo - eps && m.setpoints[k] <= hi + eps));
+            match failed {
+                Some(((k, lo, hi), _)) => Detail { field: SETPOINTS[k], value: m.setpoints[k], limit: Some([lo, hi]) },
+                None => Detail { field: "v_c", value: m.setpoints[0], limit: None },
+            }
+        }
+        Reject::WrongPublisher | Reject::StrayHello | Reject::WrongSecret | Reject::NotLive => {
+            Detail { field: "uav", value: m.uav as f64, limit: None }
         }
     }
 }
@@ -145,12 +213,12 @@ pub fn reject(
         return Some(Reject::NotFinite);
     }
     if c.kind != DYNAMICS_POINT_MASS {
-        let eps = 1e-9;
-        let pi = std::f64::consts::PI;
-        let in_speed = c.v_c >= own.v_min - eps && c.v_c <= own.v_max + eps;
-        let in_heading = c.psi_c.abs() <= pi + eps;
-        let in_climb = (c.h_c - z).abs() <= own.climb_max * t_h + 1e-6;
-        if !(in_speed && in_heading && in_climb) {
+        let set = [c.v_c, c.psi_c, c.h_c];
+        let within = limits(own, z, t_h).into_iter().zip(LIMIT_EPS).all(|((k, lo, hi), eps)| {
+            let v = set[k];
+            v >= lo - eps && v <= hi + eps
+        });
+        if !within {
             return Some(Reject::OutOfLimits);
         }
     }
@@ -220,5 +288,58 @@ mod tests {
         d = c;
         d.uav = 3;
         assert_eq!(r(&d, 9), Some(Reject::WrongUav));
+        // The limits hold at their edges.
+        for (v, h, psi) in [(12.0, 110.0, std::f64::consts::PI), (25.0, 90.0, -std::f64::consts::PI)] {
+            d = c;
+            (d.v_c, d.h_c, d.psi_c) = (v, h, psi);
+            assert_eq!(r(&d, 9), None, "{v} {h} {psi}");
+        }
+    }
+
+    #[test]
+    fn a_rejections_detail_names_the_field_its_value_and_its_range() {
+        let own = OwnParams {
+            v_min: 12.0,
+            v_max: 25.0,
+            turn_rate: 0.3,
+            climb_max: 5.0,
+            r_sense: 150.0,
+            target: [0.0; 3],
+            informed: 0,
+            rank: 3,
+        };
+        let mut c = Command::zeroed();
+        (c.version, c.uav, c.tick, c.incarnation, c.v_c, c.h_c) = (WIRE_VERSION, 2, 7, 1, 20.0, 105.0);
+        let judge = |c: &Command| {
+            let r = reject(c, 2, 7, 1, 9, Some(9), &own, 100.0, 2.0)?;
+            Some((r, detail(&Received::of(c, 9, 0), r, 2, 7, 1, &own, 100.0, 2.0)))
+        };
+        assert_eq!(judge(&c), None);
+        let mut d = c;
+        d.h_c = 200.0;
+        assert_eq!(
+            judge(&d),
+            Some((Reject::OutOfLimits, Detail { field: "h_c", value: 200.0, limit: Some([90.0, 110.0]) }))
+        );
+        d = c;
+        d.v_c = 40.0;
+        assert_eq!(
+            judge(&d),
+            Some((Reject::OutOfLimits, Detail { field: "v_c", value: 40.0, limit: Some([12.0, 25.0]) }))
+        );
+        d = c;
+        d.psi_c = 10.0;
+        let (r, e) = judge(&d).unwrap();
+        assert_eq!((r, e.field, e.value), (Reject::OutOfLimits, "psi_c", 10.0));
+        assert_eq!(e.limit, Some([-std::f64::consts::PI, std::f64::consts::PI]));
+        d = c;
+        d.u[1] = f64::INFINITY;
+        assert_eq!(judge(&d), Some((Reject::NotFinite, Detail { field: "u[1]", value: f64::INFINITY, limit: None })));
+        d = c;
+        d.tick = 9;
+        assert_eq!(judge(&d), Some((Reject::WrongTick, Detail { field: "tick", value: 9.0, limit: Some([7.0, 7.0]) })));
+        d = c;
+        d.incarnation = 0;
+        assert_eq!(judge(&d).unwrap().1, Detail { field: "incarnation", value: 0.0, limit: Some([1.0, 1.0]) });
     }
 }

@@ -132,6 +132,10 @@ pub struct RunArgs {
     /// Print the result as one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// The summary also lists every agent: transport, process, UAVs, incarnation, how it ended,
+    /// and its own compute and round-trip latency.
+    #[arg(long)]
+    pub per_agent: bool,
     /// Record the run to an MCAP file (open it in Foxglove; `columba inspect`, `columba replay`).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
@@ -418,6 +422,9 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         println!("{}", serde_json::to_string(&report).map_err(Failure::runtime)?);
     } else {
         print_human(&report);
+        if a.per_agent {
+            print_agents(&report);
+        }
     }
     if let Some(f) = failed {
         return Err(f);
@@ -427,6 +434,35 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
     }
     let faulty = !report.faults.losses.is_empty() || report.faults.rejected.values().any(|&v| v > 0);
     Ok(if report.summary.clean && !faulty { EXIT_OK } else { EXIT_INCOMPLETE })
+}
+
+/// One line per agent (`--per-agent`).
+fn print_agents(r: &HostReport) {
+    println!(
+        "  {:>5} {:<9} {:>8} {:>11} {:>4} {:<12} {:>11} {:>11} {:>11} {:>11}",
+        "agent", "transport", "pid", "uavs", "inc", "exit", "comp p50", "comp p99", "rtt p50", "rtt p99"
+    );
+    for a in &r.agents {
+        let uavs = match (a.uavs.first(), a.uavs.last()) {
+            (Some(f), Some(l)) if f != l => format!("{f}-{l}"),
+            (Some(f), _) => f.to_string(),
+            _ => "-".into(),
+        };
+        let l = &a.latency;
+        println!(
+            "  {:>5} {:<9} {:>8} {:>11} {:>4} {:<12} {:>8.1} µs {:>8.1} µs {:>8.1} µs {:>8.1} µs",
+            a.agent,
+            a.transport,
+            a.pid.map_or("-".into(), |p| p.to_string()),
+            uavs,
+            a.incarnation,
+            a.exit.to_string(),
+            l.compute.p50_us,
+            l.compute.p99_us,
+            l.round_trip.p50_us,
+            l.round_trip.p99_us
+        );
+    }
 }
 
 fn print_human(r: &HostReport) {

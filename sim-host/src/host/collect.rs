@@ -165,7 +165,34 @@ impl Host<'_> {
                 true
             }
             Some(r) => {
-                self.faults.count_rejected(if late { Reject::Late } else { r });
+                let r_named = if late { Reject::Late } else { r };
+                self.faults.count_rejected(r_named);
+                if self.faults.rejected_detail.len() < crate::MAX_REJECT_DETAIL {
+                    let d = crate::validate::detail(
+                        m,
+                        r_named,
+                        i,
+                        tick,
+                        agent.incarnation,
+                        &self.own[i],
+                        self.z[i],
+                        self.set.t_h,
+                    );
+                    let d = crate::RejectDetail {
+                        reason: r_named.name().into(),
+                        uav: i,
+                        agent: a,
+                        tick,
+                        field: d.field.into(),
+                        value: d.value,
+                        limit: d.limit,
+                    };
+                    // The log names the first rejection of each reason.
+                    if !self.faults.rejected_detail.iter().any(|e| e.reason == d.reason) {
+                        eprintln!("columba host: rejected a command of {d}");
+                    }
+                    self.faults.rejected_detail.push(d);
+                }
                 if !self.uavs[i].answered && counts_as_answer(m.tick, reason, tick) {
                     self.uavs[i].answered = true;
                     self.pending = self.pending.saturating_sub(1);
