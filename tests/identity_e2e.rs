@@ -79,26 +79,25 @@ fn a_hello_without_the_runs_secret_is_refused_and_counted() {
         use std::os::unix::fs::PermissionsExt;
         std::fs::set_permissions(&wrong, std::fs::Permissions::from_mode(0o600)).unwrap();
     }
-    let host = spawn_on(&["host", "--agents", "external", "--json", "--ready-timeout-s", "3", "--run-id", &id], &scn);
+    let host = spawn_on(&["host", "--agents", "external", "--json", "--ready-timeout-s", "10", "--run-id", &id], &scn);
     wait_claimed(&id);
-    // It says hello for UAV 3 before the agent of UAV 3, with a secret that is not the run's.
-    let mut squatter = intruder(&id, 3, &["--secret-file", wrong.to_str().unwrap(), "--open-timeout-s", "20"]);
-    std::thread::sleep(Duration::from_millis(500));
+    // It says hello for UAV 3 before the agent of UAV 3, with a secret that is not the run's:
+    // refused, it is told why and exits, and frees the ports.
+    let squatter = intruder(&id, 3, &["--secret-file", wrong.to_str().unwrap(), "--open-timeout-s", "20"]);
+    let o = squatter.wait_with_output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(5), "{e}");
+    assert!(e.contains("refused the hello (wrong-secret)") && e.contains("secret"), "{e}");
     let agents: Vec<Child> = (0..10).map(|a| intruder(&id, a, &[])).collect();
     let out = host.wait_with_output().unwrap();
-    assert_eq!(out.status.code(), Some(3));
+    let v = json(&out);
+    assert!(matches!(out.status.code(), Some(0 | 1)), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(v["faults"]["rejected"], serde_json::json!({"wrong-secret": 1}), "{}", v["faults"]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("agents [3] not ready") && err.contains("1 wrong-secret"), "{err}");
-    for (a, c) in agents.into_iter().enumerate() {
-        let o = c.wait_with_output().unwrap();
-        if a == 3 {
-            assert_eq!(o.status.code(), Some(4), "the real agent of UAV 3 says its ports are taken");
-            let e = String::from_utf8_lossy(&o.stderr);
-            assert!(e.contains("held by another process"), "{e}");
-        }
+    assert!(err.contains("refused a hello of agent 3 for UAV 3 (incarnation 0): wrong-secret"), "{err}");
+    for c in agents {
+        assert!(c.wait_with_output().unwrap().status.success());
     }
-    let _ = squatter.kill();
-    let _ = squatter.wait();
     assert_nothing_left(&id);
 }
 

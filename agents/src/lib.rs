@@ -191,7 +191,9 @@ fn hang() -> ! {
 /// Runs the agent over iceoryx2 until the host says stop or disappears.
 pub fn run(cfg: &AgentConfig) -> Result<AgentExit> {
     let mut link = columba_transport::iox::agent::IoxAgent::open(cfg)?;
-    serve(&mut link, cfg)
+    // The incarnation it said hello as (the host's, for an agent started by hand).
+    let cfg = AgentConfig { incarnation: link.incarnation(), ..cfg.clone() };
+    serve(&mut link, &cfg)
 }
 
 /// Runs the agent over the Unix-socket baseline until the host says stop or disappears.
@@ -255,6 +257,7 @@ mod tests {
             uavs: (0..uavs).collect(),
             wait: Wait::Block,
             incarnation: 2,
+            incarnation_from_host: false,
             open_timeout: Duration::from_secs(1),
             watchdog: Duration::from_secs(1),
             misbehave: None,

@@ -59,6 +59,7 @@ pub fn lockstep_config(
         remote_agents: Vec::new(),
         spawn_remote: false,
         zenoh_launcher: Vec::new(),
+        external_agents: Vec::new(),
     }
 }
 

@@ -14,6 +14,8 @@ pub mod command;
 pub mod controller;
 pub mod forces;
 pub mod geometry;
+pub mod info;
+pub mod layout;
 pub mod math;
 pub mod mode;
 pub mod olfati;

@@ -137,6 +137,9 @@ pub struct HostConfig {
     pub remote_agents: Vec<usize>,
     /// The host spawns the remote agents too, on its own machine (over its Zenoh endpoint).
     pub spawn_remote: bool,
+    /// iceoryx2 only: agents started by hand (in any language) over shared memory while the host
+    /// spawns the others; they wake over events, so the run has no tick gate.
+    pub external_agents: Vec<usize>,
     /// A command the host runs each Zenoh agent it spawns under (e.g. `ip netns exec NS`); it
     /// must exec the agent in its own process.
     pub zenoh_launcher: Vec<String>,

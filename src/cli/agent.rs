@@ -25,9 +25,10 @@ pub struct Args {
     /// Hybrid only: spin this long before blocking (µs).
     #[arg(long, default_value_t = 50)]
     pub spin_us: u64,
-    /// Incarnation number (the host counts restarts).
-    #[arg(long, default_value_t = 0)]
-    pub incarnation: u32,
+    /// Incarnation number (the host counts restarts; default: 0, or, started by hand over
+    /// iceoryx2, the one the run's info says the host expects: a restarted agent just works).
+    #[arg(long)]
+    pub incarnation: Option<u32>,
     /// How long to wait for the host's services (s).
     #[arg(long, default_value_t = 10.0)]
     pub open_timeout_s: f64,
@@ -98,7 +99,8 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         agent,
         uavs,
         wait,
-        incarnation: a.incarnation,
+        incarnation: a.incarnation.unwrap_or(0),
+        incarnation_from_host: a.incarnation.is_none() && !a.spawned,
         open_timeout,
         watchdog: Duration::from_millis(250),
         spawned: a.spawned,
@@ -119,6 +121,10 @@ pub fn run(a: Args) -> Result<u8, Failure> {
         Ok(AgentExit::HostGone) => {
             eprintln!("columba agent {}: host gone, exiting", cfg.agent);
             Ok(EXIT_RUNTIME)
+        }
+        Err(e) if e.is::<columba_transport::link::HelloRefused>() => {
+            eprintln!("columba agent {}: {e:#}", cfg.agent);
+            Ok(columba_transport::link::EXIT_HELLO_REFUSED as u8)
         }
         Err(e) if e.is::<columba_transport::link::PortsTaken>() => {
             eprintln!("columba agent {}: {e:#}", cfg.agent);

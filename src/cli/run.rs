@@ -122,6 +122,10 @@ pub struct RunArgs {
     /// over its Zenoh endpoint (a mixed run on one machine).
     #[arg(long)]
     pub spawn_remote: bool,
+    /// iceoryx2 runs: these agents (`0`, `0,3,8-11`) are started by hand on this machine, in any
+    /// language (docs/python.md); the host spawns the others. The run wakes over events then.
+    #[arg(long, value_name = "AGENTS")]
+    pub external_agents: Option<String>,
     /// Threads each spawned agent runs its controllers on (agents of many UAVs; the commands are
     /// the same bit for bit).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=columba_host::MAX_AGENT_THREADS as u64))]
@@ -220,7 +224,9 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         None => RunSpace::generate(),
     };
     let n_agents = n.div_ceil(a.uavs_per_agent.min(n));
-    let by_hand = h.agents == AgentsArg::External || (a.remote_agents.is_some() && !a.spawn_remote);
+    let by_hand = h.agents == AgentsArg::External
+        || (a.remote_agents.is_some() && !a.spawn_remote)
+        || a.external_agents.is_some();
     let ready_default = if by_hand { 600.0 } else { 10.0 + 0.05 * n_agents as f64 };
     let ready = super::wait_s("--ready-timeout-s", a.ready_timeout_s.unwrap_or(ready_default))?;
     let mut kills = Vec::new();
@@ -254,6 +260,16 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
     if !remote_agents.is_empty() && transport != columba_host::Transport::Iceoryx2 {
         return Err(bad("--remote-agents mixes Zenoh agents into an iceoryx2 run (--transport iceoryx2)".into()));
     }
+    let external_agents = match &a.external_agents {
+        Some(r) => agent_list(r, n_agents).map_err(|e| bad(format!("--external-agents {r}: {e}")))?,
+        None => Vec::new(),
+    };
+    if !external_agents.is_empty() && transport != columba_host::Transport::Iceoryx2 {
+        return Err(bad("--external-agents are started by hand over iceoryx2 (--transport iceoryx2)".into()));
+    }
+    if let Some(a) = external_agents.iter().find(|a| remote_agents.contains(a)) {
+        return Err(bad(format!("agent {a} is in both --remote-agents and --external-agents")));
+    }
     if a.spawn_remote && remote_agents.is_empty() {
         return Err(bad("--spawn-remote needs --remote-agents".into()));
     }
@@ -269,6 +285,15 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
     }
     let k = a.uavs_per_agent.min(n);
     for kill in &kills {
+        if external_agents.contains(&(kill.uav / k)) {
+            return Err(bad(format!(
+                "--kill {}@{}: UAV {} is flown by external agent {}, which the host did not spawn",
+                kill.uav,
+                kill.t,
+                kill.uav,
+                kill.uav / k
+            )));
+        }
         if !a.spawn_remote && remote_agents.contains(&(kill.uav / k)) {
             return Err(bad(format!(
                 "--kill {}@{}: UAV {} is flown by remote agent {}, which the host did not spawn",
@@ -338,6 +363,7 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         remote_agents,
         spawn_remote: a.spawn_remote,
         zenoh_launcher: Vec::new(),
+        external_agents,
     };
     if let Some(dir) = &a.out {
         std::fs::create_dir_all(dir).map_err(|e| bad(format!("--out {}: {e}", dir.display())))?;
@@ -364,6 +390,18 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
             space.root.join(columba_transport::ipc::SECRET_FILE).display()
         );
     }
+    if !cfg.external_agents.is_empty() && cfg.agents != Agents::External {
+        let k = cfg.uavs_per_agent;
+        let first = cfg.external_agents[0];
+        let (lo, hi) = (first * k, ((first + 1) * k).min(n) - 1);
+        eprintln!(
+            "columba host: run id {} waiting for external agents {} over iceoryx2, e.g.",
+            space.run_id,
+            a.external_agents.as_deref().unwrap_or_default()
+        );
+        eprintln!("  columba agent --run {} --agent {first} --uavs {lo}-{hi}", space.run_id);
+        eprintln!("  python -m columba_agent.demo --run {} --uavs {lo}-{hi}   (docs/python.md)", space.run_id);
+    }
     if cfg.agents == Agents::External {
         eprintln!("columba host: run id {} waiting for {n_agents} agents, e.g.", space.run_id);
         if cfg.transport == columba_host::Transport::Zenoh {
@@ -375,6 +413,9 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
                 "  (the run's secret is in {}; an agent on another machine needs a copy, --secret-file)",
                 space.root.join(columba_transport::ipc::SECRET_FILE).display()
             );
+        } else if cfg.uavs_per_agent > 1 {
+            let last = cfg.uavs_per_agent.min(n) - 1;
+            eprintln!("  columba agent --run {} --agent 0 --uavs 0-{last}", space.run_id);
         } else {
             eprintln!("  columba agent --run {} --uav 0", space.run_id);
         }

@@ -152,8 +152,10 @@ pub fn assert_nothing_left(id: &str) {
 /// Every agent process of a finished run is gone, and so are its files.
 pub fn assert_clean_exit(v: &serde_json::Value, id: &str) {
     for a in v["agents"].as_array().unwrap().iter().filter(|a| !a["exit"].as_str().unwrap().starts_with("thread")) {
-        let pid = a["pid"].as_u64().unwrap();
-        assert!(!alive(pid), "agent pid {pid} still alive");
+        // (Agents started by hand have no pid in the report.)
+        if let Some(pid) = a["pid"].as_u64() {
+            assert!(!alive(pid), "agent pid {pid} still alive");
+        }
     }
     assert_nothing_left(id);
 }

@@ -46,6 +46,9 @@ pub enum Misbehave {
     /// A squatter (started by hand): retries its ports until another process frees them, then
     /// holds them: proves a restart that finds its ports taken says so and is retried (iceoryx2).
     Squat,
+    /// Names its node `columba-odd-A` instead of `columba-agent-A` (started by hand): proves the
+    /// host watches the node that said the hello, whatever its name (iceoryx2).
+    OddNodeName,
 }
 
 impl FromStr for Misbehave {
@@ -67,10 +70,11 @@ impl FromStr for Misbehave {
             "ignore-sigterm" => Misbehave::IgnoreSigterm,
             "die-after-node" => Misbehave::DieAfterNode,
             "squat" => Misbehave::Squat,
+            "odd-node-name" => Misbehave::OddNodeName,
             _ => {
                 return Err(format!(
                     "unknown misbehaviour `{s}` (crash-at-start, hang-after-first-tick, late, nan, out-of-limits, \
-                     wrong-tick, other-uav-service, ignore-sigterm, die-after-node, squat)"
+                     wrong-tick, other-uav-service, ignore-sigterm, die-after-node, squat, odd-node-name)"
                 ));
             }
         })

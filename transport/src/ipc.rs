@@ -76,6 +76,10 @@ impl RunSpace {
     pub fn done_service(&self, agent: usize) -> String {
         format!("columba/{}/agent/{agent}/done", self.run_id)
     }
+    /// The run's info blackboard (host → agents: the run's facts, each agent's state).
+    pub fn info_service(&self) -> String {
+        format!("columba/{}/info", self.run_id)
+    }
     /// The Unix socket of the `uds` baseline transport (under the run's prefix, so leftover
     /// checks see it).
     pub fn uds_socket(&self) -> PathBuf {

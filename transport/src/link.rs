@@ -47,6 +47,17 @@ pub struct PortsTaken {
     pub port: String,
 }
 
+/// An agent's exit status when the host refused its hello ([`HelloRefused`]).
+pub const EXIT_HELLO_REFUSED: i32 = 5;
+
+/// The error an agent ends with when the host refused its hello (the run's info said why).
+#[derive(Debug, thiserror::Error)]
+#[error("the host refused the hello ({reason}): {text}")]
+pub struct HelloRefused {
+    pub reason: String,
+    pub text: String,
+}
+
 impl LossPath {
     pub fn name(self) -> &'static str {
         match self {
@@ -144,6 +155,9 @@ pub struct AgentConfig {
     pub uavs: Vec<usize>,
     pub wait: Wait,
     pub incarnation: u32,
+    /// Started by hand: say the incarnation the host expects (iceoryx2: the run's info) instead of
+    /// `incarnation`.
+    pub incarnation_from_host: bool,
     /// How long to wait for the host's services to appear at start.
     pub open_timeout: Duration,
     /// Idle time after which the agent checks that its host is still alive.
@@ -316,6 +330,14 @@ pub trait HostLink {
     }
     /// Frees what dead agents left (before a restart reopens their ports).
     fn cleanup_dead(&mut self) {}
+    /// Writes the run's facts where agents read them before their hello (iceoryx2: the run's
+    /// info blackboard; other transports carry none).
+    /// Agent `a`'s hello (every UAV's) came from `publisher`: its liveness is that port's
+    /// process's from now on (iceoryx2: the node that published the hello).
+    fn bind(&mut self, _a: usize, _publisher: u128) {}
+    fn announce_run(&mut self, _info: &columba_model::info::RunInfo) {}
+    /// Writes agent `a`'s state (what a hello must carry, verdicts, the last rejection).
+    fn announce(&mut self, _a: usize, _info: &columba_model::info::AgentInfo) {}
     /// Starts incarnation `incarnation` of agent `a` inside the host, for transports whose
     /// agents are threads (`processes()` false); the host spawns processes itself otherwise.
     fn start_agent(&mut self, _a: usize, _incarnation: u32) -> Result<()> {

@@ -126,6 +126,17 @@ impl HostLink for MixedLink<'_> {
     fn cleanup_dead(&mut self) {
         self.local.cleanup_dead();
     }
+    fn bind(&mut self, a: usize, publisher: u128) {
+        if !self.remote(a) {
+            self.local.bind(a, publisher);
+        }
+    }
+    fn announce_run(&mut self, info: &columba_model::info::RunInfo) {
+        self.local.announce_run(info);
+    }
+    fn announce(&mut self, a: usize, info: &columba_model::info::AgentInfo) {
+        self.local.announce(a, info);
+    }
     fn agent_transport(&self, a: usize) -> &'static str {
         if self.remote(a) { self.remote.name() } else { self.local.name() }
     }

@@ -47,6 +47,8 @@ impl Host<'_> {
             let i = c.uav as usize;
             if self.agents[a].uavs.contains(&i) {
                 self.take_command(i, tick, c, p, recv_ns, cmds);
+            } else if c.tick == READY_TICK {
+                self.refuse_hello(a, i, c.incarnation, info::Refusal::NotItsUav);
             } else {
                 // Sent by agent `a` for a UAV that is not one of its own.
                 self.faults.count_rejected(if i < self.uavs.len() { Reject::WrongPublisher } else { Reject::WrongUav });
@@ -54,6 +56,7 @@ impl Host<'_> {
         });
         self.link = Some(link);
         self.end_lost_agents();
+        self.flush_info();
         r
     }
 
@@ -88,20 +91,15 @@ impl Host<'_> {
         let a = self.uavs[i].agent;
         let agent = &mut self.agents[a];
         if m.tick == READY_TICK {
+            let inc = m.incarnation;
             if m.version != WIRE_VERSION {
-                if !self.faults.rejected.contains_key(Reject::Version.name()) {
-                    eprintln!(
-                        "columba host: refused a hello for UAV {i} of protocol version {} (this host speaks {WIRE_VERSION}): \
-                         the agent is of another columba release",
-                        m.version
-                    );
-                }
-                self.faults.count_rejected(Reject::Version);
+                self.refuse_hello(a, i, inc, info::Refusal::Version);
             } else if !m.says_secret(&self.set.secret) {
-                self.faults.count_rejected(Reject::WrongSecret);
+                self.refuse_hello(a, i, inc, info::Refusal::WrongSecret);
+            } else if m.uav as usize != i {
+                self.refuse_hello(a, i, inc, info::Refusal::NotItsUav);
             } else if !self.set.spawns(a)
-                && m.incarnation == agent.incarnation + 1
-                && m.uav as usize == i
+                && inc == agent.incarnation + 1
                 && agent.restarts < self.set.restart.max_restarts
             {
                 // An agent started by hand comes back as its next incarnation (its own
@@ -116,16 +114,21 @@ impl Host<'_> {
                 agent.status = Status::Starting;
                 agent.started = Instant::now();
                 agent.hello_missing = agent.uavs.len();
+                self.touch(a);
                 return self.screen(i, m);
-            } else if m.incarnation == agent.incarnation && m.uav as usize == i && agent.status == Status::Starting {
+            } else if inc == agent.incarnation && agent.status == Status::Starting {
                 self.uavs[i].publisher = Some(m.publisher);
                 agent.hello_missing = agent.hello_missing.saturating_sub(1);
                 agent.last_seen = Instant::now();
                 if agent.hello_missing == 0 {
                     self.agent_ready(a);
                 }
+            } else if inc == agent.incarnation && agent.status == Status::Live {
+                self.refuse_hello(a, i, inc, info::Refusal::Taken);
+            } else if !self.set.spawns(a) && inc == agent.incarnation + 1 {
+                self.refuse_hello(a, i, inc, info::Refusal::RestartsExhausted);
             } else {
-                self.faults.count_rejected(Reject::StrayHello);
+                self.refuse_hello(a, i, inc, info::Refusal::WrongIncarnation);
             }
             return true;
         }
@@ -167,32 +170,34 @@ impl Host<'_> {
             Some(r) => {
                 let r_named = if late { Reject::Late } else { r };
                 self.faults.count_rejected(r_named);
+                let d = crate::validate::detail(
+                    m,
+                    r_named,
+                    i,
+                    tick,
+                    agent.incarnation,
+                    &self.own[i],
+                    self.z[i],
+                    self.set.t_h,
+                );
+                let d = crate::RejectDetail {
+                    reason: r_named.name().into(),
+                    uav: i,
+                    agent: a,
+                    tick,
+                    field: d.field.into(),
+                    value: d.value,
+                    limit: d.limit,
+                };
+                // The log names the first rejection of each reason.
+                if self.faults.rejected.get(d.reason.as_str()) == Some(&1) {
+                    eprintln!("columba host: rejected a command of {d}");
+                }
+                self.tell_reject(a, &d);
                 if self.faults.rejected_detail.len() < crate::MAX_REJECT_DETAIL {
-                    let d = crate::validate::detail(
-                        m,
-                        r_named,
-                        i,
-                        tick,
-                        agent.incarnation,
-                        &self.own[i],
-                        self.z[i],
-                        self.set.t_h,
-                    );
-                    let d = crate::RejectDetail {
-                        reason: r_named.name().into(),
-                        uav: i,
-                        agent: a,
-                        tick,
-                        field: d.field.into(),
-                        value: d.value,
-                        limit: d.limit,
-                    };
-                    // The log names the first rejection of each reason.
-                    if !self.faults.rejected_detail.iter().any(|e| e.reason == d.reason) {
-                        eprintln!("columba host: rejected a command of {d}");
-                    }
                     self.faults.rejected_detail.push(d);
                 }
+                let agent = &mut self.agents[a];
                 if !self.uavs[i].answered && counts_as_answer(m.tick, reason, tick) {
                     self.uavs[i].answered = true;
                     self.pending = self.pending.saturating_sub(1);
@@ -230,5 +235,12 @@ impl Host<'_> {
                 t_s: self.now.t_s,
             });
         }
+        let (first, inc) = (self.agents[a].uavs.start, self.agents[a].incarnation);
+        // Its liveness is the hello's sender's from now on (bound once the link is back).
+        if let Some(p) = self.uavs[first].publisher {
+            self.binds.push((a, p));
+        }
+        let text = format!("agent {a} incarnation {inc}: every UAV said hello; the agent is live");
+        self.verdict(a, first, inc, columba_model::info::VERDICT_ACCEPTED, "", &text);
     }
 }

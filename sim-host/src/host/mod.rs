@@ -35,6 +35,7 @@ macro_rules! link {
 }
 
 mod collect;
+mod info;
 mod report;
 mod settings;
 mod start;
@@ -84,6 +85,10 @@ struct AgentSlot {
     hello_missing: usize,
     /// When the current incarnation was started (or, for agents started by hand, the host).
     started: Instant,
+    /// What its info entry says besides its status: the last hello verdict, the last rejection.
+    told: columba_model::info::AgentInfo,
+    /// Changed since its entry was last written.
+    info_dirty: bool,
 }
 
 #[derive(Clone, Copy)]
@@ -166,6 +171,14 @@ struct Host<'a> {
     deadline: Instant,
     next_tick_at: Instant,
     lane_error: Option<anyhow::Error>,
+    /// Agents whose info entry is to be written again.
+    info_dirty: Vec<usize>,
+    /// Agents ready, and the port of their hello, whose liveness the link is to watch.
+    binds: Vec<(usize, u128)>,
+    /// Hello refusals already logged (the first of each reason is).
+    refusals_logged: Vec<info::Refusal>,
+    /// The run is over (every entry says so).
+    finished: bool,
 }
 
 /// The world's clock as the host last synchronised it.
@@ -193,6 +206,7 @@ fn shard_plan(cfg: &HostConfig, n_agents: usize, k: usize) -> Option<(crate::pla
     let eligible = cfg.host_threads != 1
         && cfg.transport == Transport::Iceoryx2
         && cfg.remote_agents.is_empty()
+        && cfg.external_agents.is_empty()
         && cfg.wake == Wake::Gate
         && cfg.wait == Wait::Block
         && cfg.mode == Mode::Lockstep
@@ -248,7 +262,9 @@ pub fn run(cfg: &HostConfig, stop: Arc<AtomicBool>, mut on_tick: impl FnMut(&Wor
                     lanes[l] * k..end
                 })
                 .collect();
+            // Agents started by hand wake over events (they have no gate): so does everyone then.
             let gate = match (&cfg.agents, cfg.wake) {
+                _ if !cfg.external_agents.is_empty() => None,
                 // About GATE_WAKE_UAVS views per FUTEX_WAKE: fewer system calls, and the first
                 // agents still start while the host publishes to the rest. The host is woken
                 // about every GATE_ANSWER_UAVS answers, to collect them while the rest still
@@ -390,6 +406,7 @@ fn inproc_agents(
                 uavs: (a * k..((a + 1) * k).min(n)).collect(),
                 wait: cfg.wait,
                 incarnation: 0,
+                incarnation_from_host: false,
                 open_timeout: Duration::from_secs(10),
                 watchdog: Duration::from_millis(250),
                 misbehave,
@@ -439,6 +456,8 @@ fn fly_over<'a>(
                     invalid_streak: 0,
                     pid: 0,
                     started: now,
+                    told: columba_model::info::AgentInfo::zeroed(),
+                    info_dirty: false,
                 }
             })
             .collect(),
@@ -485,6 +504,10 @@ fn fly_over<'a>(
         deadline: now,
         next_tick_at: now,
         lane_error: None,
+        info_dirty: Vec::new(),
+        binds: Vec::new(),
+        refusals_logged: Vec::new(),
+        finished: false,
     };
     h.sync_world(&mut world);
     let result = h.fly(&mut world, &mut ticker, &stop, t_start, on_tick);

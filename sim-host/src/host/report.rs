@@ -4,6 +4,12 @@ use super::*;
 impl Host<'_> {
     /// A stop view to every live UAV, then SIGTERM / SIGKILL for whatever is left.
     pub(super) fn stop_agents(&mut self, ticker: &mut HostTicker) {
+        // Every entry says the run is over before the stops go out.
+        self.finished = true;
+        for a in 0..self.agents.len() {
+            self.touch(a);
+        }
+        self.flush_info();
         if self.shard.is_some() {
             // Each host thread sends the stops of its agents.
             let (pool, _) = ticker.parts_mut();

@@ -17,6 +17,8 @@ pub(super) struct Settings {
     pub remote: Vec<bool>,
     /// The host spawns the remote agents too.
     pub spawn_remote: bool,
+    /// Per agent: started by hand over iceoryx2 while the host spawns the others.
+    pub external: Vec<bool>,
     /// What the host runs the Zenoh agents it spawns under.
     pub zenoh_launcher: Vec<String>,
     pub wait: Wait,
@@ -45,6 +47,8 @@ pub(super) struct Settings {
     /// The mission's target and arrival radius (the lost UAVs' outcomes).
     pub target: Vec3,
     pub r_arrive: f64,
+    /// The scenario's name (the run's info).
+    pub scenario: String,
 }
 
 impl Settings {
@@ -75,6 +79,19 @@ impl Settings {
             }
             remote[a] = true;
         }
+        let mut external = vec![false; n_agents];
+        for &a in &cfg.external_agents {
+            if a >= n_agents {
+                anyhow::bail!("external agent {a}: the run has {n_agents} agents (0-{})", n_agents.saturating_sub(1));
+            }
+            if remote[a] {
+                anyhow::bail!("agent {a} is both remote (Zenoh) and external (iceoryx2)");
+            }
+            external[a] = true;
+        }
+        if !cfg.external_agents.is_empty() && cfg.transport != Transport::Iceoryx2 {
+            anyhow::bail!("external agents are iceoryx2 agents started by hand, not {} ones", cfg.transport.name());
+        }
         if !cfg.remote_agents.is_empty() && cfg.transport != Transport::Iceoryx2 {
             anyhow::bail!("remote agents mix Zenoh into an iceoryx2 run, not into a {} one", cfg.transport.name());
         }
@@ -85,6 +102,7 @@ impl Settings {
             exe,
             remote,
             spawn_remote: cfg.spawn_remote,
+            external,
             zenoh_launcher: cfg.zenoh_launcher.clone(),
             wait: cfg.wait,
             notifies: cfg.wait.notifies(),
@@ -102,12 +120,14 @@ impl Settings {
             secret: Default::default(),
             target: columba_model::math::v3(cfg.scenario.mission.target),
             r_arrive: cfg.scenario.mission.r_arrive,
+            scenario: cfg.scenario.name.clone(),
         })
     }
 
     /// Whether the host spawns agent `a` (else it is started by hand, and restarted by its own
     /// supervisor).
     pub fn spawns(&self, a: usize) -> bool {
-        self.exe.is_some() && (!self.remote.get(a).copied().unwrap_or(false) || self.spawn_remote)
+        let external = self.external.get(a).copied().unwrap_or(false);
+        self.exe.is_some() && !external && (!self.remote.get(a).copied().unwrap_or(false) || self.spawn_remote)
     }
 }

@@ -28,6 +28,9 @@ impl Host<'_> {
         } else {
             None
         };
+        // What agents read before their hello (agents started by hand may be waiting for it).
+        let scenario = self.set.scenario.clone();
+        self.announce_run(&scenario, self.set.tick_timeout);
         for a in 0..self.agents.len() {
             // Spawning hundreds of agents on a busy machine takes seconds: stay interruptible.
             if stop.load(Ordering::Relaxed) {
@@ -135,5 +138,6 @@ impl Host<'_> {
         slot.killed_at = None;
         slot.invalid_streak = 0;
         slot.last_seen = Instant::now();
+        self.touch(a);
     }
 }

@@ -77,6 +77,7 @@ impl Host<'_> {
             Decision::RestartAt(at) => Status::Restarting(at),
             Decision::LostForGood => Status::Lost,
         };
+        self.touch(a);
     }
 
     /// Ends the agents lost while the link was busy (see [`Host::lose`]).
@@ -157,6 +158,7 @@ impl Host<'_> {
                 self.spawn(a)?;
             }
         }
+        self.flush_info();
         Ok(())
     }
 

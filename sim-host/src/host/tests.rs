@@ -38,6 +38,7 @@ fn config(t_max: f64) -> HostConfig {
         remote_agents: Vec::new(),
         spawn_remote: false,
         zenoh_launcher: Vec::new(),
+        external_agents: Vec::new(),
     }
 }
 

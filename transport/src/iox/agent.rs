@@ -25,6 +25,8 @@ type CmdPub = Publisher<Svc, [CommandWord], ()>;
 
 pub struct IoxAgent {
     agent: usize,
+    /// The incarnation it said hello as.
+    incarnation: u32,
     uavs: Vec<usize>,
     view: Subscriber<Svc, [ViewWord], ()>,
     cmd: CmdPub,
@@ -63,8 +65,12 @@ impl IoxAgent {
         }
         let icfg = cfg.space.config();
         cfg.space.check_global_mgmt().map_err(anyhow::Error::msg)?;
+        let node_name = match doubles::is(cfg.misbehave, Misbehave::OddNodeName) {
+            true => format!("columba-odd-{}", cfg.agent),
+            false => RunSpace::agent_node(cfg.agent),
+        };
         let node = NodeBuilder::new()
-            .name(&NodeName::new(&RunSpace::agent_node(cfg.agent))?)
+            .name(&NodeName::new(&node_name)?)
             .config(&icfg)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
@@ -122,16 +128,30 @@ impl IoxAgent {
                 e => anyhow::anyhow!("done notifier: {e:?}"),
             })
         })?;
+        // Started by hand: the run's info says what the host expects, and its verdict on the hello.
+        let mut told = None;
+        let mut incarnation = cfg.incarnation;
+        // (The squatter double only holds ports: it never asks.)
+        if !cfg.spawned && !doubles::is(cfg.misbehave, Misbehave::Squat) {
+            let mut info = retry_open(deadline, || super::info::InfoReader::open(&node, &cfg.space))?;
+            let me = info.check(a, &cfg.uavs, deadline)?;
+            if cfg.incarnation_from_host {
+                incarnation = super::info::expected(&me)?;
+            }
+            told = Some((info, me.verdict_seq));
+        }
         // Hello: one per UAV in one batch, once the subscriber exists, before tick 0.
         send_batch(&publisher, k, |head, cmds| {
-            (head.version, head.agent, head.tick, head.incarnation) =
-                (WIRE_VERSION, a as u32, READY_TICK, cfg.incarnation);
+            (head.version, head.agent, head.tick, head.incarnation) = (WIRE_VERSION, a as u32, READY_TICK, incarnation);
             for (c, &u) in cmds.iter_mut().zip(&cfg.uavs) {
-                *c = Command::hello(u as u32, cfg.incarnation, &cfg.secret);
+                *c = Command::hello(u as u32, incarnation, &cfg.secret);
             }
             k
         })?;
         notifier.notify()?;
+        if let Some((mut info, seq)) = told {
+            info.wait_verdict(a, seq, incarnation, deadline)?;
+        }
         let events = AgentEvents { listener, notifier };
         // Only an agent its host spawned was handed a gate.
         let gate = if cfg.spawned { Gate::inherited(cfg.agent)? } else { None };
@@ -141,6 +161,7 @@ impl IoxAgent {
         };
         Ok(IoxAgent {
             agent: a,
+            incarnation,
             uavs: cfg.uavs.clone(),
             view: sub,
             cmd: publisher,
@@ -156,6 +177,13 @@ impl IoxAgent {
             tried_foreign: false,
             node,
         })
+    }
+}
+
+impl IoxAgent {
+    /// The incarnation its hello said.
+    pub fn incarnation(&self) -> u32 {
+        self.incarnation
     }
 }
 
@@ -368,6 +396,7 @@ mod tests {
             uavs: vec![0],
             wait: crate::Wait::Block,
             incarnation: 0,
+            incarnation_from_host: false,
             open_timeout: Duration::from_secs(20),
             watchdog: Duration::from_secs(1),
             misbehave: None,

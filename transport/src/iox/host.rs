@@ -8,7 +8,7 @@ use crate::link::{DeadAgent, LaneLink, LaneOpener};
 use crate::wake::HostWake;
 use anyhow::{Context, Result};
 use columba_model::batch::{self, CommandWord, ViewBatchWriter, ViewWord, view_batch_words};
-use columba_model::wire::{Command, STOP_TICK, View};
+use columba_model::wire::{Command, READY_TICK, STOP_TICK, View};
 use columba_os::{EventFd, mono_ns};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -32,6 +32,10 @@ pub const DEAD_NOTIFIER_EVENT: usize = 15;
 type ViewPub = Publisher<Svc, [ViewWord], ()>;
 type CmdSub = Subscriber<Svc, [CommandWord], ()>;
 type ViewLoan = SampleMutUninit<Svc, [MaybeUninit<ViewWord>], ()>;
+/// The node of each publisher that said a hello (publisher id → node id), shared by every
+/// thread that drains commands: the host watches the liveness of the node that said the hello,
+/// whatever its name.
+pub type HelloNodes = Arc<Mutex<HashMap<u128, u128>>>;
 
 struct AgentServices {
     _view_svc: PubSubFactory<Svc, [ViewWord], ()>,
@@ -53,6 +57,7 @@ pub struct PortSet {
     ports: Vec<AgentData>,
     /// Each view is written here, then into its agent's batch (only what it holds).
     scratch: Box<View>,
+    hello_nodes: HelloNodes,
     // Dropped last: the ports above belong to it (None: they belong to the host's node).
     _node: Option<Node<Svc>>,
 }
@@ -68,7 +73,13 @@ fn view_publisher(svc: &PubSubFactory<Svc, [ViewWord], ()>, k: usize) -> Result<
 impl PortSet {
     /// Opens the services of `agents` (the host created them) on a node of the calling thread,
     /// `columba-host-shard-K`, and creates their host-side ports.
-    pub fn open(space: &RunSpace, packing: Packing, agents: std::ops::Range<usize>, shard: usize) -> Result<PortSet> {
+    pub fn open(
+        space: &RunSpace,
+        packing: Packing,
+        agents: std::ops::Range<usize>,
+        shard: usize,
+        hello_nodes: HelloNodes,
+    ) -> Result<PortSet> {
         let node = NodeBuilder::new()
             .name(&NodeName::new(&format!("{}-shard-{shard}", crate::ipc::HOST_NODE))?)
             .config(&space.config())
@@ -93,7 +104,7 @@ impl PortSet {
                 batch: None,
             });
         }
-        Ok(PortSet { agents, packing, ports, scratch: View::boxed(), _node: Some(node) })
+        Ok(PortSet { agents, packing, ports, scratch: View::boxed(), hello_nodes, _node: Some(node) })
     }
 
     /// The agents whose ports these are.
@@ -151,11 +162,18 @@ impl PortSet {
     /// Calls `f(command, publisher id)` with every command waiting from agent `a`.
     pub fn drain(&mut self, a: usize, f: &mut dyn FnMut(&Command, u128)) -> Result<()> {
         let k = self.packing.uavs(a).len();
-        let port = self.port(a)?;
+        self.port(a)?;
+        let (port, hello_nodes) = (&mut self.ports[a - self.agents.start], &self.hello_nodes);
         while let Some(s) = port.cmd.receive().map_err(|e| anyhow::anyhow!("receive commands: {e:?}"))? {
             let publisher = s.header().publisher_id().value();
             match batch::commands(batch::words(s.payload()), k) {
-                Ok((_, cmds)) => cmds.iter().for_each(|c| f(c, publisher)),
+                Ok((head, cmds)) => {
+                    if head.tick == READY_TICK {
+                        let node = s.header().node_id().value();
+                        hello_nodes.lock().unwrap_or_else(|e| e.into_inner()).insert(publisher, node);
+                    }
+                    cmds.iter().for_each(|c| f(c, publisher))
+                }
                 Err(e) => eprintln!("columba host: a command batch of agent {a} refused: {e}"),
             }
         }
@@ -198,6 +216,8 @@ struct AgentPorts {
 pub struct IoxHost {
     _data: Vec<AgentServices>,
     agents: Vec<AgentPorts>,
+    /// The run's info blackboard.
+    info: super::info::InfoBoard,
     // Dropped last: the ports above belong to it.
     _node: Node<Svc>,
 }
@@ -270,8 +290,16 @@ impl IoxHost {
             let done = done_svc.listener_builder().create().context("done listener")?;
             agents.push(AgentPorts { _wake_svc: wake_svc, _done_svc: done_svc, wake, done });
         }
-        let set = PortSet { agents: own, packing, ports, scratch: View::boxed(), _node: None };
-        Ok((IoxHost { _data: data, agents, _node: node }, set))
+        let info = super::info::InfoBoard::create(&node, space, n_agents)?;
+        let set = PortSet {
+            agents: own,
+            packing,
+            ports,
+            scratch: View::boxed(),
+            hello_nodes: HelloNodes::default(),
+            _node: None,
+        };
+        Ok((IoxHost { _data: data, agents, info, _node: node }, set))
     }
 
     /// Wakes agent `a`.
@@ -405,6 +433,7 @@ pub struct GateSpec {
 /// What opens the lanes of a sharded run.
 struct LaneSpec {
     gate: Arc<Gate>,
+    hello_nodes: HelloNodes,
     /// Each lane's agents.
     agents: Vec<std::ops::Range<usize>>,
     packing: Packing,
@@ -483,7 +512,13 @@ pub fn with_link<R>(
             made = Some(gate.clone());
             if g.lanes.len() > 1 {
                 let agents = lane_agents(&g.lanes, n_agents);
-                lanes = Some(LaneSpec { gate: gate.clone(), agents, packing, space: space.clone() });
+                lanes = Some(LaneSpec {
+                    gate: gate.clone(),
+                    hello_nodes: ports.hello_nodes.clone(),
+                    agents,
+                    packing,
+                    space: space.clone(),
+                });
             }
             Box::new(HostGate::new(gate, g.lanes.len() - 1, Some(events)))
         }
@@ -496,20 +531,27 @@ pub fn with_link<R>(
 }
 
 /// Agent nodes of the run that iceoryx2 reports dead, each with the instant the listing began
-/// and the pid of the node's creator; a dead node whose agent has a live node of the same name
-/// is not reported (an earlier incarnation, or a node of a process that is not the agent).
-pub fn dead_agent_nodes(config: &iceoryx2::config::Config, dead: &mut Vec<DeadAgent>) {
+/// and the pid of the node's creator. An agent bound to the node that said its hello (`bound`) is
+/// dead when that node is, whatever its name; an agent not bound yet by a dead node named
+/// `columba-agent-A`, unless a live node has the same name (an earlier incarnation, or a node of
+/// a process that is not the agent).
+pub fn dead_agent_nodes(config: &iceoryx2::config::Config, bound: &HashMap<usize, u128>, dead: &mut Vec<DeadAgent>) {
     use iceoryx2::node::NodeView;
     let at = Instant::now();
+    let by_node: HashMap<u128, usize> = bound.iter().map(|(&a, &n)| (n, a)).collect();
     let agent_of = |d: &Option<iceoryx2::node::NodeDetails>| {
-        d.as_ref().and_then(|d| d.name().as_str().strip_prefix("columba-agent-").and_then(|s| s.parse().ok()))
+        d.as_ref()
+            .and_then(|d| d.name().as_str().strip_prefix("columba-agent-").and_then(|s| s.parse::<usize>().ok()))
+            .filter(|a| !bound.contains_key(a))
     };
     let (mut found, mut alive) = (Vec::new(), Vec::new());
     let _ = Node::<Svc>::list(config, |st| {
         match &st {
             NodeState::Dead(v) => {
-                if let Some(agent) = agent_of(v.details()) {
-                    let pid = v.id().pid::<Svc>().ok().map(|p| p.value() as u32);
+                let pid = v.id().pid::<Svc>().ok().map(|p| p.value() as u32);
+                if let Some(&agent) = by_node.get(&v.id().value()) {
+                    dead.push(DeadAgent { agent, seen_at: at, pid });
+                } else if let Some(agent) = agent_of(v.details()) {
                     found.push(DeadAgent { agent, seen_at: at, pid });
                 }
             }
@@ -530,6 +572,8 @@ pub fn dead_agent_nodes(config: &iceoryx2::config::Config, dead: &mut Vec<DeadAg
 /// found.
 pub struct NodeWatch {
     found: Arc<Mutex<Vec<DeadAgent>>>,
+    /// Agent → the node that said its hello.
+    bound: Arc<Mutex<HashMap<usize, u128>>>,
     /// Dropping it ends the thread's pause, and the thread.
     stop: Option<mpsc::Sender<()>>,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -543,8 +587,9 @@ const NODE_CHECK_DUTY: u32 = 20;
 impl NodeWatch {
     pub fn start(config: iceoryx2::config::Config) -> Result<NodeWatch> {
         let found = Arc::new(Mutex::new(Vec::new()));
+        let bound = Arc::new(Mutex::new(HashMap::new()));
         let (stop, stopped) = mpsc::channel::<()>();
-        let f = found.clone();
+        let (f, b) = (found.clone(), bound.clone());
         let thread = std::thread::Builder::new()
             .name("node-watch".into())
             .spawn(move || {
@@ -552,7 +597,8 @@ impl NodeWatch {
                 let mut dead = Vec::new();
                 loop {
                     let t0 = Instant::now();
-                    dead_agent_nodes(&config, &mut dead);
+                    let bound = b.lock().unwrap_or_else(|e| e.into_inner()).clone();
+                    dead_agent_nodes(&config, &bound, &mut dead);
                     if !dead.is_empty() {
                         f.lock().unwrap_or_else(|e| e.into_inner()).append(&mut dead);
                     }
@@ -563,7 +609,12 @@ impl NodeWatch {
                 }
             })
             .context("starting the dead-node watch")?;
-        Ok(NodeWatch { found, stop: Some(stop), thread: Some(thread) })
+        Ok(NodeWatch { found, bound, stop: Some(stop), thread: Some(thread) })
+    }
+
+    /// From now on agent `a` is dead when node `node` is.
+    pub fn bind(&self, a: usize, node: u128) {
+        self.bound.lock().unwrap_or_else(|e| e.into_inner()).insert(a, node);
     }
 
     /// Moves what the watch found since the last call onto `dead`.
@@ -639,11 +690,12 @@ impl crate::link::HostLink for IoxLink<'_> {
     }
     /// Lane `l`'s agents on a node of the calling thread's, `columba-host-shard-{l + 1}`.
     fn lane_opener(&self) -> Option<LaneOpener> {
-        let LaneSpec { gate, agents, packing, space } = self.lanes.as_ref()?;
+        let LaneSpec { gate, hello_nodes, agents, packing, space } = self.lanes.as_ref()?;
         let (gate, agents, packing, space) = (gate.clone(), agents.clone(), *packing, space.clone());
+        let hello_nodes = hello_nodes.clone();
         Some(Arc::new(move |l| {
             let range = agents.get(l).cloned().ok_or_else(|| anyhow::anyhow!("no lane {l}"))?;
-            let ports = PortSet::open(&space, packing, range, l + 1)?;
+            let ports = PortSet::open(&space, packing, range, l + 1, hello_nodes.clone())?;
             let lane = IoxLane { ports, wake: HostGate::new(gate.clone(), l, None) };
             Ok(Box::new(lane) as Box<dyn LaneLink>)
         }))
@@ -653,5 +705,17 @@ impl crate::link::HostLink for IoxLink<'_> {
     }
     fn cleanup_dead(&mut self) {
         crate::ipc::cleanup_dead_nodes(&self.config);
+    }
+    fn bind(&mut self, a: usize, publisher: u128) {
+        let node = self.ports.hello_nodes.lock().unwrap_or_else(|e| e.into_inner()).get(&publisher).copied();
+        if let Some(node) = node {
+            self.watch.bind(a, node);
+        }
+    }
+    fn announce_run(&mut self, info: &columba_model::info::RunInfo) {
+        self.host.info.set_run(info);
+    }
+    fn announce(&mut self, a: usize, info: &columba_model::info::AgentInfo) {
+        self.host.info.set_agent(a, info);
     }
 }

@@ -4,4 +4,5 @@
 //! holds the two ways a tick's wake-ups travel (events, the tick gate), each with both sides.
 pub mod agent;
 pub mod host;
+pub mod info;
 pub mod wake;
