@@ -82,12 +82,12 @@ fn a_hello_without_the_runs_secret_is_refused_and_counted() {
     let host = spawn_on(&["host", "--agents", "external", "--json", "--ready-timeout-s", "10", "--run-id", &id], &scn);
     wait_claimed(&id);
     // It says hello for UAV 3 before the agent of UAV 3, with a secret that is not the run's:
-    // refused, it is told why and exits, and frees the ports.
-    let squatter = intruder(&id, 3, &["--secret-file", wrong.to_str().unwrap(), "--open-timeout-s", "20"]);
+    // refused without a verdict (it cannot change what the run's agents read), it gives up and
+    // frees the ports.
+    let squatter = intruder(&id, 3, &["--secret-file", wrong.to_str().unwrap(), "--open-timeout-s", "2"]);
     let o = squatter.wait_with_output().unwrap();
     let e = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(5), "{e}");
-    assert!(e.contains("refused the hello (wrong-secret)") && e.contains("secret"), "{e}");
+    assert!(!o.status.success() && e.contains("no verdict") && e.contains("check the secret"), "{e}");
     let agents: Vec<Child> = (0..10).map(|a| intruder(&id, a, &[])).collect();
     let out = host.wait_with_output().unwrap();
     let v = json(&out);

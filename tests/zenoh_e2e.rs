@@ -30,6 +30,14 @@ fn agent(ep: &str, id: &str, uav: usize, extra: &[&str]) -> Child {
         .unwrap()
 }
 
+/// Agents by hand, the first of them agent `first`: each exits successfully within 5 s.
+fn assert_agents_exit_ok(agents: &mut [Child], first: usize) {
+    for (u, a) in agents.iter_mut().enumerate() {
+        let s = wait_exit(a, Duration::from_secs(5)).unwrap_or_else(|| panic!("agent {} still running", u + first));
+        assert!(s.success(), "agent {}: {s}", u + first);
+    }
+}
+
 fn wait_exit(c: &mut Child, within: Duration) -> Option<std::process::ExitStatus> {
     let t0 = Instant::now();
     while t0.elapsed() < within {
@@ -111,10 +119,7 @@ fn a_remote_agent_killed_is_lost_by_liveliness_and_rejoins_as_its_next_incarnati
     let r = &v["faults"]["restarts"];
     assert_eq!(r.as_array().unwrap().len(), 1, "{}", v["faults"]);
     assert_eq!((r[0]["agent"].as_u64(), r[0]["incarnation"].as_u64()), (Some(4), Some(1)));
-    for (u, a) in agents.iter_mut().enumerate() {
-        let s = wait_exit(a, Duration::from_secs(5)).unwrap_or_else(|| panic!("agent {u} still running"));
-        assert!(s.success(), "agent {u}: {s}");
-    }
+    assert_agents_exit_ok(&mut agents, 0);
     assert_nothing_left(&id);
 }
 
@@ -212,10 +217,7 @@ fn a_mixed_run_of_shared_memory_and_zenoh_agents_matches_sim() {
     for a in &v["agents"].as_array().unwrap()[5..] {
         assert_eq!((a["exit"].as_str(), a["pid"].is_null()), (Some("external"), true), "{a}");
     }
-    for (u, a) in remote.iter_mut().enumerate() {
-        let s = wait_exit(a, Duration::from_secs(5)).unwrap_or_else(|| panic!("remote agent {} still running", u + 5));
-        assert!(s.success(), "remote agent {}: {s}", u + 5);
-    }
+    assert_agents_exit_ok(&mut remote, 5);
     assert_nothing_left(&id);
 }
 
@@ -255,9 +257,6 @@ fn a_remote_agent_of_a_mixed_run_is_lost_by_liveliness_and_rejoins_while_the_loc
     let a = &v["agents"].as_array().unwrap();
     assert!(a[..6].iter().all(|a| a["transport"] == "iceoryx2" && a["exit"] == "exit 0"), "{}", v["agents"]);
     assert!(a[6..].iter().all(|a| a["transport"] == "zenoh"), "{}", v["agents"]);
-    for (u, a) in remote.iter_mut().enumerate() {
-        let s = wait_exit(a, Duration::from_secs(5)).unwrap_or_else(|| panic!("remote agent {} still running", u + 6));
-        assert!(s.success(), "remote agent {}: {s}", u + 6);
-    }
+    assert_agents_exit_ok(&mut remote, 6);
     assert_nothing_left(&id);
 }

@@ -119,14 +119,7 @@ impl ZenohNet {
 
     /// `exe` under the launcher.
     pub fn command(&self, exe: &std::path::Path) -> std::process::Command {
-        match self.launcher.split_first() {
-            Some((first, rest)) => {
-                let mut c = std::process::Command::new(first);
-                c.args(rest).arg(exe);
-                c
-            }
-            None => std::process::Command::new(exe),
-        }
+        columba_host::supervisor::launched(&self.launcher, exe)
     }
 }
 

@@ -12,6 +12,20 @@ pub struct Percentiles {
     pub max_us: f64,
 }
 
+impl Percentiles {
+    /// Of a histogram in nanoseconds.
+    fn of<T: hdrhistogram::Counter>(h: &Histogram<T>) -> Percentiles {
+        let us = |v: u64| v as f64 / 1000.0;
+        Percentiles {
+            count: h.len(),
+            p50_us: us(h.value_at_quantile(0.5)),
+            p99_us: us(h.value_at_quantile(0.99)),
+            p999_us: us(h.value_at_quantile(0.999)),
+            max_us: us(h.max()),
+        }
+    }
+}
+
 /// One histogram in nanoseconds (3 significant digits, up to 100 s).
 pub struct Recorder(Histogram<u64>);
 
@@ -26,15 +40,7 @@ impl Recorder {
         let _ = self.0.record(ns.clamp(1, 100_000_000_000));
     }
     pub fn percentiles(&self) -> Percentiles {
-        let h = &self.0;
-        let us = |v: u64| v as f64 / 1000.0;
-        Percentiles {
-            count: h.len(),
-            p50_us: us(h.value_at_quantile(0.5)),
-            p99_us: us(h.value_at_quantile(0.99)),
-            p999_us: us(h.value_at_quantile(0.999)),
-            max_us: us(h.max()),
-        }
+        Percentiles::of(&self.0)
     }
 }
 
@@ -56,15 +62,7 @@ impl SmallRecorder {
         let _ = self.0.record(ns.clamp(64, 100_000_000_000));
     }
     pub fn percentiles(&self) -> Percentiles {
-        let h = &self.0;
-        let us = |v: u64| v as f64 / 1000.0;
-        Percentiles {
-            count: h.len(),
-            p50_us: us(h.value_at_quantile(0.5)),
-            p99_us: us(h.value_at_quantile(0.99)),
-            p999_us: us(h.value_at_quantile(0.999)),
-            max_us: us(h.max()),
-        }
+        Percentiles::of(&self.0)
     }
 }
 

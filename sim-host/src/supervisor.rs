@@ -51,14 +51,7 @@ impl Supervisor {
         incarnation: u32,
         launch: Launch,
     ) -> std::io::Result<u32> {
-        let mut cmd = match launch.launcher.split_first() {
-            Some((first, rest)) => {
-                let mut c = Command::new(first);
-                c.args(rest).arg(exe);
-                c
-            }
-            None => Command::new(exe),
-        };
+        let mut cmd = launched(&launch.launcher, exe);
         cmd.args(args).stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::inherit());
         cmd.envs(launch.env);
         columba_os::ChildSetup { own_group: true, placement: launch.placement, keep_fd: launch.keep_fd }
@@ -148,5 +141,18 @@ impl Drop for Supervisor {
                 a.exit = c.wait().ok();
             }
         }
+    }
+}
+
+/// `exe`, or `launcher` with `exe` as its last argument (a command that execs it, e.g. `ip netns
+/// exec NS`), as a command to add arguments to.
+pub fn launched(launcher: &[String], exe: &std::path::Path) -> Command {
+    match launcher.split_first() {
+        Some((first, rest)) => {
+            let mut c = Command::new(first);
+            c.args(rest).arg(exe);
+            c
+        }
+        None => Command::new(exe),
     }
 }

@@ -248,9 +248,9 @@ mod tests {
         assert!(!counts_as_answer(c.tick, Some(Reject::Version), 10), "a hello never answers");
     }
 
-    #[test]
-    fn validation_reasons() {
-        let own = OwnParams {
+    /// A UAV type of 12–25 m/s climbing at most 5 m/s.
+    fn test_type() -> OwnParams {
+        OwnParams {
             v_min: 12.0,
             v_max: 25.0,
             turn_rate: 0.3,
@@ -259,7 +259,12 @@ mod tests {
             target: [0.0; 3],
             informed: 0,
             rank: 3,
-        };
+        }
+    }
+
+    #[test]
+    fn validation_reasons() {
+        let own = test_type();
         let mut c = Command::zeroed();
         c.version = WIRE_VERSION;
         c.uav = 2;
@@ -298,16 +303,7 @@ mod tests {
 
     #[test]
     fn a_rejections_detail_names_the_field_its_value_and_its_range() {
-        let own = OwnParams {
-            v_min: 12.0,
-            v_max: 25.0,
-            turn_rate: 0.3,
-            climb_max: 5.0,
-            r_sense: 150.0,
-            target: [0.0; 3],
-            informed: 0,
-            rank: 3,
-        };
+        let own = test_type();
         let mut c = Command::zeroed();
         (c.version, c.uav, c.tick, c.incarnation, c.v_c, c.h_c) = (WIRE_VERSION, 2, 7, 1, 20.0, 105.0);
         let judge = |c: &Command| {

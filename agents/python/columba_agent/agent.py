@@ -462,7 +462,8 @@ class _Agent:
             if now >= deadline:
                 raise AgentError(
                     f"the host of run {self.space.run_id} gave no verdict on the hello of agent {self.agent} "
-                    f"(incarnation {incarnation}) in {timeout:g} s"
+                    f"(incarnation {incarnation}) in {timeout:g} s; a hello without the run's secret gets "
+                    f"none: check the secret"
                 )
             time.sleep(0.002)
 

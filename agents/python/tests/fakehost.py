@@ -252,7 +252,9 @@ class FakeHost:
         elif refusal is not None:
             why = refusal
         if why is not None:
-            self.verdict(a, c.uav, c.incarnation, wire.VERDICT_REFUSED, why[0], why[1])
+            # Like the host: a hello without the secret gets no verdict.
+            if why[0] != "wrong-secret":
+                self.verdict(a, c.uav, c.incarnation, wire.VERDICT_REFUSED, why[0], why[1])
             return
         s["hello"].add(c.uav)
         if s["hello"] >= set(self.uavs(a)):

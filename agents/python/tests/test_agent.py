@@ -170,11 +170,13 @@ class Serve(unittest.TestCase):
 
     def test_a_wrong_secret_or_incarnation_is_refused_and_the_right_ones_come_from_the_run(self):
         h = self.host("secret", expect=3)
-        a = Agent(h.space.run_id, [0], secret="00" * 16)
+        # Without the secret: refused without a verdict (a process that does not know the secret
+        # must not change what the run's agents read); the agent gives up and says why.
+        a = Agent(h.space.run_id, [0], secret="00" * 16, ready_timeout=0.5)
         h.wait_hellos(1.0)
         a.join()
-        self.assertIsInstance(a.error, HelloRefused)
-        self.assertEqual(a.error.reason, "wrong-secret")
+        self.assertNotIsInstance(a.error, HelloRefused)
+        self.assertIn("check the secret", str(a.error))
         a = Agent(h.space.run_id, [0], incarnation=2)
         h.wait_hellos(1.0)
         a.join()

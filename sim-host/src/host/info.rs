@@ -162,8 +162,8 @@ impl Host<'_> {
                 why.name()
             );
         }
-        // A process without the secret cannot overwrite a live agent's verdict.
-        if why == Refusal::WrongSecret && self.agents[a].status == Status::Live {
+        // A process without the secret cannot change what the run's agents read.
+        if why == Refusal::WrongSecret {
             return;
         }
         self.verdict(a, uav, inc, wi::VERDICT_REFUSED, why.name(), &text);

@@ -166,7 +166,10 @@ impl InfoReader {
                 }
             }
             if Instant::now() >= deadline {
-                anyhow::bail!("no verdict of the host on the hello of agent {a} (incarnation {inc})");
+                anyhow::bail!(
+                    "no verdict of the host on the hello of agent {a} (incarnation {inc}); a hello without the run's \
+                     secret gets none: check the secret"
+                );
             }
             std::thread::sleep(POLL);
         }
