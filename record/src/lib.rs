@@ -11,12 +11,12 @@
 //!
 //! Channels (topic: schema), all `jsonschema` / `json`, log time = simulated time in ns:
 //! - `/scenario`: `columba.Scenario`: once, the scenario (TOML, rules applied), seed, controller.
-//! - `/uavs`: `columba.UavStates`: per tick, every UAV's position, velocity, heading, mode, temporary target, rank, informed, lost.
+//! - `/uavs`: `columba.UavStates`: per tick, every UAV's position, velocity, heading, mode (a number), temporary target, rank, informed, lost.
 //! - `/metrics`: `columba.TickMetrics`: per tick (docs/model.md §9 metrics as of that tick).
 //! - `/latency`: `columba.LatencySample`: per tick, wall time since the previous tick.
 //! - `/latency/summary`: `columba.LatencySummary`: once at the end of a distributed run.
 //! - `/faults`: `columba.FaultEvent`: a UAV flagged lost or recovered, the host's losses, restarts, rejected commands.
-//! - `/summary`: `columba.Summary`: once at the end, the `--json` object of the command.
+//! - `/summary`: `columba.Summary`: once at the end, the `--json` object of the command as text.
 //! - `/scene`: `foxglove.SceneUpdate`: per tick, UAVs as arrows coloured by mode, target, temporary targets; obstacles every 10 ticks.
 pub mod read;
 pub mod scene;
@@ -72,17 +72,36 @@ impl From<[f64; 3]> for Xyz {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Xy {
-    pub x: f64,
-    pub y: f64,
+/// A UAV's interaction mode, a number on the wire (`0` egalitarian, `1` hierarchical: the
+/// schema's name table), so that a plot can draw it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    Egalitarian = 0,
+    Hierarchical = 1,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Mode {
-    Egalitarian,
-    Hierarchical,
+impl Serialize for Mode {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_u8(*self as u8)
+    }
+}
+
+impl<'de> Deserialize<'de> for Mode {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        match u8::deserialize(d)? {
+            0 => Ok(Mode::Egalitarian),
+            1 => Ok(Mode::Hierarchical),
+            m => Err(serde::de::Error::custom(format!("mode {m}: expected 0 (egalitarian) or 1 (hierarchical)"))),
+        }
+    }
+}
+
+/// A UAV's temporary target: `active`, and where (m, horizontal; 0, 0 when not active).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TempTarget {
+    pub active: bool,
+    pub x: f64,
+    pub y: f64,
 }
 
 /// One UAV at one tick: the element of `/uavs`. Plain data, copied in the hot path.
@@ -100,8 +119,8 @@ pub struct UavRecord {
     /// Climb rate ż (m/s).
     pub climb_rate: f64,
     pub mode: Mode,
-    /// The active temporary target (m, horizontal), null when none.
-    pub temp_target: Option<Xy>,
+    /// The temporary target.
+    pub temp_target: TempTarget,
     pub rank: u32,
     pub informed: bool,
     pub lost: bool,
@@ -121,7 +140,10 @@ impl UavRecord {
             heading: s.heading,
             climb_rate: s.zdot,
             mode: if w.mode_h(i) { Mode::Hierarchical } else { Mode::Egalitarian },
-            temp_target: (c.temp_active != 0).then_some(Xy { x: c.temp_target[0], y: c.temp_target[1] }),
+            temp_target: match c.temp_active != 0 {
+                true => TempTarget { active: true, x: c.temp_target[0], y: c.temp_target[1] },
+                false => TempTarget { active: false, x: 0.0, y: 0.0 },
+            },
             rank: w.rank(i),
             informed: w.is_informed(i),
             lost: w.is_lost(i),
@@ -175,9 +197,113 @@ pub struct FaultEvent {
     pub kind: String,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub uav: Option<usize>,
-    /// The host's record of the event (fields of `faults` in `columba run --json`).
-    #[serde(default, skip_serializing_if = "serde_json::Value::is_null")]
-    pub detail: serde_json::Value,
+    /// The host's record of the event (fields of `faults` in `columba run --json`), each field
+    /// only where the kind has it: `agent-loss` agent, incarnation, path, detection_ms, injected;
+    /// `restart` agent, uavs, incarnation; `outcome` state, losses, final_incarnation,
+    /// within_arrival; `rejected` the counts by reason.
+    #[serde(flatten)]
+    pub detail: FaultDetail,
+}
+
+/// The typed fields of a [`FaultEvent`] (absent where its kind has none).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct FaultDetail {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub agent: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub incarnation: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detection_ms: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub injected: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub uavs: Option<Vec<u64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub losses: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_incarnation: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub within_arrival: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rejected: Option<Vec<RejectCount>>,
+}
+
+/// Rejected commands of one reason.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RejectCount {
+    pub reason: String,
+    pub count: u64,
+}
+
+impl FaultDetail {
+    /// The fields of a host record `e` (one entry of `faults.losses`, `.restarts`, `.outcomes`).
+    fn of(e: &serde_json::Value) -> FaultDetail {
+        let u = |k: &str| e[k].as_u64();
+        FaultDetail {
+            agent: u("agent"),
+            incarnation: u("incarnation"),
+            path: e["path"].as_str().map(str::to_string),
+            detection_ms: e["detection_ms"].as_f64(),
+            injected: e["injected"].as_bool(),
+            uavs: e["uavs"].as_array().map(|a| a.iter().filter_map(|v| v.as_u64()).collect()),
+            state: e["state"].as_str().map(str::to_string),
+            losses: u("losses"),
+            final_incarnation: u("final_incarnation"),
+            within_arrival: e["within_arrival"].as_bool(),
+            rejected: None,
+        }
+    }
+}
+
+impl std::fmt::Display for FaultDetail {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut parts = Vec::new();
+        let mut put = |k: &str, v: Option<String>| {
+            if let Some(v) = v {
+                parts.push(format!("{k} {v}"));
+            }
+        };
+        put("agent", self.agent.map(|v| v.to_string()));
+        put("incarnation", self.incarnation.map(|v| v.to_string()));
+        put("path", self.path.clone());
+        put("detected in ms", self.detection_ms.map(|v| format!("{v:.1}")));
+        put("injected", self.injected.map(|v| v.to_string()));
+        put("uavs", self.uavs.as_ref().map(|v| format!("{v:?}")));
+        put("state", self.state.clone());
+        put("losses", self.losses.map(|v| v.to_string()));
+        put("final incarnation", self.final_incarnation.map(|v| v.to_string()));
+        put("within arrival", self.within_arrival.map(|v| v.to_string()));
+        let rejected = self
+            .rejected
+            .as_ref()
+            .map(|r| r.iter().map(|c| format!("{} {}", c.count, c.reason)).collect::<Vec<_>>().join(", "));
+        put("rejected", rejected);
+        write!(f, "{}", parts.join(", "))
+    }
+}
+
+/// `/summary`: the run's result, its `--json` object as text (its shape differs between `sim`
+/// and `run`), with the fields a replay checks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SummaryRecord {
+    pub trajectory_hash: String,
+    pub interrupted: bool,
+    /// The `--json` object of the command.
+    pub report: String,
+}
+
+impl SummaryRecord {
+    pub fn of(report: &serde_json::Value) -> SummaryRecord {
+        SummaryRecord {
+            trajectory_hash: report["trajectory_hash"].as_str().unwrap_or_default().to_string(),
+            interrupted: report["interrupted"].as_bool().unwrap_or(false),
+            report: report.to_string(),
+        }
+    }
 }
 
 /// `/scenario`: what a replay needs to rebuild the run.
@@ -281,12 +407,15 @@ pub fn fault_events(faults: &serde_json::Value, t_end: f64) -> Vec<FaultEvent> {
     for (key, kind) in [("losses", "agent-loss"), ("restarts", "restart"), ("outcomes", "outcome")] {
         for e in faults[key].as_array().into_iter().flatten() {
             let t = e["t_s"].as_f64().unwrap_or(t_end);
-            out.push(FaultEvent { t, kind: kind.into(), uav: uav(e), detail: e.clone() });
+            out.push(FaultEvent { t, kind: kind.into(), uav: uav(e), detail: FaultDetail::of(e) });
         }
     }
     let rejected = &faults["rejected"];
     if rejected.as_object().is_some_and(|m| m.values().any(|v| v.as_u64().unwrap_or(0) > 0)) {
-        out.push(FaultEvent { t: t_end, kind: "rejected".into(), uav: None, detail: rejected.clone() });
+        let counts = rejected.as_object().into_iter().flatten();
+        let rejected = counts.map(|(k, v)| RejectCount { reason: k.clone(), count: v.as_u64().unwrap_or(0) }).collect();
+        let detail = FaultDetail { rejected: Some(rejected), ..Default::default() };
+        out.push(FaultEvent { t: t_end, kind: "rejected".into(), uav: None, detail });
     }
     out.sort_by(|a, b| a.t.total_cmp(&b.t));
     out

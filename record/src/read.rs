@@ -159,7 +159,12 @@ impl Recording {
                         n_uavs = self.parse::<UavStates>(topic, data)?.uavs.len();
                     }
                 }
-                TOPIC_SUMMARY => summary = Some(self.parse(topic, data)?),
+                TOPIC_SUMMARY => {
+                    let s: crate::SummaryRecord = self.parse(topic, data)?;
+                    let report = serde_json::from_str(&s.report)
+                        .map_err(|e| fmt_err(&self.path, format!("{topic}: its report: {e}")))?;
+                    summary = Some(report);
+                }
                 TOPIC_LATENCY_SUMMARY => latency = Some(self.parse(topic, data)?),
                 TOPIC_FAULTS => faults.push(self.parse(topic, data)?),
                 _ => {}
@@ -213,11 +218,8 @@ pub fn first_field_difference(rec: &UavRecord, now: &UavRecord) -> Option<(&'sta
     if rec.mode != now.mode {
         return Some(("mode", dbg(&rec.mode), dbg(&now.mode)));
     }
-    let tt_eq = match (rec.temp_target, now.temp_target) {
-        (None, None) => true,
-        (Some(a), Some(b)) => bits_eq(a.x, b.x) && bits_eq(a.y, b.y),
-        _ => false,
-    };
+    let (a, b) = (rec.temp_target, now.temp_target);
+    let tt_eq = a.active == b.active && bits_eq(a.x, b.x) && bits_eq(a.y, b.y);
     if !tt_eq {
         return Some(("temp_target", dbg(&rec.temp_target), dbg(&now.temp_target)));
     }

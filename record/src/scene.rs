@@ -273,7 +273,8 @@ impl SceneBuilder {
                 let d = 0.3 * a;
                 swarm.spheres.push(Sphere { pose: at(v3r(p.x, p.y, p.z + 0.3 * a)), size: v3(d, d, d), color: RED });
             }
-            if let Some(tt) = u.temp_target {
+            let tt = u.temp_target;
+            if tt.active {
                 let d = 0.4 * a;
                 temp.spheres.push(Sphere { pose: at(v3r(tt.x, tt.y, p.z)), size: v3(d, d, d), color: YELLOW });
                 line.points.push(v3r(p.x, p.y, p.z));

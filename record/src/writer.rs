@@ -72,7 +72,8 @@ pub fn schemas() -> Vec<(&'static str, &'static str, serde_json::Value)> {
     let int = json!({ "type": "integer" });
     let boolean = json!({ "type": "boolean" });
     let string = json!({ "type": "string" });
-    let any = json!({});
+    let pct = json!({ "type": "object", "title": "columba.Percentiles", "description": "Microseconds", "properties": {
+        "count": int, "p50_us": num, "p99_us": num, "p999_us": num, "max_us": num } });
     let tick_t = |mut p: serde_json::Value| {
         p["tick"] = json!({ "type": "integer", "description": "Control tick after which this was taken" });
         p["t"] = json!({ "type": "number", "description": "Simulated time (s)" });
@@ -80,8 +81,9 @@ pub fn schemas() -> Vec<(&'static str, &'static str, serde_json::Value)> {
     };
     let uav = json!({ "type": "object", "properties": {
         "id": int, "position": xyz(), "velocity": xyz(), "speed": num, "heading": num, "climb_rate": num,
-        "mode": { "type": "string", "enum": ["egalitarian", "hierarchical"] },
-        "temp_target": { "type": ["object", "null"], "properties": { "x": num, "y": num } },
+        "mode": { "type": "integer", "enum": [0, 1], "description": "0 egalitarian, 1 hierarchical" },
+        "temp_target": { "type": "object", "description": "x, y (m) are 0 when not active",
+            "properties": { "active": boolean, "x": num, "y": num } },
         "rank": int, "informed": boolean, "lost": boolean } });
     vec![
         (
@@ -131,7 +133,7 @@ pub fn schemas() -> Vec<(&'static str, &'static str, serde_json::Value)> {
             object(
                 "columba.LatencySummary",
                 "The host's latency percentiles (downlink, compute, uplink, round_trip, tick)",
-                json!({ "downlink": any, "compute": any, "uplink": any, "round_trip": any, "tick": any }),
+                json!({ "downlink": pct, "compute": pct, "uplink": pct, "round_trip": pct, "tick": pct }),
             ),
         ),
         (
@@ -140,10 +142,22 @@ pub fn schemas() -> Vec<(&'static str, &'static str, serde_json::Value)> {
             object(
                 "columba.FaultEvent",
                 "A fault: a UAV flagged lost or recovered, an agent loss, a restart, rejected commands",
-                json!({ "t": num, "kind": string, "uav": int, "detail": any }),
+                json!({ "t": num, "kind": string, "uav": int, "agent": int, "incarnation": int, "path": string,
+                "detection_ms": num, "injected": boolean, "uavs": { "type": "array", "items": int }, "state": string,
+                "losses": int, "final_incarnation": int, "within_arrival": boolean,
+                "rejected": { "type": "array", "items": { "type": "object", "title": "columba.RejectCount",
+                    "properties": { "reason": string, "count": int } } } }),
             ),
         ),
-        (TOPIC_SUMMARY, "columba.Summary", object("columba.Summary", "The result of the run (--json)", json!({}))),
+        (
+            TOPIC_SUMMARY,
+            "columba.Summary",
+            object(
+                "columba.Summary",
+                "The result of the run: its --json object as text, and the fields a replay checks",
+                json!({ "trajectory_hash": string, "interrupted": boolean, "report": string }),
+            ),
+        ),
     ]
 }
 
@@ -236,7 +250,7 @@ impl McapSink {
                     t: f.t,
                     kind: kind.into(),
                     uav: Some(u.id as usize),
-                    detail: serde_json::Value::Null,
+                    detail: Default::default(),
                 });
             }
         }
@@ -268,7 +282,7 @@ impl McapSink {
                 self.put(self.ch.latency_summary, t, l)?;
             }
             if !end.summary.is_null() {
-                self.put(self.ch.summary, t, &end.summary)?;
+                self.put(self.ch.summary, t, &crate::SummaryRecord::of(&end.summary))?;
             }
         }
         self.w.finish().map_err(mc(&self.path))?;
@@ -299,4 +313,61 @@ pub(super) fn run(
         }
     }
     sink.finish(end)
+}
+
+#[cfg(test)]
+mod tests {
+    /// Where `schema` has a `type` that is not one name, or an object without typed properties
+    /// (what Foxglove's schema parser drops a channel for), as JSON pointers.
+    fn untyped(schema: &serde_json::Value, at: &str, out: &mut Vec<String>) {
+        match schema {
+            serde_json::Value::Object(m) => {
+                if let Some(t) = m.get("type") {
+                    if !t.is_string() {
+                        out.push(format!("{at}: type {t}"));
+                    } else if t == "object"
+                        && m.get("properties").and_then(|p| p.as_object()).is_none_or(|p| p.is_empty())
+                    {
+                        out.push(format!("{at}: an object without properties"));
+                    }
+                }
+                for (k, v) in m {
+                    match (k.as_str(), v.as_object()) {
+                        // A map of field names to schemas (a field may be named `type`).
+                        ("properties", Some(p)) => {
+                            p.iter().for_each(|(f, s)| untyped(s, &format!("{at}/properties/{f}"), out));
+                        }
+                        _ => untyped(v, &format!("{at}/{k}"), out),
+                    }
+                }
+            }
+            serde_json::Value::Array(a) => {
+                a.iter().enumerate().for_each(|(i, v)| untyped(v, &format!("{at}/{i}"), out))
+            }
+            _ => {}
+        }
+    }
+
+    #[test]
+    fn every_channel_has_a_typed_schema_of_single_types() {
+        let mut all: Vec<(&str, serde_json::Value)> = super::schemas().into_iter().map(|(t, _, s)| (t, s)).collect();
+        all.push((crate::TOPIC_SCENE, crate::scene::schema()));
+        assert_eq!(all.len(), 8);
+        for (topic, schema) in all {
+            let mut bad = Vec::new();
+            untyped(&schema, "", &mut bad);
+            assert!(bad.is_empty(), "{topic}: {bad:?}");
+        }
+        // The check finds what it looks for.
+        let mut bad = Vec::new();
+        untyped(
+            &serde_json::json!({ "type": "object", "properties": { "a": { "type": ["object", "null"] }, "b": {} } }),
+            "",
+            &mut bad,
+        );
+        assert_eq!(bad, vec!["/properties/a: type [\"object\",\"null\"]".to_string()]);
+        bad.clear();
+        untyped(&serde_json::json!({ "type": "object", "properties": { "d": { "type": "object" } } }), "", &mut bad);
+        assert_eq!(bad, vec!["/properties/d: an object without properties".to_string()]);
+    }
 }

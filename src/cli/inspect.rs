@@ -104,7 +104,8 @@ fn print_human(i: &Info) {
         println!("  fault events:");
         for e in &i.faults {
             let uav = e.uav.map_or(String::new(), |u| format!(" UAV {u}"));
-            let detail = if e.detail.is_null() { String::new() } else { format!(" {}", e.detail) };
+            let detail = e.detail.to_string();
+            let detail = if detail.is_empty() { detail } else { format!(" {detail}") };
             println!("    t = {:>7.1} s  {}{uav}{detail}", e.t, e.kind);
         }
     }
