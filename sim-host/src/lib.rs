@@ -305,6 +305,11 @@ pub struct HostReport {
     pub realtime: Option<Realtime>,
     /// Set when the run was interrupted (SIGINT/SIGTERM).
     pub interrupted: bool,
+    /// What made the run's ticks differ from the in-process tick (losses, returns, commands not
+    /// applied or not of the tick's view): `columba_world::replay::run_logged` with it flies the
+    /// run bit for bit. Empty for a lockstep run without faults; not part of the JSON report.
+    #[serde(skip)]
+    pub control_log: columba_world::replay::ControlLog,
 }
 
 /// Mean wall time per tick of each phase of the host's tick loop (µs), over the ticks after the

@@ -7,8 +7,10 @@
 //! - [`tick`]: one control tick, written once, on one thread or several ([`pool`]).
 //! - [`sim`]: the in-process simulator (`columba sim`), the same code as host + agents.
 //! - [`compare`]: controllers over seeds (`columba compare`).
+//! - [`replay`]: a distributed run's control log, and its exact replay in process.
 pub mod compare;
 pub mod pool;
+pub mod replay;
 pub mod scenario;
 pub mod sim;
 pub mod tick;

@@ -139,7 +139,21 @@ impl<T: 'static> Ticker<T> {
     /// thread that ran it).
     pub fn tick_observed(&mut self, world: &mut World, observe: &(dyn Fn(usize, &View, &Command) + Sync)) -> Stages {
         let mut lanes = std::mem::take(&mut self.lanes);
-        let r = self.tick_with(world, &mut InProcess { lanes: &mut lanes, observe });
+        let r = self.tick_with(world, &mut InProcess { lanes: &mut lanes, observe, force: &[] });
+        self.lanes = lanes;
+        match r {
+            Ok(st) => st,
+            Err(e) => match e {},
+        }
+    }
+
+    /// [`Ticker::tick`] whose serial part and choice of applied commands are `hooks`', and whose
+    /// controllers also run for the UAVs lost at the snapshot that `force` flags (`force[i]`;
+    /// an empty `force` flags none).
+    pub(crate) fn tick_hooked<H: Hooks>(&mut self, world: &mut World, force: &[bool], hooks: &mut H) -> Stages {
+        let mut lanes = std::mem::take(&mut self.lanes);
+        let inner = InProcess { lanes: &mut lanes, observe: &|_, _, _| {}, force };
+        let r = self.tick_with(world, &mut Hooked { inner, hooks });
         self.lanes = lanes;
         match r {
             Ok(st) => st,
@@ -235,17 +249,50 @@ fn balance(cuts: &mut [usize], busy: &[f64], n: usize) {
     }
 }
 
-/// The in-process control stage: every UAV's controller on its range's thread.
+/// The in-process control stage: every UAV's controller on its range's thread (a lost UAV's
+/// only where `force` flags it).
 struct InProcess<'l, 'o> {
     lanes: &'l mut [Lane],
     observe: &'o (dyn Fn(usize, &View, &Command) + Sync),
+    force: &'o [bool],
+}
+
+/// What [`Ticker::tick_hooked`] adds to the in-process control stage.
+pub(crate) trait Hooks {
+    /// After every controller, before the commands are applied ([`Control::gather`]).
+    fn gather(&mut self, world: &mut World, cmds: &mut [Command]);
+    /// Whether UAV `i`'s command is applied ([`Control::applies`]).
+    fn applies(&self, world: &World, i: usize) -> bool;
+}
+
+/// The in-process control stage with [`Hooks`].
+struct Hooked<'l, 'o, 'h, H> {
+    inner: InProcess<'l, 'o>,
+    hooks: &'h mut H,
+}
+
+impl<T, H: Hooks> Control<T> for Hooked<'_, '_, '_, H> {
+    type Error = std::convert::Infallible;
+
+    fn lanes<'a>(&'a mut self, f: &'a Frozen<'a>, lists: Vec<Lists<'a>>, cmds: Vec<&'a mut [Command]>) -> Lanes<'a, T> {
+        Control::<T>::lanes(&mut self.inner, f, lists, cmds)
+    }
+
+    fn gather(&mut self, world: &mut World, cmds: &mut [Command], _pool: &mut Pool<T>) -> Result<(), Self::Error> {
+        self.hooks.gather(world, cmds);
+        Ok(())
+    }
+
+    fn applies(&self, world: &World, i: usize) -> bool {
+        self.hooks.applies(world, i)
+    }
 }
 
 impl<T> Control<T> for InProcess<'_, '_> {
     type Error = std::convert::Infallible;
 
     fn lanes<'a>(&'a mut self, f: &'a Frozen<'a>, lists: Vec<Lists<'a>>, cmds: Vec<&'a mut [Command]>) -> Lanes<'a, T> {
-        let observe = self.observe;
+        let (observe, force) = (self.observe, self.force);
         let mut jobs: Vec<Box<dyn FnMut() + Send + 'a>> = lists
             .into_iter()
             .zip(cmds)
@@ -254,7 +301,7 @@ impl<T> Control<T> for InProcess<'_, '_> {
                 let mut work = Some((lists, cmds));
                 Box::new(move || {
                     if let Some((l, c)) = work.take() {
-                        lane.control(f, l, c, observe);
+                        lane.control(f, l, c, observe, force);
                     }
                 }) as Box<dyn FnMut() + Send + 'a>
             })
@@ -265,9 +312,9 @@ impl<T> Control<T> for InProcess<'_, '_> {
 }
 
 impl Lane {
-    /// Every UAV of `lists`' range: its neighbourhood, view and controller, its command into
-    /// `cmds` (the range's). After the range's first UAV only what differs between two views is
-    /// written; the long part of the controller state (`stall_hist`, `sensed_prev`) is copied
+    /// Every UAV of `lists`' range: its neighbourhood, and unless it is lost and not flagged in
+    /// `force`, its view and controller, its command into `cmds` (the range's). After the range's
+    /// first UAV only what differs between two views is written; the long part of the controller state (`stall_hist`, `sensed_prev`) is copied
     /// only around informed UAVs (the others never touch it, so it stays as initialised: zero).
     fn control(
         &mut self,
@@ -275,13 +322,14 @@ impl Lane {
         mut lists: Lists,
         cmds: &mut [Command],
         observe: &(dyn Fn(usize, &View, &Command) + Sync),
+        force: &[bool],
     ) {
         let range = lists.range();
         // Whether the view holds a view of this tick, and whether its state's tail is the initial one.
         let (mut whole, mut tail_initial) = (true, false);
         for (cmd, i) in cmds.iter_mut().zip(range) {
             lists.prepare_uav(f, i);
-            if f.is_lost(i) {
+            if f.is_lost(i) && !force.get(i).copied().unwrap_or(false) {
                 continue;
             }
             let informed = f.is_informed(i);

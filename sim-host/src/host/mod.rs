@@ -21,6 +21,7 @@ use columba_transport::ipc::{RunClaim, RunSpace, cleanup_dead_nodes};
 use columba_transport::link::Packing;
 use columba_transport::link::{AgentConfig, HostLink, LaneLink};
 use columba_world::pool::{Job, Pool};
+use columba_world::replay::{Applied, ControlRecorder, Phase};
 use columba_world::tick::{Control, Lanes, Ticker};
 use columba_world::{Frozen, Lists, World};
 use std::sync::Arc;
@@ -165,6 +166,8 @@ struct Host<'a> {
     informed: Vec<bool>,
     /// Losses and returns for the world, in order, applied before the tick's commands.
     lost_changes: Vec<(usize, bool)>,
+    /// What made this run's ticks differ from the in-process tick (`HostReport::control_log`).
+    control_log: ControlRecorder,
     /// The tick's: when its first view went out, its deadline, a publishing error.
     first_pub: u64,
     published_ns: u64,
@@ -499,6 +502,7 @@ fn fly_over<'a>(
         z: vec![0.0; n],
         informed: (0..n).map(|i| world.is_informed(i)).collect(),
         lost_changes: Vec::new(),
+        control_log: ControlRecorder::new(n),
         first_pub: 0,
         published_ns: 0,
         deadline: now,

@@ -114,6 +114,7 @@ impl Host<'_> {
             faults: std::mem::take(&mut self.faults),
             realtime: realtime.then(|| self.rt.clone()),
             interrupted,
+            control_log: self.control_log.take(),
         }
     }
 }

@@ -56,6 +56,29 @@ fn a_lockstep_run_flies_the_bits_of_the_in_process_tick() {
     assert_eq!(r.summary.trajectory_hash, sim.trajectory_hash);
     assert_eq!(r.summary.ticks, 50);
     assert!(r.faults.losses.is_empty() && r.faults.rejected.is_empty());
+    assert!(r.control_log.is_empty(), "{:?}", r.control_log);
+}
+
+#[test]
+fn a_run_with_a_killed_and_restarted_agent_replays_from_its_control_log() {
+    let mut cfg = config(20.0);
+    cfg.kills = vec![Kill { uav: 3, t: 2.0 }];
+    cfg.restart = Restart { policy: RestartPolicy::OnFailure, max_restarts: 3, backoff: Duration::ZERO };
+    let every = |w: &columba_world::World| -> Vec<u64> {
+        (0..w.n_uavs()).map(|i| columba_world::replay::uav_fingerprint(w, i)).collect()
+    };
+    let mut host = Vec::new();
+    let r = crate::run(&cfg, Arc::new(AtomicBool::new(false)), |w| host.push(every(w))).unwrap();
+    assert_eq!(r.faults.restarts.len(), 1);
+    assert!(r.control_log.len() >= 2, "{:?}", r.control_log);
+    let mut replayed = Vec::new();
+    let stop = AtomicBool::new(false);
+    let s = columba_world::replay::run_logged(&cfg.scenario, 1, Variant::Pigeon, &r.control_log, &stop, |w| {
+        replayed.push(every(w))
+    })
+    .unwrap();
+    assert_eq!(s.trajectory_hash, r.summary.trajectory_hash);
+    assert!(replayed == host, "the replay differs from the host's run");
 }
 
 #[test]

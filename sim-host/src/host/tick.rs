@@ -47,16 +47,39 @@ impl Host<'_> {
         Ok(self.report(world, t_start, loop_s, period.is_some(), interrupted))
     }
 
-    /// Applies the losses and returns since the last call to `world`.
-    fn apply_lost(&mut self, world: &mut World) {
+    /// Applies the losses and returns since the last call to `world`, logging each change of a
+    /// flag at the tick's `phase`.
+    fn apply_lost(&mut self, world: &mut World, phase: Phase) {
+        let tick = world.tick();
         for (i, lost) in self.lost_changes.drain(..) {
-            world.set_lost(i, lost);
+            if world.is_lost(i) != lost {
+                self.control_log.lost_flag(tick, i, phase, lost);
+                world.set_lost(i, lost);
+            }
         }
     }
 
-    /// [`Host::apply_lost`], then reads what the host needs of the world while a tick borrows it.
+    /// Logs how each UAV's command of `tick` applies ([`Control::applies`]) against the
+    /// in-process tick, after the gather's flags: the command of the tick's own view when the
+    /// world does not flag the UAV lost.
+    fn log_applied(&mut self, world: &World, tick: u64, cmds: &[Command]) {
+        for (i, cmd) in cmds.iter().enumerate() {
+            let applies = Control::<Box<dyn LaneLink>>::applies(self, world, i);
+            let in_process = !world.is_lost(i);
+            let how = match (applies, in_process) {
+                (false, true) => Applied::Skipped,
+                (false, false) => Applied::AsInProcess,
+                (true, true) if cmd.tick == tick => Applied::AsInProcess,
+                (true, _) => Applied::Substituted(cmd),
+            };
+            self.control_log.applied(tick, i, how);
+        }
+    }
+
+    /// [`Host::apply_lost`] before the tick's views, then reads what the host needs of the world
+    /// while a tick borrows it.
     pub(super) fn sync_world(&mut self, world: &mut World) {
-        self.apply_lost(world);
+        self.apply_lost(world, Phase::BeforeViews);
         self.now = Now { tick: world.tick(), t_s: world.time() };
         for (i, z) in self.z.iter_mut().enumerate() {
             *z = world.uav_state(i).pos[2];
@@ -402,7 +425,8 @@ impl Control<Box<dyn LaneLink>> for Host<'_> {
         }
         self.end_tick(tick);
         // (The clock and the heights read at the tick's start still hold: nothing has moved.)
-        self.apply_lost(world);
+        self.apply_lost(world, Phase::AfterGather);
+        self.log_applied(world, tick, cmds);
         Ok(())
     }
 

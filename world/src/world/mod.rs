@@ -267,6 +267,10 @@ impl World {
     pub fn obstacles(&self) -> &[Obstacle] {
         &self.obstacles
     }
+    /// UAV `i`'s neighbours in its last view, nearest first.
+    pub fn neighbours(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
+        self.nbr[i * MAX_NEIGHBOURS..][..self.n_nbr[i] as usize].iter().map(|&j| (j & !(1 << 31)) as usize)
+    }
     /// Marks a UAV's agent lost: its UAV holds its last command; others avoid it, never follow it.
     pub fn set_lost(&mut self, i: usize, lost: bool) {
         self.lost[i] = lost;
