@@ -6,8 +6,9 @@ use std::borrow::Cow;
 use std::path::Path;
 use std::process::Output;
 
-const TOPICS: [&str; 8] =
-    ["/scenario", "/uavs", "/metrics", "/latency", "/latency/summary", "/faults", "/summary", "/scene"];
+/// The channels of every recording (faults, the control log and temporary targets only when
+/// there are some; the latency summary only of a distributed run).
+const TOPICS: [&str; 8] = ["/scenario", "/uavs", "/metrics", "/latency", "/summary", "/obstacles", "/scene", "/tf"];
 
 fn stdout(out: &Output) -> String {
     String::from_utf8_lossy(&out.stdout).to_string()
@@ -48,12 +49,14 @@ fn sim_record_is_inspected_and_replays_identically() {
     }
     let scene = info["channels"].as_array().unwrap().iter().find(|c| c["topic"] == "/scene").unwrap();
     assert_eq!(scene["schema"], "foxglove.SceneUpdate");
-    assert_eq!(scene["schema_encoding"], "jsonschema");
-    assert_eq!(scene["message_encoding"], "json");
-    for t in ["/uavs", "/metrics", "/latency", "/scene"] {
+    for c in info["channels"].as_array().unwrap() {
+        assert_eq!((&c["schema_encoding"], &c["message_encoding"]), (&"protobuf".into(), &"protobuf".into()), "{c}");
+    }
+    for t in ["/uavs", "/metrics", "/latency", "/tf"] {
         assert_eq!(count(&info, t), 200, "{t}");
     }
-    assert_eq!((count(&info, "/scenario"), count(&info, "/summary")), (1, 1));
+    assert!((1..200).contains(&count(&info, "/scene")), "the UAV entities are sent when one changes");
+    assert_eq!((count(&info, "/scenario"), count(&info, "/summary"), count(&info, "/obstacles")), (1, 1, 1));
     assert_eq!(info["summary"]["trajectory_hash"], sim["trajectory_hash"]);
     assert_eq!(info["summary"]["safety_overrides"], sim["safety_overrides"]);
     // The text form names the same things.
@@ -106,46 +109,102 @@ fn lockstep_run_record_has_latency_and_replays_identically() {
 }
 
 #[test]
-fn lockstep_run_with_a_kill_records_the_fault_events() {
+fn runs_with_a_kill_record_the_faults_and_the_control_log_and_replay_bit_for_bit() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scn = short_paper(dir.path(), 30.0);
+    for (k, extra) in [&[][..], &["--restart", "on-failure"], &["--mode", "realtime", "--realtime-factor", "10"]]
+        .into_iter()
+        .enumerate()
+    {
+        let file = dir.path().join(format!("kill-{k}.mcap"));
+        let id = run_id("kill");
+        let out = columba()
+            .args(["run", "--json", "--kill", "3@20", "--tick-timeout-ms", "500", "--run-id", &id, "--scenario"])
+            .arg(&scn)
+            .args(extra)
+            .arg("--record")
+            .arg(&file)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1), "{extra:?}: {}", String::from_utf8_lossy(&out.stderr));
+        let run = json(&out);
+        let info = inspect(&file);
+        let kinds: Vec<(&str, Option<u64>)> = info["faults"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| (e["kind"].as_str().unwrap(), e["uav"].as_u64()))
+            .collect();
+        assert!(kinds.contains(&("agent-loss", Some(3))), "{extra:?}: {kinds:?}");
+        assert!(kinds.contains(&("uav-lost", Some(3))), "{extra:?}: {kinds:?}");
+        assert!(count(&info, "/control") >= 1, "{extra:?}: the host's control log is recorded");
+        assert_eq!(count(&info, "/log"), count(&info, "/faults"), "{extra:?}: a log line per fault");
+        let text = stdout(&columba().arg("inspect").arg(&file).output().unwrap());
+        assert!(text.contains("agent-loss UAV 3"), "{text}");
+        // The replay re-applies the recorded losses, restarts and late commands.
+        let out = replay(&file);
+        assert_eq!(out.status.code(), Some(0), "{extra:?}: {}", stdout(&out));
+        let identical = format!("identical: {} ticks", run["ticks"]);
+        assert!(stdout(&out).starts_with(&identical), "{extra:?}: {}", stdout(&out));
+        assert!(stdout(&out).contains(run["trajectory_hash"].as_str().unwrap()), "{}", stdout(&out));
+    }
+}
+
+/// Copies a recording without its `/control` messages (what an older recorder wrote).
+fn strip_control(src: &Path, dst: &Path) {
+    let data = std::fs::read(src).unwrap();
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(dst).unwrap())).unwrap();
+    for m in mcap::MessageStream::new(&data).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic != "/control" {
+            w.write(&m).unwrap();
+        }
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn a_kill_replayed_without_its_control_log_differs_and_names_the_event_to_blame() {
     let _g = serial();
     let dir = tempfile::tempdir().unwrap();
     let scn = short_paper(dir.path(), 10.0);
     let file = dir.path().join("kill.mcap");
-    let id = run_id("kill");
+    let id = run_id("blame");
     let out = columba()
-        .args(["run", "--json", "--kill", "3@4", "--tick-timeout-ms", "500", "--run-id", &id, "--scenario"])
+        .args(["run", "--json", "--kill", "3@4", "--run-id", &id, "--scenario"])
         .arg(&scn)
         .arg("--record")
         .arg(&file)
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
-    let info = inspect(&file);
-    let kinds: Vec<(&str, Option<u64>)> =
-        info["faults"].as_array().unwrap().iter().map(|e| (e["kind"].as_str().unwrap(), e["uav"].as_u64())).collect();
-    assert!(kinds.contains(&("agent-loss", Some(3))), "{kinds:?}");
-    assert!(kinds.contains(&("uav-lost", Some(3))), "{kinds:?}");
-    let text = stdout(&columba().arg("inspect").arg(&file).output().unwrap());
-    assert!(text.contains("agent-loss UAV 3"), "{text}");
-    // The in-process replay has no kill: it differs, and says where.
-    let out = replay(&file);
+    let bare = dir.path().join("bare.mcap");
+    strip_control(&file, &bare);
+    let out = replay(&bare);
     assert_eq!(out.status.code(), Some(1), "{}", stdout(&out));
-    assert!(stdout(&out).starts_with("differs at tick"), "{}", stdout(&out));
+    let text = stdout(&out);
+    assert!(text.starts_with("differs at tick"), "{text}");
+    assert!(text.contains("no recorded event of UAV"), "the message says why: {text}");
+    assert_eq!(replay(&file).status.code(), Some(0), "with its log it replays");
 }
 
-/// Copies a recording, adding 1 ulp to `position.x` of `uav` in the `/uavs` message of `tick`.
+/// Copies a recording, adding 1 ulp to `x` of `uav` in the `/uavs` message of `tick`.
 fn tamper(src: &Path, dst: &Path, tick: u64, uav: usize) {
     let data = std::fs::read(src).unwrap();
     let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(dst).unwrap())).unwrap();
     let mut changed = false;
+    let mut dec = columba_record::proto::Decoder::default();
     for m in mcap::MessageStream::new(&data).unwrap() {
         let mut m = m.unwrap();
         if m.channel.topic == "/uavs" {
-            let mut v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-            if v["tick"] == tick {
-                let x = &mut v["uavs"][uav]["position"]["x"];
-                *x = serde_json::json!(f64::from_bits(x.as_f64().unwrap().to_bits() + 1));
-                m.data = Cow::Owned(serde_json::to_vec(&v).unwrap());
+            let s = m.channel.schema.as_ref().unwrap();
+            let mut v: columba_record::UavStates = dec.decode(s.id, &s.name, &s.data, &m.data).unwrap();
+            if v.tick == tick {
+                v.x[uav] = f64::from_bits(v.x[uav].to_bits() + 1);
+                let mut buf = Vec::new();
+                columba_record::proto::encode(&v, &mut buf);
+                m.data = Cow::Owned(buf);
                 changed = true;
             }
         }

@@ -104,3 +104,13 @@ pub fn run_host(
     }
     r
 }
+
+/// A new directory of the bench's own (owner-only; never one that already exists) under the
+/// temporary directory.
+pub fn private_dir(prefix: &str) -> std::io::Result<std::path::PathBuf> {
+    use std::os::unix::fs::DirBuilderExt;
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
+    let d = std::env::temp_dir().join(format!("{prefix}-{}-{nanos}", std::process::id()));
+    std::fs::DirBuilder::new().mode(0o700).create(&d)?;
+    Ok(d)
+}

@@ -1,11 +1,12 @@
 //! Reading a recording back: what `columba inspect` prints, and `columba replay`, which re-runs
 //! the recorded scenario and seed in process and compares every UAV at every tick, bit for bit.
 use super::{
-    FaultEvent, RecordError, ScenarioRecord, TOPIC_FAULTS, TOPIC_LATENCY_SUMMARY, TOPIC_SCENARIO, TOPIC_SUMMARY,
-    TOPIC_UAVS, UavRecord,
+    FaultEvent, LatencySummary, RecordError, ScenarioRecord, SummaryRecord, TOPIC_FAULTS, TOPIC_LATENCY_SUMMARY,
+    TOPIC_SCENARIO, TOPIC_SUMMARY, TOPIC_UAVS, UavRecord, UavStates,
 };
 use columba_world::world::World;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
+use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -13,6 +14,7 @@ use std::path::Path;
 pub struct Recording {
     pub path: String,
     data: Vec<u8>,
+    decoder: RefCell<super::proto::Decoder>,
 }
 
 /// One channel of a recording.
@@ -37,16 +39,8 @@ pub struct Info {
     pub n_uavs: usize,
     pub channels: Vec<ChannelInfo>,
     pub summary: Option<serde_json::Value>,
-    pub latency: Option<serde_json::Value>,
+    pub latency: Option<LatencySummary>,
     pub faults: Vec<FaultEvent>,
-}
-
-/// `/uavs` as read back.
-#[derive(Debug, Clone, Deserialize)]
-pub struct UavStates {
-    pub tick: u64,
-    pub t: f64,
-    pub uavs: Vec<UavRecord>,
 }
 
 /// The first place a replay differs from the recording.
@@ -58,6 +52,9 @@ pub struct Difference {
     pub field: String,
     pub recorded: String,
     pub replayed: String,
+    /// The recorded event to blame (or that none touched the UAV or its neighbours).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub blame: Option<String>,
 }
 
 /// The result of `columba replay`.
@@ -84,14 +81,16 @@ impl Recording {
     pub fn open(path: &Path) -> Result<Recording, RecordError> {
         let p = path.display().to_string();
         let data = std::fs::read(path).map_err(|source| RecordError::Io { path: p.clone(), source })?;
-        Ok(Recording { path: p, data })
+        Ok(Recording { path: p, data, decoder: RefCell::default() })
     }
 
-    /// Every message in file order: (topic, log time ns, JSON bytes).
-    pub fn for_each(&self, mut f: impl FnMut(&str, u64, &[u8]) -> Result<(), RecordError>) -> Result<(), RecordError> {
+    /// Every message in file order.
+    pub fn for_each(
+        &self,
+        mut f: impl FnMut(&mcap::Message<'_>) -> Result<(), RecordError>,
+    ) -> Result<(), RecordError> {
         for m in mcap::MessageStream::new(&self.data).map_err(|e| self.mcap(e))? {
-            let m = m.map_err(|e| self.mcap(e))?;
-            f(&m.channel.topic, m.log_time, &m.data)?;
+            f(&m.map_err(|e| self.mcap(e))?)?;
         }
         Ok(())
     }
@@ -100,8 +99,22 @@ impl Recording {
         RecordError::Mcap { path: self.path.clone(), source }
     }
 
-    fn parse<T: serde::de::DeserializeOwned>(&self, topic: &str, data: &[u8]) -> Result<T, RecordError> {
-        serde_json::from_slice(data).map_err(|e| fmt_err(&self.path, format!("{topic}: {e}")))
+    /// Message `m` decoded by its channel's schema as a `T`.
+    pub fn parse<T: serde::de::DeserializeOwned>(&self, m: &mcap::Message<'_>) -> Result<T, RecordError> {
+        let topic = &m.channel.topic;
+        let schema = m.channel.schema.as_ref().filter(|s| s.encoding == "protobuf").ok_or_else(|| {
+            let v = self.version_hint();
+            fmt_err(&self.path, format!("{topic}: not a protobuf channel{v}"))
+        })?;
+        self.decoder
+            .borrow_mut()
+            .decode(schema.id, &schema.name, &schema.data, &m.data)
+            .map_err(|e| fmt_err(&self.path, format!("{topic}: {e}")))
+    }
+
+    /// What to say of a recording this version cannot read.
+    fn version_hint(&self) -> &'static str {
+        " (a recording of an older columba, before every channel was protobuf: read it with that version)"
     }
 
     /// The `/scenario` record (the first message of the file).
@@ -110,7 +123,7 @@ impl Recording {
         for m in mcap::MessageStream::new(&self.data).map_err(|e| self.mcap(e))? {
             let m = m.map_err(|e| self.mcap(e))?;
             if m.channel.topic == TOPIC_SCENARIO {
-                out = Some(self.parse(TOPIC_SCENARIO, &m.data)?);
+                out = Some(self.parse(&m)?);
                 break;
             }
         }
@@ -148,25 +161,27 @@ impl Recording {
         }
         let mut scenario = None;
         let (mut summary, mut latency, mut faults) = (None, None, Vec::new());
-        let (mut ticks, mut n_uavs, mut last_t) = (0u64, 0usize, 0u64);
-        self.for_each(|topic, t, data| {
-            last_t = last_t.max(t);
+        let (mut ticks, mut n_uavs, mut last_t) = (0u64, 0usize, 0.0f64);
+        self.for_each(|m| {
+            let topic = m.channel.topic.as_str();
             match topic {
-                TOPIC_SCENARIO => scenario = Some(self.parse::<ScenarioRecord>(topic, data)?),
+                TOPIC_SCENARIO => scenario = Some(self.parse::<ScenarioRecord>(m)?),
                 TOPIC_UAVS => {
                     ticks += 1;
+                    let s = self.parse::<UavStates>(m)?;
+                    last_t = last_t.max(s.t);
                     if n_uavs == 0 {
-                        n_uavs = self.parse::<UavStates>(topic, data)?.uavs.len();
+                        n_uavs = s.len();
                     }
                 }
                 TOPIC_SUMMARY => {
-                    let s: crate::SummaryRecord = self.parse(topic, data)?;
+                    let s: SummaryRecord = self.parse(m)?;
                     let report = serde_json::from_str(&s.report)
                         .map_err(|e| fmt_err(&self.path, format!("{topic}: its report: {e}")))?;
                     summary = Some(report);
                 }
-                TOPIC_LATENCY_SUMMARY => latency = Some(self.parse(topic, data)?),
-                TOPIC_FAULTS => faults.push(self.parse(topic, data)?),
+                TOPIC_LATENCY_SUMMARY => latency = Some(self.parse(m)?),
+                TOPIC_FAULTS => faults.push(self.parse(m)?),
                 _ => {}
             }
             Ok(())
@@ -180,7 +195,7 @@ impl Recording {
             file: self.path.clone(),
             bytes: self.data.len() as u64,
             scenario,
-            duration_s: last_t as f64 / 1e9,
+            duration_s: last_t,
             ticks,
             n_uavs,
             channels: counts.into_values().collect(),
@@ -248,21 +263,20 @@ fn compare_tick(rec: &UavStates, w: &World, point_mass: bool) -> Option<Differen
             field: "tick".into(),
             recorded: rec.tick.to_string(),
             replayed: tick.to_string(),
+            blame: None,
         });
     }
-    if rec.uavs.len() != w.n_uavs() {
-        return Some(Difference {
-            tick,
-            uav: None,
-            field: "n_uavs".into(),
-            recorded: rec.uavs.len().to_string(),
-            replayed: w.n_uavs().to_string(),
-        });
+    if rec.checked_len() != Some(w.n_uavs()) {
+        let recorded = rec.checked_len().map_or("lists of unequal lengths".into(), |n| n.to_string());
+        let replayed = w.n_uavs().to_string();
+        return Some(Difference { tick, uav: None, field: "n_uavs".into(), recorded, replayed, blame: None });
     }
-    for (i, r) in rec.uavs.iter().enumerate() {
+    for i in 0..w.n_uavs() {
+        let r = rec.get(i)?;
         let now = UavRecord::of(w, i, point_mass);
-        if let Some((field, recorded, replayed)) = first_field_difference(r, &now) {
-            return Some(Difference { tick, uav: Some(i as u32), field: field.into(), recorded, replayed });
+        if let Some((field, recorded, replayed)) = first_field_difference(&r, &now) {
+            let (uav, field) = (Some(i as u32), field.into());
+            return Some(Difference { tick, uav, field, recorded, replayed, blame: None });
         }
     }
     None
@@ -272,13 +286,14 @@ fn compare_tick(rec: &UavStates, w: &World, point_mass: bool) -> Option<Differen
 pub fn replay(rec: &Recording) -> Result<ReplayReport, RecordError> {
     let meta = rec.scenario()?;
     let scn = meta.scenario().map_err(|e| fmt_err(&rec.path, e))?;
+    let variant = meta.variant().map_err(|e| fmt_err(&rec.path, e))?;
     let point_mass = scn.dynamics == columba_world::scenario::Dynamics::PointMass;
     let mut stream = mcap::MessageStream::new(&rec.data).map_err(|e| rec.mcap(e))?;
     let mut next_states = || -> Result<Option<UavStates>, RecordError> {
         for m in stream.by_ref() {
             let m = m.map_err(|e| rec.mcap(e))?;
             if m.channel.topic == TOPIC_UAVS {
-                return Ok(Some(rec.parse(TOPIC_UAVS, &m.data)?));
+                return Ok(Some(rec.parse(&m)?));
             }
         }
         Ok(None)
@@ -286,12 +301,16 @@ pub fn replay(rec: &Recording) -> Result<ReplayReport, RecordError> {
     // A flight a signal ended is replayed as far as it was recorded.
     let mut recorded_hash = None;
     let (mut interrupted, mut recorded_total) = (false, 0u64);
-    rec.for_each(|topic, _, data| {
-        if topic == TOPIC_SUMMARY {
-            let v: serde_json::Value = rec.parse(topic, data)?;
-            recorded_hash = v["trajectory_hash"].as_str().map(str::to_string);
-            interrupted = v["interrupted"].as_bool().unwrap_or(false);
-        } else if topic == TOPIC_UAVS {
+    let mut control = Vec::new();
+    rec.for_each(|m| {
+        if m.channel.topic == super::TOPIC_CONTROL {
+            let e: super::ControlEvent = rec.parse(m)?;
+            control.push(e.to_log_event().map_err(|e| fmt_err(&rec.path, format!("/control: {e}")))?);
+        } else if m.channel.topic == TOPIC_SUMMARY {
+            let s: SummaryRecord = rec.parse(m)?;
+            recorded_hash = Some(s.trajectory_hash).filter(|h| !h.is_empty());
+            interrupted = s.interrupted;
+        } else if m.channel.topic == TOPIC_UAVS {
             recorded_total += 1;
         }
         Ok(())
@@ -301,7 +320,13 @@ pub fn replay(rec: &Recording) -> Result<ReplayReport, RecordError> {
     let mut first: Option<Difference> = None;
     let mut err = None;
     let losses: Vec<columba_world::compare::Loss> = meta.losses.iter().map(|&l| l.into()).collect();
-    let summary = columba_world::sim::run_until(&scn, meta.seed, meta.controller, 1, &losses, &stop, |w| {
+    // The host's events in tick order (a lost flag before the runs starting at its tick).
+    control.sort_by_key(|e| (e.tick(), e.kind()));
+    let log = match control.is_empty() {
+        true => columba_world::replay::ControlLog::from_losses(&scn, &losses),
+        false => columba_world::replay::ControlLog { events: control },
+    };
+    let summary = columba_world::replay::run_logged(&scn, meta.seed, variant, &log, &stop, |w| {
         replayed += 1;
         if first.is_some() || err.is_some() {
             return;
@@ -310,7 +335,13 @@ pub fn replay(rec: &Recording) -> Result<ReplayReport, RecordError> {
             Ok(Some(r)) => {
                 recorded += 1;
                 match compare_tick(&r, w, point_mass) {
-                    Some(d) => first = Some(d),
+                    Some(mut d) => {
+                        if let Some(u) = d.uav {
+                            let related: Vec<u32> = w.neighbours(u as usize).map(|j| j as u32).collect();
+                            d.blame = Some(log.blame(d.tick, u, &related));
+                        }
+                        first = Some(d)
+                    }
                     None => matched += 1,
                 }
                 if interrupted && recorded == recorded_total {
@@ -324,6 +355,7 @@ pub fn replay(rec: &Recording) -> Result<ReplayReport, RecordError> {
                     field: "tick".into(),
                     recorded: "(end of recording)".into(),
                     replayed: w.tick().to_string(),
+                    blame: None,
                 })
             }
             Err(e) => err = Some(e),
@@ -347,6 +379,7 @@ pub fn replay(rec: &Recording) -> Result<ReplayReport, RecordError> {
             field: "tick".into(),
             recorded: t.to_string(),
             replayed: "(end of replay)".into(),
+            blame: None,
         });
     }
     // Count the rest of the recorded ticks.

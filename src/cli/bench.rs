@@ -510,7 +510,7 @@ fn record(n: usize, ticks: u64, repeats: usize, json: bool) -> Result<u8, Failur
         return Err(Failure::bad_input(anyhow::anyhow!("-n, --ticks and --repeats must be positive")));
     }
     let exe = std::env::current_exe().map_err(Failure::runtime)?;
-    let bar = super::progress(2 * repeats as u64, json, "bench record");
+    let bar = super::progress(4 * repeats as u64, json, "bench record");
     let r = columba_bench::record::measure(&exe, n, 50, ticks, repeats, || {
         if let Some(b) = &bar {
             b.inc(1);
@@ -524,13 +524,30 @@ fn record(n: usize, ticks: u64, repeats: usize, json: bool) -> Result<u8, Failur
         println!("{}", serde_json::to_string(&r).map_err(Failure::runtime)?);
         return Ok(EXIT_OK);
     }
+    let s = &r.sim;
+    println!(
+        "recording overhead, in process: sim --scenario {} ({} UAVs, {} ticks) x {} pairs (median)",
+        s.scenario, s.n_uavs, s.ticks, r.repeats
+    );
+    println!("  without --record {:>9.3} s", s.wall_s_plain);
+    println!("  with --record    {:>9.3} s (until the file is closed)", s.wall_s_recorded);
+    println!("  writer thread    {:>9.2} µs CPU per UAV-tick", s.writer_cpu_us_per_uav_tick);
+    println!(
+        "  overhead {:.1}% of the wall time  ({} bytes, {:.1} bytes per UAV-tick)",
+        s.overhead * 100.0,
+        s.file_bytes,
+        s.bytes_per_uav_tick
+    );
     println!(
         "recording overhead, lockstep N = {} (one UAV per agent), {} ticks x {} pairs (median)",
         r.n, r.ticks, r.repeats
     );
     println!("  without --record {:>9.0} ticks/s", r.ticks_per_s_plain);
     println!("  with --record    {:>9.0} ticks/s (incl. {:.0} ms writer drain)", r.ticks_per_s_recorded, r.drain_ms);
-    println!("  writer thread    {:>9.0} µs CPU per tick (off the tick loop)", r.writer_cpu_us_per_tick);
+    println!(
+        "  writer thread    {:>9.0} µs CPU per tick, {:.2} per UAV (off the tick loop)",
+        r.writer_cpu_us_per_tick, r.writer_cpu_us_per_uav_tick
+    );
     println!(
         "  overhead {:.1}% (median of the pairs)  ({} bytes, {:.1} bytes per UAV-tick)",
         r.overhead_pct, r.file_bytes, r.bytes_per_uav_tick

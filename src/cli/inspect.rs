@@ -28,12 +28,7 @@ fn print_human(i: &Info) {
     println!("{} ({} bytes)", i.file, i.bytes);
     println!(
         "  scenario {} seed {}, {} controller, {} rules, recorded by columba {} ({})",
-        s.name,
-        s.seed,
-        s.controller.name(),
-        s.rules,
-        s.columba_version,
-        s.mode
+        s.name, s.seed, s.controller, s.rules, s.columba_version, s.mode
     );
     if let Some(id) = &s.run_id {
         println!("  run id {id}");
@@ -46,9 +41,9 @@ fn print_human(i: &Info) {
         i.n_uavs, i.ticks, i.duration_s, s.dt_ctrl, s.t_max
     );
     println!("  channels:");
-    println!("    {:<18} {:<24} {:<11} {:>9}", "topic", "schema", "encoding", "messages");
+    println!("    {:<20} {:<26} {:<11} {:>9}", "topic", "schema", "encoding", "messages");
     for c in &i.channels {
-        println!("    {:<18} {:<24} {:<11} {:>9}", c.topic, c.schema, c.message_encoding, c.messages);
+        println!("    {:<20} {:<26} {:<11} {:>9}", c.topic, c.schema, c.message_encoding, c.messages);
     }
     if let Some(v) = &i.summary {
         let f = |k: &str| match v.get(k) {
@@ -88,13 +83,17 @@ fn print_human(i: &Info) {
         println!("  no summary (the run did not finish)");
     }
     if let Some(l) = &i.latency {
-        for leg in ["downlink", "compute", "uplink", "round_trip", "tick"] {
-            let p = &l[leg];
+        let legs = [
+            ("downlink", l.downlink),
+            ("compute", l.compute),
+            ("uplink", l.uplink),
+            ("round_trip", l.round_trip),
+            ("tick", l.tick),
+        ];
+        for (leg, p) in legs {
             println!(
                 "  latency {leg:<10} p50 {:>8.1} µs  p99 {:>8.1} µs  max {:>8.1} µs",
-                p["p50_us"].as_f64().unwrap_or(0.0),
-                p["p99_us"].as_f64().unwrap_or(0.0),
-                p["max_us"].as_f64().unwrap_or(0.0)
+                p.p50_us, p.p99_us, p.max_us
             );
         }
     }

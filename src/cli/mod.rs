@@ -236,6 +236,25 @@ pub fn ticks_of(s: &columba_world::Scenario) -> u64 {
     (s.mission.t_max / s.params.dt_ctrl).round().max(1.0) as u64
 }
 
+/// The recorder of `--record FILE` and `--live ADDR` (none without either); says where the live
+/// view is.
+pub fn recorder(
+    file: Option<&std::path::Path>,
+    live: Option<std::net::SocketAddr>,
+    scenario: &columba_world::Scenario,
+    meta: columba_record::ScenarioRecord,
+) -> Result<Option<columba_record::Recorder>, Failure> {
+    let out = columba_record::Outputs { file: file.map(|p| p.to_path_buf()), live };
+    if out.is_empty() {
+        return Ok(None);
+    }
+    let r = columba_record::Recorder::start(&out, scenario, meta).map_err(Failure::bad_input)?;
+    if let Some(addr) = r.live_addr() {
+        eprintln!("columba: live on ws://{addr} (Foxglove: Open connection, Foxglove WebSocket)");
+    }
+    Ok(Some(r))
+}
+
 /// What `sim` and `run` do with every tick: record it (`--record`), move the progress bar and
 /// write the CSV trace (`--out`). The first write error is kept and reported by [`TickSinks::close`].
 pub struct TickSinks {

@@ -31,8 +31,8 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             "differs at tick {}{uav}: {} recorded {} replayed {} ({} ticks identical before)",
             d.tick, d.field, d.recorded, d.replayed, r.ticks_matched
         );
-        if r.mode == "realtime" {
-            println!("  (a realtime recording is not expected to replay identically: commands may arrive late)");
+        if let Some(b) = &d.blame {
+            println!("  {b}");
         }
     }
     Ok(if r.identical { EXIT_OK } else { EXIT_INCOMPLETE })

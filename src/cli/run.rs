@@ -1,7 +1,7 @@
 //! `columba run` and `columba host`: a host and its agents over iceoryx2 shared memory.
 use super::{ControllerArg, EXIT_INCOMPLETE, EXIT_OK, Failure, ScenarioArgs};
 use columba_host::{Agents, HostConfig, HostReport, Mode};
-use columba_record::{Finish, Recorder, ScenarioRecord};
+use columba_record::{Finish, ScenarioRecord};
 use columba_transport::Wait;
 use columba_transport::ipc::RunSpace;
 use std::path::PathBuf;
@@ -143,6 +143,10 @@ pub struct RunArgs {
     /// Record the run to an MCAP file (open it in Foxglove; `columba inspect`, `columba replay`).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Serve the run live to Foxglove over WebSocket while it flies (open `ws://ADDR` in
+    /// Foxglove); ADDR defaults to 127.0.0.1:8765, port 0 takes any free port (printed).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = columba_record::live::DEFAULT_ADDR)]
+    pub live: Option<std::net::SocketAddr>,
     /// Run id (namespace of the shared memory); default: generated.
     #[arg(long)]
     pub run_id: Option<String>,
@@ -424,15 +428,10 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, stop.clone()).map_err(Failure::runtime)?;
     }
-    let recorder = match &a.record {
-        Some(path) => {
-            let rules = a.scenario.rules.rules().name();
-            let mut meta = ScenarioRecord::new(&cfg.scenario, cfg.seed, cfg.variant, rules, cfg.mode.name());
-            meta.run_id = Some(space.run_id.clone());
-            Some(Recorder::create(path, &cfg.scenario, meta).map_err(Failure::bad_input)?)
-        }
-        None => None,
-    };
+    let rules = a.scenario.rules.rules().name();
+    let mut meta = ScenarioRecord::new(&cfg.scenario, cfg.seed, cfg.variant, rules, cfg.mode.name());
+    meta.run_id = Some(space.run_id.clone());
+    let recorder = super::recorder(a.record.as_deref(), a.live, &cfg.scenario, meta)?;
     let mut sinks = super::TickSinks::new(&cfg.scenario, a.json, a.out.as_deref(), recorder)?;
     let report = match columba_host::run(&cfg, stop.clone(), |w| sinks.on_tick(w)) {
         Ok(r) => r,
@@ -450,7 +449,12 @@ pub fn host(h: HostArgs) -> Result<u8, Failure> {
         }
     };
     let value = serde_json::to_value(&report).map_err(Failure::runtime)?;
-    let mut failed = sinks.close(|| Ok(Finish::from_report(value.clone())));
+    let dt = cfg.scenario.params.dt_ctrl;
+    let mut failed = sinks.close(|| {
+        let mut end = Finish::from_report(value.clone());
+        end.control = columba_record::ControlEvent::all(&report.control_log, dt);
+        Ok(end)
+    });
     if let Some(dir) = &a.out {
         let written = serde_json::to_string_pretty(&report)
             .map_err(anyhow::Error::new)

@@ -1,6 +1,6 @@
 //! `columba sim`: the in-process simulator.
 use super::{EXIT_INCOMPLETE, EXIT_OK, Failure};
-use columba_record::{Finish, Recorder, ScenarioRecord};
+use columba_record::{Finish, ScenarioRecord};
 use columba_world::Summary;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -29,6 +29,10 @@ pub struct Args {
     /// Record the run to an MCAP file (open it in Foxglove; `columba inspect`, `columba replay`).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Serve the run live to Foxglove over WebSocket while it flies (open `ws://ADDR` in
+    /// Foxglove); ADDR defaults to 127.0.0.1:8765, port 0 takes any free port (printed).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = columba_record::live::DEFAULT_ADDR)]
+    pub live: Option<std::net::SocketAddr>,
     /// Threads of each tick (the swarm cut into that many ranges of UAVs); every count flies the
     /// same bits.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=1024))]
@@ -46,15 +50,9 @@ pub fn run(a: Args) -> Result<u8, Failure> {
             .map_err(|e| Failure::bad_input(anyhow::anyhow!("--out {}: {e}", dir.display())))?;
     }
     columba_world::compare::check_losses(&scn, &a.lose).map_err(Failure::bad_input)?;
-    let recorder = match &a.record {
-        Some(path) => {
-            let mut meta =
-                ScenarioRecord::new(&scn, seed, a.controller.variant(), a.scenario.rules.rules().name(), "sim");
-            meta.losses = a.lose.iter().map(|&l| l.into()).collect();
-            Some(Recorder::create(path, &scn, meta).map_err(Failure::bad_input)?)
-        }
-        None => None,
-    };
+    let mut meta = ScenarioRecord::new(&scn, seed, a.controller.variant(), a.scenario.rules.rules().name(), "sim");
+    meta.losses = a.lose.iter().map(|&l| l.into()).collect();
+    let recorder = super::recorder(a.record.as_deref(), a.live, &scn, meta)?;
     let mut sinks = super::TickSinks::new(&scn, a.json, a.out.as_deref(), recorder)?;
     // SIGINT/SIGTERM end the flight after the tick under way; the result so far is printed and
     // the recording finished, then the exit is 130.
