@@ -692,13 +692,8 @@ impl ControlEvent {
                 out.kind = ControlKind::Substituted;
                 out.computed_at = s.computed_at;
                 (out.v_c, out.psi_c, out.h_c, out.u) = (s.v_c(), s.psi_c(), s.h_c(), s.u());
-                out.command = serde_json::to_string(&**s)
-                    .map(|v| {
-                        // Only the command: the run's fields are this event's own.
-                        serde_json::from_str::<serde_json::Value>(&v)
-                            .map_or(String::new(), |v| v["command"].to_string())
-                    })
-                    .unwrap_or_default();
+                // Only the command: the run's fields are this event's own.
+                out.command = serde_json::to_value(**s).map_or(String::new(), |v| v["command"].to_string());
             }
         }
         out
