@@ -249,7 +249,8 @@ pub fn guard(
     let dt = s.dt;
     // Only obstacles a way out can reach count.
     let reach = c.speed * s.horizon + 2.0 * t.v_max / t.omega + s.margin + c.speed * dt;
-    let mut buf = [Obstacle::Cylinder { center: Vec2::zeros(), radius: 0.0, height: 0.0 }; crate::wire::MAX_OBSTACLES];
+    let mut buf =
+        [Obstacle::Cylinder { center: Vec2::zeros(), radius: 0.0, height: 0.0 }; crate::wire::MAX_OBSTACLES + 1];
     let mut n = 0;
     for o in obstacles.iter().take(buf.len()) {
         if o.footprint_distance(c.pos) < reach {
@@ -350,6 +351,32 @@ pub fn vertical_advisory(
     best.map(|(_, _, a)| a)
 }
 
+/// Radius of the wall [`dead_end_wall`] puts at the end of what the UAV senses (m): large enough
+/// that across a corridor its surface is nearly straight (150 m off the axis it lies 11 m
+/// farther).
+pub const DEAD_END_RADIUS: f64 = 1000.0;
+
+/// Fractions of the sensing range at which [`dead_end_wall`] looks across the heading.
+const DEAD_END_PROBES: [f64; 3] = [0.75, 0.875, 1.0];
+
+/// docs/scale.md `safety_dead_end`: where the UAV flies into a corridor that is closed on both
+/// sides as far as it senses (`range` ahead), the corridor may end just beyond, so a way out must
+/// also keep clear of a wall across it there. Closed means: at 0.75, 0.875 and 1 times `range`
+/// ahead, a line across the heading meets an obstacle within `range` on each side. The wall is a
+/// cylinder of radius [`DEAD_END_RADIUS`] whose surface lies `range` ahead on the heading.
+pub fn dead_end_wall(obstacles: &[Obstacle], pos: Vec2, heading: f64, range: f64) -> Option<Obstacle> {
+    let h = heading_unit(heading);
+    let n = left_normal(h);
+    for frac in DEAD_END_PROBES {
+        let f = pos + h * (range * frac);
+        let closed = |dir: Vec2| obstacles.iter().any(|o| o.ray_clear_length(f, dir, 0.0, range) < range);
+        if !(closed(n) && closed(-n)) {
+            return None;
+        }
+    }
+    Some(Obstacle::Cylinder { center: pos + h * (range + DEAD_END_RADIUS), radius: DEAD_END_RADIUS, height: f64::MAX })
+}
+
 /// [`Decision::committed`] codes.
 pub const LEFT: i32 = 1;
 pub const RIGHT: i32 = -1;
@@ -357,6 +384,7 @@ pub const RIGHT: i32 = -1;
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::PI;
 
     const T: Turning =
         Turning { v_min: 12.0, v_max: 25.0, omega: 20.0 * std::f64::consts::PI / 180.0, tau_v: 5.0, tau_psi: 0.75 };
@@ -380,10 +408,31 @@ mod tests {
     /// dynamics of docs/model.md §5 at dt_sim = 0.01; returns the closest approach to the
     /// obstacles' footprints, the number of ticks the rule replaced the command, and the turn
     /// (ψ_c − ψ) of its first escape that turns.
-    fn fly(obstacles: &[Obstacle], mut c: Craft, want: Setpoint, secs: f64) -> (f64, usize, Option<f64>) {
+    fn fly(obstacles: &[Obstacle], c: Craft, want: Setpoint, secs: f64) -> (f64, usize, Option<f64>) {
+        fly_sensing(obstacles, c, want, secs, f64::INFINITY, false)
+    }
+
+    /// [`fly`] sensing only the obstacles within `range` of the UAV, and with the wall across a
+    /// corridor that may end unseen when `dead_end`.
+    fn fly_sensing(
+        obstacles: &[Obstacle],
+        mut c: Craft,
+        want: Setpoint,
+        secs: f64,
+        range: f64,
+        dead_end: bool,
+    ) -> (f64, usize, Option<f64>) {
         let (mut closest, mut replaced, mut first, mut committed) = (f64::INFINITY, 0, None, 0);
         for _ in 0..(secs / DT) as usize {
-            let d = guard(obstacles, &NONE, c, want, committed, &T, &S);
+            let mut sensed: Vec<Obstacle> =
+                obstacles.iter().copied().filter(|o| o.footprint_distance(c.pos) < range).collect();
+            if dead_end
+                && !sensed.is_empty()
+                && let Some(w) = dead_end_wall(&sensed, c.pos, c.heading, range)
+            {
+                sensed.push(w);
+            }
+            let d = guard(&sensed, &NONE, c, want, committed, &T, &S);
             committed = d.committed;
             let sp = match d.setpoint {
                 Some(sp) => {
@@ -470,6 +519,46 @@ mod tests {
         let (closest, replaced, _) = fly(&u, east(0.0, 0.0, 25.0), AHEAD, 200.0);
         assert!(closest >= 0.5 * S.margin, "closest {closest}");
         assert!(replaced > 0);
+    }
+
+    /// A canyon 110 m wide and 600 m deep, open toward the UAV: at V_min (34 m turning radius
+    /// here) a UAV can turn in it, at 25 m/s (72 m) it cannot.
+    fn canyon() -> [Obstacle; 3] {
+        [wall(200.0, 800.0, 55.0, 100.0), wall(200.0, 800.0, -100.0, -55.0), wall(800.0, 850.0, -100.0, 100.0)]
+    }
+
+    #[test]
+    fn the_dead_end_wall_stands_only_across_a_corridor_closed_as_far_as_sensed() {
+        let r = 120.0;
+        // Inside the canyon, its end unseen: a wall r ahead, across the heading.
+        let c = canyon();
+        let w = dead_end_wall(&c[..2], Vec2::new(300.0, 0.0), 0.0, r).expect("a dead-end wall");
+        assert!((w.footprint_distance(Vec2::new(300.0, 0.0)) - r).abs() < 1e-9);
+        assert!((w.footprint_distance(Vec2::new(300.0 + r, 50.0)) - 1.25).abs() < 0.01);
+        // Heading out of it: the line across 0.75 r ahead is open.
+        assert_eq!(dead_end_wall(&c[..2], Vec2::new(300.0, 0.0), PI, r), None);
+        // Near its mouth, where the probes 0.75 r ahead are still outside.
+        assert_eq!(dead_end_wall(&c[..2], Vec2::new(100.0, 0.0), 0.0, r), None);
+        // One wall only.
+        assert_eq!(dead_end_wall(&c[..1], Vec2::new(300.0, 0.0), 0.0, r), None);
+        // A gap between two cylinders 60 m ahead, open beyond.
+        let gap = [cyl(60.0, 40.0, 20.0), cyl(60.0, -40.0, 20.0)];
+        assert_eq!(dead_end_wall(&gap, Vec2::zeros(), 0.0, r), None);
+        // Walls farther across than the range do not close it.
+        let wide = [wall(0.0, 800.0, 130.0, 160.0), wall(0.0, 800.0, -160.0, -130.0)];
+        assert_eq!(dead_end_wall(&wide, Vec2::zeros(), 0.0, r), None);
+    }
+
+    #[test]
+    fn a_canyon_deeper_than_sensed_is_not_flown_into_its_end() {
+        // Sensing 120 m, the controller pulls straight ahead: with the dead-end wall the UAV slows
+        // and turns inside the canyon while it can; without, its end comes into view too late.
+        let c = canyon();
+        let (closest, replaced, _) = fly_sensing(&c, east(0.0, 0.0, 25.0), AHEAD, 200.0, 120.0, true);
+        assert!(closest >= 0.5 * S.margin, "closest {closest}");
+        assert!(replaced > 0);
+        let (closest, _, _) = fly_sensing(&c, east(0.0, 0.0, 25.0), AHEAD, 200.0, 120.0, false);
+        assert!(closest < 0.5 * S.margin, "closest {closest} without the wall");
     }
 
     #[test]

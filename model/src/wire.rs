@@ -116,6 +116,8 @@ pub mod rule {
     /// docs/scale.md: a fixed-wing command that leaves no way out of the sensed obstacles is
     /// replaced by the escape (`model::safety`).
     pub const SAFETY: u32 = 1 << 14;
+    /// docs/scale.md `safety_dead_end` (with [`SAFETY`]).
+    pub const SAFETY_DEAD_END: u32 = 1 << 15;
 }
 
 /// [`ControllerParams::variant`]: the full pigeon model (mode switch and temporary targets).

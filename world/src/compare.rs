@@ -223,4 +223,13 @@ mod tests {
         assert_eq!(p.target_floor, s.params.spec_target_floor);
         assert_eq!(p.w_h, s.params.spec_w_h);
     }
+
+    #[test]
+    fn the_dead_end_wall_is_on_by_default_and_off_by_name() {
+        use columba_model::wire::rule::SAFETY_DEAD_END;
+        let mut s = crate::scenario::load("paper").unwrap();
+        assert_ne!(crate::world::controller_params(&s, Variant::Pigeon).rules & SAFETY_DEAD_END, 0);
+        s.rule_off("safety_dead_end").unwrap();
+        assert_eq!(crate::world::controller_params(&s, Variant::Pigeon).rules & SAFETY_DEAD_END, 0);
+    }
 }

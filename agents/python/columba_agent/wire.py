@@ -80,6 +80,7 @@ class Rule:
     TEMP_TARGET_WALK = 1 << 12
     SPEED_ALONG_HEADING = 1 << 13
     SAFETY = 1 << 14
+    SAFETY_DEAD_END = 1 << 15
 
 
 # --- Run info (columba_model::info) ---------------------------------------------------------

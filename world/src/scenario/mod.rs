@@ -198,6 +198,7 @@ pub const SCALE_RULE_NAMES: &[&str] = &[
     "temp_target_walk",
     "speed_along_heading",
     "safety",
+    "safety_dead_end",
 ];
 
 /// The names [`Scenario::rule_on`] takes: rules that are off unless a scenario turns them on.
@@ -322,6 +323,14 @@ pub struct ScaleRules {
     /// vertical resolution. Absent: 10.
     #[serde(default = "default_safety_separation")]
     pub safety_separation: f64,
+    /// docs/scale.md: with `safety` on, a way out must also keep clear of a wall across a corridor
+    /// that is closed on both sides as far as the UAV senses (it may end unseen). Absent: true.
+    #[serde(default = "default_true")]
+    pub safety_dead_end: bool,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 fn default_safety_margin() -> Toggle {
@@ -495,6 +504,7 @@ impl Scenario {
         r.temp_target_walk = false;
         r.speed_along_heading = false;
         r.safety_margin = Toggle::Off;
+        r.safety_dead_end = false;
         self.params.target_floor = self.params.spec_target_floor;
         self.params.w_h = self.params.spec_w_h;
     }
@@ -520,6 +530,7 @@ impl Scenario {
             "temp_target_walk" => r.temp_target_walk = false,
             "speed_along_heading" => r.speed_along_heading = false,
             "safety" => r.safety_margin = Toggle::Off,
+            "safety_dead_end" => r.safety_dead_end = false,
             _ => return Err(format!("unknown rule `{name}` (one of {})", SCALE_RULE_NAMES.join(", "))),
         }
         Ok(())

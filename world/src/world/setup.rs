@@ -72,6 +72,9 @@ pub fn controller_params(s: &Scenario, variant: Variant) -> ControllerParams {
     if r.temp_target_walk {
         rules |= rule::TEMP_TARGET_WALK;
     }
+    if r.safety_dead_end {
+        rules |= rule::SAFETY_DEAD_END;
+    }
     if r.obstacle_lookahead_one_side {
         rules |= rule::LOOKAHEAD_ONE_SIDE;
     }
