@@ -310,6 +310,7 @@ pub struct Aircraft {
 
 /// A vertical resolution: climb (`sense` +1) or descend (−1); `corrective` when the separation
 /// must grow (command the full climb rate), else only not shrink (do not descend / climb).
+/// `sense` 0 (corrective): hold the present altitude, between a threat above and one below.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Advisory {
     pub sense: f64,
@@ -322,7 +323,8 @@ pub struct Advisory {
 /// (earliest t*, then nearest miss) the higher UAV climbs and the lower descends, ties (Δz = 0)
 /// by id, the lower id climbing: both sides of a pair pick opposite senses from the same two
 /// states. Corrective while the vertical separation predicted at t* (present vertical speeds) is
-/// below `vertical`.
+/// below `vertical`. Between corrective threats of both senses (one to climb away from, one to
+/// descend away from) the UAV holds its altitude, so that the two climb and descend away from it.
 pub fn vertical_advisory(
     me: &Aircraft,
     others: &[Aircraft],
@@ -331,6 +333,7 @@ pub fn vertical_advisory(
     window: f64,
 ) -> Option<Advisory> {
     let mut best: Option<(f64, f64, Advisory)> = None;
+    let (mut up, mut down) = (false, false);
     for o in others {
         let r = Vec2::new(o.pos.x - me.pos.x, o.pos.y - me.pos.y);
         let w = Vec2::new(o.vel.x - me.vel.x, o.vel.y - me.vel.y);
@@ -344,9 +347,14 @@ pub fn vertical_advisory(
         let sense = if dz > 0.0 || (dz == 0.0 && me.id < o.id) { 1.0 } else { -1.0 };
         let dz_star = dz + (me.vel.z - o.vel.z) * t_star;
         let a = Advisory { sense, corrective: sense * dz_star < vertical };
+        up |= a.corrective && sense > 0.0;
+        down |= a.corrective && sense < 0.0;
         if best.is_none_or(|(t, m, _)| (t_star, miss) < (t, m)) {
             best = Some((t_star, miss, a));
         }
+    }
+    if up && down {
+        return Some(Advisory { sense: 0.0, corrective: true });
     }
     best.map(|(_, _, a)| a)
 }
@@ -649,10 +657,15 @@ mod tests {
         assert!(vertical_advisory(&a, &[craft3(-50.0, 0.0, 100.0, -18.0, 0.0, 2)], 12.5, 12.5, 5.0).is_none());
         assert!(vertical_advisory(&a, &[craft3(0.0, 30.0, 100.0, 18.0, 0.0, 2)], 12.5, 12.5, 5.0).is_none());
         assert!(vertical_advisory(&a, &[craft3(0.0, 10.0, 100.0, 18.0, 0.0, 2)], 12.5, 12.5, 5.0).is_some());
-        // The most urgent threat decides: one above meeting in 1 s beats one below in 4 s.
+        // The most urgent threat decides: one above meeting in 1 s beats one below in 4 s that
+        // is clear below already.
         let soon_above = craft3(36.0, 0.0, 103.0, -18.0, 0.0, 5);
         let late_below = craft3(144.0, 0.0, 97.0, -18.0, 0.0, 6);
+        let clear_below = craft3(144.0, 0.0, 80.0, -18.0, 0.0, 6);
+        let r = vertical_advisory(&a, &[clear_below, soon_above], 12.5, 12.5, 5.0).unwrap();
+        assert_eq!(r, Advisory { sense: -1.0, corrective: true });
+        // Between two that both need more: hold the altitude.
         let r = vertical_advisory(&a, &[late_below, soon_above], 12.5, 12.5, 5.0).unwrap();
-        assert_eq!(r.sense, -1.0);
+        assert_eq!(r, Advisory { sense: 0.0, corrective: true });
     }
 }
