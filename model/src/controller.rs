@@ -6,7 +6,9 @@ use super::forces::{
     obstacle_lookahead_force, obstacle_tangent, rejoin_point, square_bound, target_turn, velocity_alignment,
 };
 use super::mode::{Triggers, mode_switch};
-use super::safety::{Aircraft, Craft, Safety, Setpoint, Traffic, Turning, dead_end_wall, guard, vertical_advisory};
+use super::safety::{
+    Aircraft, Craft, MAX_CHECKED, Safety, Setpoint, Traffic, Turning, add_dead_end_wall, guard, vertical_advisory,
+};
 use super::temp_target::{Sensed, TempTargetParams, update_temp_target};
 use crate::geometry::Obstacle;
 use crate::math::{Vec2, Vec3, heading_unit, horizontal, v3, wrap_angle};
@@ -440,8 +442,7 @@ fn apply_safety(view: &ViewRef<'_>, cmd: &mut Command) {
     }
     let turning =
         Turning { v_min: own.v_min, v_max: own.v_max, omega: own.turn_rate, tau_v: p.tau_v, tau_psi: p.tau_psi };
-    // (One more than the view holds: the wall across a corridor that may end unseen.)
-    let mut buf = [Obstacle::Cylinder { center: Vec2::zeros(), radius: 0.0, height: 0.0 }; MAX_OBSTACLES + 1];
+    let mut buf = [Obstacle::Cylinder { center: Vec2::zeros(), radius: 0.0, height: 0.0 }; MAX_CHECKED];
     let mut n = 0;
     for w in view.obstacles() {
         let o = w.to_obstacle();
@@ -450,12 +451,8 @@ fn apply_safety(view: &ViewRef<'_>, cmd: &mut Command) {
             n += 1;
         }
     }
-    if n > 0
-        && p.rule(rule::SAFETY_DEAD_END)
-        && let Some(wall) = dead_end_wall(&buf[..n], craft.pos, craft.heading, own.r_sense)
-    {
-        buf[n] = wall;
-        n += 1;
+    if p.rule(rule::SAFETY_DEAD_END) {
+        n = add_dead_end_wall(&mut buf, n, craft.pos, craft.heading, own.r_sense);
     }
     if n == 0 {
         cmd.state.escape_side = 0;

@@ -249,8 +249,7 @@ pub fn guard(
     let dt = s.dt;
     // Only obstacles a way out can reach count.
     let reach = c.speed * s.horizon + 2.0 * t.v_max / t.omega + s.margin + c.speed * dt;
-    let mut buf =
-        [Obstacle::Cylinder { center: Vec2::zeros(), radius: 0.0, height: 0.0 }; crate::wire::MAX_OBSTACLES + 1];
+    let mut buf = [Obstacle::Cylinder { center: Vec2::zeros(), radius: 0.0, height: 0.0 }; MAX_CHECKED];
     let mut n = 0;
     for o in obstacles.iter().take(buf.len()) {
         if o.footprint_distance(c.pos) < reach {
@@ -364,6 +363,9 @@ pub fn vertical_advisory(
 /// farther).
 pub const DEAD_END_RADIUS: f64 = 1000.0;
 
+/// Obstacles the rule checks at most: a view's, and the wall of [`add_dead_end_wall`].
+pub const MAX_CHECKED: usize = crate::wire::MAX_OBSTACLES + 1;
+
 /// Fractions of the sensing range at which [`dead_end_wall`] looks across the heading.
 const DEAD_END_PROBES: [f64; 3] = [0.75, 0.875, 1.0];
 
@@ -383,6 +385,21 @@ pub fn dead_end_wall(obstacles: &[Obstacle], pos: Vec2, heading: f64, range: f64
         }
     }
     Some(Obstacle::Cylinder { center: pos + h * (range + DEAD_END_RADIUS), radius: DEAD_END_RADIUS, height: f64::MAX })
+}
+
+/// Appends [`dead_end_wall`] to the `n` sensed obstacles in `buf` (none sensed: none added, as
+/// nothing is in sight); returns the new count. `buf` holds at least `n + 1`.
+pub fn add_dead_end_wall(buf: &mut [Obstacle], n: usize, pos: Vec2, heading: f64, range: f64) -> usize {
+    if n == 0 {
+        return 0;
+    }
+    match dead_end_wall(&buf[..n], pos, heading, range) {
+        Some(wall) => {
+            buf[n] = wall;
+            n + 1
+        }
+        None => n,
+    }
 }
 
 /// [`Decision::committed`] codes.
@@ -434,11 +451,11 @@ mod tests {
         for _ in 0..(secs / DT) as usize {
             let mut sensed: Vec<Obstacle> =
                 obstacles.iter().copied().filter(|o| o.footprint_distance(c.pos) < range).collect();
-            if dead_end
-                && !sensed.is_empty()
-                && let Some(w) = dead_end_wall(&sensed, c.pos, c.heading, range)
-            {
-                sensed.push(w);
+            let n = sensed.len();
+            if dead_end {
+                sensed.push(cyl(0.0, 0.0, 0.0));
+                let m = add_dead_end_wall(&mut sensed, n, c.pos, c.heading, range);
+                sensed.truncate(m);
             }
             let d = guard(&sensed, &NONE, c, want, committed, &T, &S);
             committed = d.committed;
