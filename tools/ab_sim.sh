@@ -4,13 +4,22 @@
 # drift hits both alike. Prints every pair's B/A ratio of UAV-steps/s and of the dynamics share
 # (dynamics / (prepare + controllers)), then the
 # median ratio.
-# Usage: tools/ab_sim.sh BIN_A BIN_B [N=2000] [ROUNDS=10] [TICKS=100]
-# (A binary whose `bench sim` measures several thread counts measures one thread here.)
+# Usage: [THREADS=T] tools/ab_sim.sh BIN_A BIN_B [N=2000] [ROUNDS=10] [TICKS=100]
+# One thread on CPU 1 by default; with THREADS=T (T > 1) both binaries run on T threads on every
+# CPU (their `bench sim` must take --threads).
 set -euo pipefail
 a=$1 b=$2 n=${3:-2000} rounds=${4:-10} ticks=${5:-100}
-# A binary's `bench sim --json` row of N on one thread: UAV-steps/s and the dynamics share.
+threads=${THREADS:-1}
+if [ "$threads" = 1 ]; then
+  run=(taskset -c 1)
+else
+  run=(env)
+fi
+# A binary's `bench sim --json` row of N: UAV-steps/s and the dynamics share.
 row() {
-  taskset -c 1 "$1" bench sim --n "$n" --ticks "$ticks" --repeats 1 --json "${@:2}" | python3 -c '
+  local t=()
+  "$1" bench sim --help | grep -q -- --threads && t=(--threads "$threads")
+  "${run[@]}" "$1" bench sim --n "$n" --ticks "$ticks" --repeats 1 --json "${t[@]}" | python3 -c '
 import json, sys
 r = json.load(sys.stdin)["rows"][0]
 print(r["uav_steps_per_s"], "%.3f" % (r["dynamics_ns"] / (r["prepare_ns"] + r["controllers_ns"])))'

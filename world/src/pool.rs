@@ -35,19 +35,22 @@ impl Exec for Serial {
     }
 }
 
-/// How long a thread waits for the other side before it parks: busy for [`BUSY`], then yielding
-/// the core between looks (so that a waiter sharing a core with the thread it waits for does not
-/// keep it off the core).
+/// How long a thread waits for the other side before it parks: busy for [`BUSY`], then, in a pool
+/// made by [`Pool::with_state`], yielding the core between looks until [`SPIN`] (so that a waiter
+/// sharing a core with the thread it waits for does not keep it off the core). A pool made by
+/// [`Pool::new`] (a tick's threads, an agent's batch threads) parks right after [`BUSY`]: on the
+/// VMs measured, a thread yielding in a loop slows the work on the other core (BENCHMARKS.md,
+/// "In-process simulation speed").
 const SPIN: Duration = Duration::from_millis(1);
 const BUSY: Duration = Duration::from_micros(20);
 
-/// One look of a waiter that started at `t0`: spin, yield or park for up to `park`.
+/// One look of a waiter that started at `t0`: spin, yield until `spin`, or park for up to `park`.
 #[inline]
-fn wait_a_little(t0: Instant, park: Duration) {
+fn wait_a_little(t0: Instant, spin: Duration, park: Duration) {
     let e = t0.elapsed();
     if e < BUSY {
         std::hint::spin_loop();
-    } else if e < SPIN {
+    } else if e < spin {
         std::thread::yield_now();
     } else {
         std::thread::park_timeout(park);
@@ -71,6 +74,8 @@ struct Slot<T> {
     stop: AtomicBool,
     /// The thread waiting in `run`, to unpark when the job is done.
     caller: Mutex<Option<Thread>>,
+    /// Until when a waiting worker yields (see [`SPIN`]).
+    spin: Duration,
 }
 
 // SAFETY: `job` is written only by `Pool::run` before it bumps `posted` (Release) and read only by
@@ -88,12 +93,14 @@ struct Worker<T> {
 /// `threads - 1` worker threads, each with its own state `T`, plus the calling thread.
 pub struct Pool<T = ()> {
     workers: Vec<Worker<T>>,
+    /// Until when the caller yields while it waits (see [`SPIN`]).
+    spin: Duration,
 }
 
 impl Pool {
     /// A pool that runs `threads` jobs at once (the caller's thread is one of them).
     pub fn new(threads: usize) -> Pool {
-        match Pool::with_state(threads, "columba-tick", |_| Ok::<(), std::convert::Infallible>(())) {
+        match Pool::build(threads, "columba-tick", BUSY, |_| Ok::<(), std::convert::Infallible>(())) {
             Ok(p) => p,
             Err(e) => match e {},
         }
@@ -103,7 +110,7 @@ impl Pool {
 impl<T: 'static> Pool<T> {
     /// A pool of the calling thread alone (no worker, so no state is built).
     pub fn caller_only() -> Pool<T> {
-        Pool { workers: Vec::new() }
+        Pool { workers: Vec::new(), spin: SPIN }
     }
 
     /// A pool of `threads - 1` workers named `name-k`, worker `k` (1, 2, …) with the state
@@ -114,8 +121,18 @@ impl<T: 'static> Pool<T> {
         name: &str,
         init: impl Fn(usize) -> Result<T, E> + Send + Sync + 'static,
     ) -> Result<Pool<T>, E> {
+        Pool::build(threads, name, SPIN, init)
+    }
+
+    /// [`Pool::with_state`] whose waiters yield until `spin`.
+    fn build<E: Send + 'static>(
+        threads: usize,
+        name: &str,
+        spin: Duration,
+        init: impl Fn(usize) -> Result<T, E> + Send + Sync + 'static,
+    ) -> Result<Pool<T>, E> {
         let init = Arc::new(init);
-        let mut pool = Pool { workers: Vec::new() };
+        let mut pool = Pool { workers: Vec::new(), spin };
         for k in 1..threads.max(1) {
             let slot = Arc::new(Slot {
                 posted: AtomicU64::new(0),
@@ -124,6 +141,7 @@ impl<T: 'static> Pool<T> {
                 panicked: AtomicBool::new(false),
                 stop: AtomicBool::new(false),
                 caller: Mutex::new(None),
+                spin,
             });
             let (s, init) = (slot.clone(), init.clone());
             let (tx, rx) = std::sync::mpsc::channel();
@@ -185,7 +203,7 @@ impl<T: 'static> Pool<T> {
             let want = w.slot.posted.load(Ordering::Relaxed);
             let t0 = Instant::now();
             while w.slot.done.load(Ordering::Acquire) != want {
-                wait_a_little(t0, Duration::from_millis(1));
+                wait_a_little(t0, self.spin, Duration::from_millis(1));
             }
         }
         if let Err(p) = mine {
@@ -209,7 +227,7 @@ fn serve<T>(slot: &Slot<T>, state: &mut T) {
             if slot.posted.load(Ordering::Acquire) != seen {
                 break;
             }
-            wait_a_little(t0, Duration::from_millis(50));
+            wait_a_little(t0, slot.spin, Duration::from_millis(50));
         }
         seen = slot.posted.load(Ordering::Acquire);
         // SAFETY: `run` stored the job before bumping `posted` (observed above with Acquire) and

@@ -164,7 +164,7 @@ impl<T: 'static> Ticker<T> {
     /// One control tick with the control stage of `ctl` (see the module's documentation).
     pub fn tick_with<C: Control<T>>(&mut self, world: &mut World, ctl: &mut C) -> Result<Stages, C::Error> {
         let t0 = Instant::now();
-        world.prepare_snapshot();
+        world.prepare_snapshot_split(&self.cuts, &mut self.pool);
         let t1 = Instant::now();
         {
             let (frozen, lists) = world.split(&self.cuts);
@@ -405,7 +405,17 @@ mod tests {
                     assert_eq!(w.trajectory_hash(), reference.trajectory_hash(), "{name}, {} threads", tk.threads());
                 }
             }
-            let m = |w: &World| (w.metrics.effort_sum, w.metrics.activations, w.metrics.min_separation);
+            let m = |w: &World| {
+                let m = &w.metrics;
+                (
+                    m.effort_sum,
+                    m.activations,
+                    m.min_separation,
+                    m.min_clearance,
+                    m.penetrations,
+                    m.collision_pairs.len(),
+                )
+            };
             for (w, _) in &worlds {
                 assert_eq!(m(w), m(&reference), "{name}: metrics");
             }

@@ -40,7 +40,7 @@ pub enum Outcome {
 
 /// Candidates checked at every dynamics step: pairs and (UAV, obstacle) within reach of a
 /// collision or a penetration during the coming control period.
-const CHECK_REACH: f64 = 12.0;
+pub(super) const CHECK_REACH: f64 = 12.0;
 /// Extra leaders up to this many are put in rank order by counting (see `place_by_rank`).
 const SMALL_RANK_SORT: usize = 24;
 /// Cell side of the obstacle grid (m).
@@ -319,6 +319,13 @@ impl World {
     /// (each writes only its own UAV's lists), before [`World::step`]; a UAV's view can be filled
     /// as soon as its own `prepare_uav` is done.
     pub fn prepare_snapshot(&mut self) {
+        self.prepare_snapshot_split(&[], &mut crate::pool::Serial);
+    }
+
+    /// [`World::prepare_snapshot`] with the candidate lists' rebuild split at `cuts` (as
+    /// [`World::split`]), the ranges run side by side by `exec`; the result does not depend on
+    /// the cuts.
+    pub fn prepare_snapshot_split(&mut self, cuts: &[usize], exec: &mut dyn crate::pool::Exec) {
         for i in 0..self.n {
             let s = &self.state[i];
             let mut flags = 0;
@@ -361,7 +368,10 @@ impl World {
         self.seen_xy.extend(seen.iter().map(|b| [b.pos[0], b.pos[1]]));
         self.own_xy.clear();
         self.own_xy.extend(self.current.iter().map(|b| [b.pos[0], b.pos[1]]));
-        self.candidates.refresh(&self.own_xy, &self.seen_xy, r_comm);
+        self.candidates.refresh(&self.own_xy, &self.seen_xy, r_comm, cuts, exec);
+        for s in &mut self.scratch {
+            s.checks.clear();
+        }
     }
 
     /// Writes UAV `i`'s view of this tick into `v` (every field the controller reads).
@@ -435,38 +445,23 @@ impl World {
         m.order_sum += order;
         m.order_min = m.order_min.min(order);
         m.mean_distance_sum += dsum / self.n as f64;
-        // Candidates for the dynamics-step checks, and separation / clearance at the tick.
+        // The dynamics-step checks and the separation / clearance at the tick, as each UAV's
+        // preparation gathered them (sorted, so they do not depend on who prepared which UAV).
         self.scratch_pairs.clear();
         self.scratch_obs.clear();
-        let reach = p.r_collision + CHECK_REACH;
-        // Square roots only where needed: min √ = √ min (√ is monotone), and |d|² ≥ fl(reach²)
-        // implies |d| ≥ reach (√fl(x²) = x).
-        let reach2 = if reach > 1e-150 { reach * reach } else { f64::INFINITY };
         let mut min_sep2 = f64::INFINITY;
-        for i in 0..self.n {
-            let xi = Vec3::from(self.current[i].pos);
-            for k in 0..self.n_nbr[i] as usize {
-                let j = (self.nbr[i * MAX_NEIGHBOURS + k] & !(1 << 31)) as usize;
-                let d2 = (Vec3::from(self.current[j].pos) - xi).norm_squared();
-                min_sep2 = min_sep2.min(d2);
-                if d2 < reach2 && d2.sqrt() < reach {
-                    self.scratch_pairs.push((i.min(j) as u32, i.max(j) as u32));
-                }
-            }
-            for k in 0..self.n_sensed[i] as usize {
-                let (rho, o) = self.sensed[i * MAX_OBSTACLES + k];
-                m.min_clearance = m.min_clearance.min(rho);
-                let ob = &self.obstacles[o as usize];
-                if ob.footprint_distance(Vec2::new(xi.x, xi.y)) < CHECK_REACH / 2.0
-                    && xi.z < ob.top() + CHECK_REACH / 2.0
-                {
-                    self.scratch_obs.push((i as u32, o));
-                }
-            }
+        for s in &self.scratch {
+            let c = &s.checks;
+            self.scratch_pairs.extend_from_slice(&c.pairs);
+            self.scratch_obs.extend_from_slice(&c.obs);
+            min_sep2 = min_sep2.min(c.min_sep2);
+            m.min_clearance = m.min_clearance.min(c.min_clearance);
         }
         m.min_separation = m.min_separation.min(min_sep2.sqrt());
         self.scratch_pairs.sort_unstable();
         self.scratch_pairs.dedup();
+        self.scratch_obs.sort_unstable();
+        self.scratch_obs.dedup();
         if self.tick.is_multiple_of(10) {
             let (nbr, n_nbr) = (&self.nbr, &self.n_nbr);
             let edges = (0..self.n).flat_map(|i| {

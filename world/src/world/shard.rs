@@ -1,7 +1,8 @@
 //! A tick's neighbourhoods prepared and its views written on several threads at once.
 //!
 //! [`World::prepare_uav`] writes only its own UAV's lists (its Verlet candidates, neighbours, extra
-//! leaders and sensed obstacles) and reads what [`World::prepare_snapshot`] froze for the tick.
+//! leaders and sensed obstacles) and, in its thread's scratch, what the dynamics checks need of
+//! it; it reads what [`World::prepare_snapshot`] froze for the tick.
 //! [`World::split`] hands those two parts out as borrows: one [`Frozen`] that every thread reads,
 //! and one [`Lists`] per range of UAVs that only its thread writes. A sharded host prepares and
 //! publishes each core's UAVs on that core's thread with them; [`World::prepare_uav`] and
@@ -10,16 +11,67 @@
 use super::*;
 use std::ops::Range;
 
-/// Scratch of one preparing thread: the candidates of the UAV at hand and a rank bitmap.
+/// Scratch of one preparing thread: the candidates of the UAV at hand, a rank bitmap, and what
+/// the dynamics checks need of the UAVs it prepared this tick.
 #[derive(Debug)]
 pub struct Scratch {
     cands: Vec<Cand>,
     rank_bits: RankSet,
+    pub(super) checks: Checks,
 }
 
 impl Scratch {
     pub(super) fn new(n: usize) -> Scratch {
-        Scratch { cands: Vec::new(), rank_bits: RankSet::new(n) }
+        Scratch { cands: Vec::new(), rank_bits: RankSet::new(n), checks: Checks::new() }
+    }
+}
+
+/// What [`World::step`] checks, gathered from the prepared lists while they are at hand (each
+/// thread its own UAVs'): the pairs of neighbours and the (UAV, obstacle) pairs within reach of a
+/// collision or a penetration in the coming control period, and the least separation² and
+/// clearance at the tick. Order-free: the step sorts and merges them.
+#[derive(Debug)]
+pub(super) struct Checks {
+    pub(super) pairs: Vec<(u32, u32)>,
+    pub(super) obs: Vec<(u32, u32)>,
+    pub(super) min_sep2: f64,
+    pub(super) min_clearance: f64,
+}
+
+impl Checks {
+    fn new() -> Checks {
+        Checks { pairs: Vec::new(), obs: Vec::new(), min_sep2: f64::INFINITY, min_clearance: f64::INFINITY }
+    }
+
+    pub(super) fn clear(&mut self) {
+        self.pairs.clear();
+        self.obs.clear();
+        self.min_sep2 = f64::INFINITY;
+        self.min_clearance = f64::INFINITY;
+    }
+
+    /// UAV `i`'s checks from its neighbours `nbr` and sensed obstacles `sensed` (as listed).
+    fn add(&mut self, f: &Frozen, i: usize, nbr: &[u32], sensed: &[(f64, u32)]) {
+        let reach = f.scenario.params.r_collision + CHECK_REACH;
+        // Square roots only where needed: min √ = √ min (√ is monotone), and |d|² ≥ fl(reach²)
+        // implies |d| ≥ reach (√fl(x²) = x).
+        let reach2 = if reach > 1e-150 { reach * reach } else { f64::INFINITY };
+        let xi = Vec3::from(f.current[i].pos);
+        for &e in nbr {
+            let j = (e & !(1 << 31)) as usize;
+            let d2 = (Vec3::from(f.current[j].pos) - xi).norm_squared();
+            self.min_sep2 = self.min_sep2.min(d2);
+            if d2 < reach2 && d2.sqrt() < reach {
+                self.pairs.push((i.min(j) as u32, i.max(j) as u32));
+            }
+        }
+        for &(rho, o) in sensed {
+            self.min_clearance = self.min_clearance.min(rho);
+            let ob = &f.obstacles[o as usize];
+            if ob.footprint_distance(Vec2::new(xi.x, xi.y)) < CHECK_REACH / 2.0 && xi.z < ob.top() + CHECK_REACH / 2.0 {
+                self.obs.push((i as u32, o));
+            }
+        }
     }
 }
 
@@ -221,7 +273,7 @@ impl Lists<'_> {
         // then id; d² ≥ +0, so its bits order like the values).
         let list = &mut self.cand_ids
             [f.cand_start[i] as usize - self.cand_base..f.cand_start[i + 1] as usize - self.cand_base];
-        let Scratch { cands: sorted, rank_bits } = &mut *self.scratch;
+        let Scratch { cands: sorted, rank_bits, .. } = &mut *self.scratch;
         sorted.resize(list.len(), Cand::default());
         let (seen_xy, key_of) = (f.seen_xy, f.key_of);
         for (c, &j) in sorted.iter_mut().zip(list.iter()) {
@@ -329,6 +381,8 @@ impl Lists<'_> {
             }
         }
         self.n_sensed[li] = ns as u8;
+        let nbr = &self.nbr[base..base + nb];
+        self.scratch.checks.add(f, i, nbr, &sensed[..ns]);
     }
 
     /// [`World::fill_own_view`] for UAV `i` of this range (after its [`Lists::prepare_uav`]).
