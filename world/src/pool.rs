@@ -38,9 +38,8 @@ impl Exec for Serial {
 /// How long a thread waits for the other side before it parks: busy for [`BUSY`], then, in a pool
 /// made by [`Pool::with_state`], yielding the core between looks until [`SPIN`] (so that a waiter
 /// sharing a core with the thread it waits for does not keep it off the core). A pool made by
-/// [`Pool::new`] (a tick's threads, an agent's batch threads) parks right after [`BUSY`]: on the
-/// VMs measured, a thread yielding in a loop slows the work on the other core (BENCHMARKS.md,
-/// "In-process simulation speed").
+/// [`Pool::new`] (a tick's threads, an agent's batch threads) parks right after [`BUSY`]: on a
+/// 2-core VM a thread yielding in a loop slows the serial work on the other core.
 const SPIN: Duration = Duration::from_millis(1);
 const BUSY: Duration = Duration::from_micros(20);
 
