@@ -316,8 +316,8 @@ impl World {
 
     /// The first half of [`World::prepare_tick`]: the bodies of this tick, the communication
     /// delay and the neighbour grid. Then [`World::prepare_uav`] for every UAV, in any order
-    /// (each writes only its own UAV's lists), before [`World::step`]; a UAV's view can be filled
-    /// as soon as its own `prepare_uav` is done.
+    /// (each writes only its own UAV's lists and checks; the step reads every UAV's), before
+    /// [`World::step`]; a UAV's view can be filled as soon as its own `prepare_uav` is done.
     pub fn prepare_snapshot(&mut self) {
         self.prepare_snapshot_split(&[], &mut crate::pool::Serial);
     }
