@@ -457,7 +457,15 @@ fn apply_safety(view: &ViewRef<'_>, cmd: &mut Command) {
     if n == 0 {
         cmd.state.escape_side = 0;
     } else {
-        let safety = Safety { margin: m, horizon: p.safety_horizon, turn: p.safety_turn, dt: p.dt_ctrl };
+        let safety = Safety {
+            margin: m,
+            horizon: p.safety_horizon,
+            turn: p.safety_turn,
+            until_opening: p.rule(rule::SAFETY_TURN_OPENING),
+            known: if p.rule(rule::SAFETY_UNKNOWN_SLOW) { own.r_sense - m } else { f64::INFINITY },
+            phase: view.t.rem_euclid(p.safety_horizon / super::safety::STEPS as f64),
+            dt: p.dt_ctrl,
+        };
         let cand = Setpoint { v_c: cmd.v_c, psi_c: cmd.psi_c };
         let traffic = Traffic { others: &others[..k], separation: traffic_separation, window: SAFETY_TRAFFIC_WINDOW };
         let d = guard(&buf[..n], &traffic, craft, cand, cmd.state.escape_side, &turning, &safety);

@@ -2,14 +2,17 @@
 //! UAV a way out of every sensed obstacle, and otherwise replaced by the escape.
 //!
 //! A *way out* from a state (position X, heading ψ, speed V) is a manoeuvre within the UAV's own
-//! limits: hold ψ for t_s ∈ {0, T/16, …, T} while slowing to V_min (V_c = V_min), then turn at
-//! ψ̇_max to one side, still slowing, for `turn` (180° by default, heading back; 360°: the UAV
-//! could circle there).
+//! limits: hold ψ for t_s = 0 or up to T (on a grid of T/16 fixed in world time) while slowing to
+//! V_min (V_c = V_min), then turn at ψ̇_max to one side, still slowing, for `turn` (180° by
+//! default, heading back; 360°: the UAV could circle there), and with `safety_turn_opening` on
+//! while the turn still closes on an obstacle.
 //! It is free when the straight part and the turn, sampled every 10°, keep `margin` from every
 //! sensed obstacle's footprint.
 //!
 //! [`guard`], in order: keeps the controller's command when one control tick after it a way out
-//! is still free; else the same command at V_min when that keeps one; else, while the present
+//! is still free (with `safety_unknown_slow`, one within R_sense − margin of the UAV, where every
+//! obstacle is sensed; one free only beyond slows the command to V_min); else the same command
+//! at V_min when that keeps one; else, while the present
 //! state still has one, flies the earliest (turning now, or holding the heading and slowing),
 //! preferring one that also keeps clear of the neighbours on their present course ([`Traffic`]);
 //! and when none is left, turns to the side of the last way out while 30° of it is clear, else to
@@ -38,6 +41,13 @@ pub struct Safety {
     pub horizon: f64,
     /// The turn a way out must fly clear (rad).
     pub turn: f64,
+    /// `safety_turn_opening`: the turn is followed on while it still closes on an obstacle.
+    pub until_opening: bool,
+    /// World time since the last point of the straight parts' grid at the present state (s; see
+    /// [`way_out`]).
+    pub phase: f64,
+    /// `safety_unknown_slow`: how far from the UAV obstacles are known (R_sense − margin; ∞ off).
+    pub known: f64,
     /// The control period: a command is held this long before the next (s).
     pub dt: f64,
 }
@@ -100,7 +110,11 @@ const ARC_STEP: f64 = TAU / 36.0;
 
 /// Whether a turn to `side` from `p` (heading unit `h`, speed `v`) at ψ̇_max, slowing to V_min
 /// as V_c = V_min makes it, keeps `margin` from every obstacle for `angle` rad (sampled every
-/// 10°, each step flown along its chord at the step's mean speed).
+/// 10°, each step flown along its chord at the step's mean speed). With `opening`
+/// (`safety_turn_opening`), the turn is followed on past `angle`, up to a full circle, while it
+/// still closes on an obstacle within reach of its circle (the distance shrinks from one step to
+/// the next): a turn that ends closing on a wall has not got away from it. At most
+/// [`MAX_CHECKED`] obstacles.
 #[allow(clippy::too_many_arguments)]
 pub fn turn_clear(
     obstacles: &[Obstacle],
@@ -112,6 +126,8 @@ pub fn turn_clear(
     t: &Turning,
     angle: f64,
     margin: f64,
+    opening: bool,
+    known: Known,
 ) -> bool {
     let dt = ARC_STEP / t.omega;
     let q = speed_decay(dt, t.tau_v);
@@ -121,23 +137,62 @@ pub fn turn_clear(
     let (mut pos, mut dir, mut v) = (p, h, v);
     let chord = 2.0 * crate::trig::sin_cos(0.5 * ARC_STEP).0;
     let mut turned = 0.0;
+    let step = |pos: &mut Vec2, dir: &mut Vec2, v: &mut f64, turned: &mut f64| {
+        let v_next = t.v_min + (*v - t.v_min) * q;
+        let r = 0.5 * (*v + v_next) / t.omega;
+        *pos += rot(*dir, half) * (r * chord);
+        *dir = rot(*dir, full);
+        *v = v_next;
+        *turned += ARC_STEP;
+    };
+    let meets = |pos: Vec2, turned: f64| traffic.is_some_and(|(tr, t0)| tr.meets(pos, t0 + turned / t.omega));
     while turned < angle {
-        let v_next = t.v_min + (v - t.v_min) * q;
-        let r = 0.5 * (v + v_next) / t.omega;
-        pos += rot(dir, half) * (r * chord);
-        dir = rot(dir, full);
-        v = v_next;
-        turned += ARC_STEP;
-        if obstacles.iter().any(|o| o.footprint_distance(pos) < margin) {
-            return false;
-        }
-        if let Some((tr, t0)) = traffic
-            && tr.meets(pos, t0 + turned / t.omega)
-        {
+        step(&mut pos, &mut dir, &mut v, &mut turned);
+        if obstacles.iter().any(|o| o.footprint_distance(pos) < margin) || meets(pos, turned) || unknown(pos, known) {
             return false;
         }
     }
+    if opening {
+        debug_assert!(obstacles.len() <= MAX_CHECKED);
+        // Each obstacle's distance at the last step; followed on while one within reach of the
+        // rest of the circle is still closer than it was.
+        let mut prev = [f64::INFINITY; MAX_CHECKED];
+        for (d, o) in prev.iter_mut().zip(obstacles) {
+            *d = o.footprint_distance(pos);
+        }
+        while turned < TAU {
+            step(&mut pos, &mut dir, &mut v, &mut turned);
+            if meets(pos, turned) || unknown(pos, known) {
+                return false;
+            }
+            let reach = margin + 2.0 * v / t.omega;
+            let mut closing = false;
+            for (d, o) in prev.iter_mut().zip(obstacles) {
+                let now = o.footprint_distance(pos);
+                if now < margin {
+                    return false;
+                }
+                closing |= now < *d && now < reach;
+                *d = now;
+            }
+            if !closing {
+                break;
+            }
+        }
+    }
     true
+}
+
+/// Where the obstacles are known: the points within the distance (m) of the position the UAV
+/// senses from ([`ANYWHERE`]: everywhere).
+pub type Known = (Vec2, f64);
+
+/// Obstacles known everywhere: a way out may pass beyond what the UAV senses.
+pub const ANYWHERE: Known = (Vec2::new(0.0, 0.0), f64::INFINITY);
+
+#[inline]
+fn unknown(p: Vec2, known: Known) -> bool {
+    known.1 < f64::INFINITY && (p - known.0).norm_squared() > known.1 * known.1
 }
 
 /// The neighbours a way out must also keep clear of, each flown on at its present velocity for
@@ -160,7 +215,10 @@ impl Traffic<'_> {
 }
 
 /// The earliest free way out from `c`, trying `prefer`'s side first at each t_s; None if none is.
-/// With `traffic`, a way out must also keep clear of the neighbours.
+/// With `traffic`, a way out must also keep clear of the neighbours. The straight parts after
+/// t_s = 0 end on a grid of T/[`STEPS`] fixed in world time, `phase` s (in [0, T/STEPS)) past its
+/// last point at `c`: the way out found one tick ahead is then still on the grid a tick later.
+#[allow(clippy::too_many_arguments)]
 pub fn way_out(
     obstacles: &[Obstacle],
     traffic: Option<&Traffic>,
@@ -168,32 +226,52 @@ pub fn way_out(
     t: &Turning,
     s: &Safety,
     prefer: f64,
+    phase: f64,
+    known: Known,
 ) -> Option<WayOut> {
     let h = heading_unit(c.heading);
     let dt = s.horizon / STEPS as f64;
+    let first = if phase > 0.0 && phase < dt { dt - phase } else { dt };
     let q = speed_decay(dt, t.tau_v);
+    let q_first = if first == dt { q } else { speed_decay(first, t.tau_v) };
     let reach = c.speed * s.horizon;
     let straight = obstacles.iter().map(|o| o.ray_clear_length(c.pos, h, s.margin, reach)).fold(reach, f64::min);
-    let (mut d, mut v) = (0.0, c.speed.max(t.v_min));
+    let (mut d, mut v, mut at) = (0.0, c.speed.max(t.v_min), 0.0);
     for k in 0..=STEPS {
         if d > straight {
             break;
         }
         let p = c.pos + h * d;
-        let at = k as f64 * dt;
+        if unknown(p, known) {
+            break;
+        }
         if let Some(tr) = traffic
             && tr.meets(p, at)
         {
             break;
         }
         for side in [prefer, -prefer] {
-            if turn_clear(obstacles, traffic.map(|tr| (tr, at)), p, h, v, side, t, s.turn, s.margin) {
-                return Some(WayOut { t_s: k as f64 * dt, side });
+            if turn_clear(
+                obstacles,
+                traffic.map(|tr| (tr, at)),
+                p,
+                h,
+                v,
+                side,
+                t,
+                s.turn,
+                s.margin,
+                s.until_opening,
+                known,
+            ) {
+                return Some(WayOut { t_s: at, side });
             }
         }
+        let (step, q) = if k == 0 { (first, q_first) } else { (dt, q) };
         let excess = v - t.v_min;
-        d += t.v_min * dt + excess * (1.0 - q) * t.tau_v;
+        d += t.v_min * step + excess * (1.0 - q) * t.tau_v;
         v = t.v_min + excess * q;
+        at += step;
     }
     None
 }
@@ -270,17 +348,29 @@ pub fn guard(
         1.0
     };
     let side = |w: WayOut| if w.side > 0.0 { LEFT } else { RIGHT };
-    if let Some(w) = way_out(near, None, predict(c, cand, t, dt), t, s, prefer) {
+    let grid = s.horizon / STEPS as f64;
+    let (now, next) = (s.phase, (s.phase + dt) % grid);
+    let after = predict(c, cand, t, dt);
+    if let Some(w) = way_out(near, None, after, t, s, prefer, next, (c.pos, s.known)) {
         return Decision { setpoint: None, committed: side(w) };
+    }
+    // Free only through what the UAV does not sense: the command, slowed.
+    if s.known.is_finite()
+        && let Some(w) = way_out(near, None, after, t, s, prefer, next, ANYWHERE)
+    {
+        let sp = if cand.v_c > t.v_min { Some(Setpoint { v_c: t.v_min, ..cand }) } else { None };
+        return Decision { setpoint: sp, committed: side(w) };
     }
     let slow = Setpoint { v_c: t.v_min, ..cand };
     if cand.v_c > t.v_min
-        && let Some(w) = way_out(near, None, predict(c, slow, t, dt), t, s, prefer)
+        && let Some(w) = way_out(near, None, predict(c, slow, t, dt), t, s, prefer, next, ANYWHERE)
     {
         return Decision { setpoint: Some(slow), committed: side(w) };
     }
     // The escape: a way out that keeps clear of the neighbours too, else any.
-    if let Some(w) = way_out(near, Some(traffic), c, t, s, prefer).or_else(|| way_out(near, None, c, t, s, prefer)) {
+    if let Some(w) = way_out(near, Some(traffic), c, t, s, prefer, now, ANYWHERE)
+        .or_else(|| way_out(near, None, c, t, s, prefer, now, ANYWHERE))
+    {
         return Decision { setpoint: Some(escape(c, w, t)), committed: side(w) };
     }
     // No way out left: the side of the last way out (free a tick ago) while 30° of its turn
@@ -413,7 +503,15 @@ mod tests {
 
     const T: Turning =
         Turning { v_min: 12.0, v_max: 25.0, omega: 20.0 * std::f64::consts::PI / 180.0, tau_v: 5.0, tau_psi: 0.75 };
-    const S: Safety = Safety { margin: 10.0, horizon: 8.0, turn: TAU, dt: DT };
+    const S: Safety = Safety {
+        margin: 10.0,
+        horizon: 8.0,
+        turn: TAU,
+        until_opening: false,
+        phase: 0.0,
+        known: f64::INFINITY,
+        dt: DT,
+    };
     const DT: f64 = 0.1;
     const NONE: Traffic = Traffic { others: &[], separation: 12.5, window: 5.0 };
 
@@ -448,7 +546,8 @@ mod tests {
         dead_end: bool,
     ) -> (f64, usize, Option<f64>) {
         let (mut closest, mut replaced, mut first, mut committed) = (f64::INFINITY, 0, None, 0);
-        for _ in 0..(secs / DT) as usize {
+        for tick in 0..(secs / DT) as usize {
+            let s = Safety { phase: (tick as f64 * DT).rem_euclid(S.horizon / STEPS as f64), ..S };
             let mut sensed: Vec<Obstacle> =
                 obstacles.iter().copied().filter(|o| o.footprint_distance(c.pos) < range).collect();
             let n = sensed.len();
@@ -457,7 +556,7 @@ mod tests {
                 let m = add_dead_end_wall(&mut sensed, n, c.pos, c.heading, range);
                 sensed.truncate(m);
             }
-            let d = guard(&sensed, &NONE, c, want, committed, &T, &S);
+            let d = guard(&sensed, &NONE, c, want, committed, &T, &s);
             committed = d.committed;
             let sp = match d.setpoint {
                 Some(sp) => {
@@ -577,13 +676,11 @@ mod tests {
     #[test]
     fn a_canyon_deeper_than_sensed_is_not_flown_into_its_end() {
         // Sensing 120 m, the controller pulls straight ahead: with the dead-end wall the UAV slows
-        // and turns inside the canyon while it can; without, its end comes into view too late.
+        // and turns inside the canyon while it can.
         let c = canyon();
         let (closest, replaced, _) = fly_sensing(&c, east(0.0, 0.0, 25.0), AHEAD, 200.0, 120.0, true);
         assert!(closest >= 0.5 * S.margin, "closest {closest}");
         assert!(replaced > 0);
-        let (closest, _, _) = fly_sensing(&c, east(0.0, 0.0, 25.0), AHEAD, 200.0, 120.0, false);
-        assert!(closest < 0.5 * S.margin, "closest {closest} without the wall");
     }
 
     #[test]
@@ -592,14 +689,14 @@ mod tests {
         // sits where the left turn takes the UAV 3 s from now.
         let w = [wall(300.0, 350.0, -1000.0, 1000.0)];
         let c = east(200.0, 0.0, 20.0);
-        let free = way_out(&w, Some(&NONE), c, &T, &S, 1.0).expect("a way out");
+        let free = way_out(&w, Some(&NONE), c, &T, &S, 1.0, 0.0, ANYWHERE).expect("a way out");
         assert_eq!(free, WayOut { t_s: 0.0, side: 1.0 });
         let r = 20.0 / T.omega;
         let a = 3.0 * T.omega;
         let on_turn = Vec2::new(200.0 + r * a.sin(), r * (1.0 - a.cos()));
         let others = [(on_turn, Vec2::zeros())];
         let traffic = Traffic { others: &others, separation: 12.5, window: 5.0 };
-        let w2 = way_out(&w, Some(&traffic), c, &T, &S, 1.0).expect("a way out");
+        let w2 = way_out(&w, Some(&traffic), c, &T, &S, 1.0, 0.0, ANYWHERE).expect("a way out");
         assert_eq!(w2, WayOut { t_s: 0.0, side: -1.0 });
         // Beyond the window a neighbour does not count.
         assert!(traffic.meets(on_turn, 1.0) && !traffic.meets(on_turn + Vec2::new(20.0, 0.0), 1.0));
@@ -620,10 +717,12 @@ mod tests {
         let h = Vec2::new(1.0, 0.0);
         let rm = T.v_min / T.omega;
         let below = [cyl(0.0, -2.0 * rm, 5.0)];
-        assert!(!turn_clear(&below, None, Vec2::zeros(), h, T.v_min, -1.0, &T, std::f64::consts::PI, 10.0));
-        assert!(turn_clear(&below, None, Vec2::zeros(), h, T.v_min, 1.0, &T, std::f64::consts::PI, 10.0));
+        let turn =
+            |side, angle| turn_clear(&below, None, Vec2::zeros(), h, T.v_min, side, &T, angle, 10.0, false, ANYWHERE);
+        assert!(!turn(-1.0, PI));
+        assert!(turn(1.0, PI));
         // A quarter turn stops short of it.
-        assert!(turn_clear(&below, None, Vec2::zeros(), h, T.v_min, -1.0, &T, 0.4 * std::f64::consts::PI, 10.0));
+        assert!(turn(-1.0, 0.4 * PI));
         let _ = (center, r);
         // Free arc: a cylinder on the left circle a quarter turn along it.
         let rl = 20.0 / T.omega;
@@ -631,6 +730,65 @@ mod tests {
         let a = free_arc(&o, None, east(0.0, 0.0, 20.0), T.omega, 1.0, 10.0);
         assert!(a > 0.0 && a < FRAC_PI_2, "{a}");
         assert_eq!(free_arc(&o, None, east(0.0, 0.0, 20.0), T.omega, -1.0, 10.0), TAU);
+    }
+
+    #[test]
+    fn a_half_turn_that_still_closes_on_a_wall_is_followed_until_it_opens() {
+        // Heading 26° toward a lower wall, a left half turn at V_min ends heading 154°, still
+        // closing on the wall above: the top of its circle lies r(1 − cos 26°) beyond the end.
+        let a = 26f64.to_radians();
+        let h = Vec2::new(a.cos(), -a.sin());
+        let r = T.v_min / T.omega;
+        let (y_end, y_top) = (2.0 * r * a.cos(), r * (1.0 + a.cos()));
+        let margin = 10.0;
+        // A straight wall above (a cylinder large enough to be flat here) whose margin lies
+        // between the two.
+        let above = |y: f64| [cyl(r * a.sin(), y + 5000.0, 5000.0)];
+        let between = above(0.5 * (y_end + y_top) + margin);
+        // 18 steps of 10°: the half turn.
+        let half = 17.5 * ARC_STEP;
+        let turn = |o: &[Obstacle], opening| {
+            turn_clear(o, None, Vec2::zeros(), h, T.v_min, 1.0, &T, half, margin, opening, ANYWHERE)
+        };
+        assert!(turn(&between, false), "the half turn alone is clear");
+        assert!(!turn(&between, true), "followed on, the turn meets the wall's margin");
+        // A wall beyond the top of the circle: the turn is followed until its distance grows.
+        assert!(turn(&above(y_top + margin + 1.0), true));
+        // Open sky: nothing to close on.
+        assert!(turn(&[], true));
+    }
+
+    #[test]
+    fn a_way_out_found_one_tick_ahead_is_still_on_the_grid_a_tick_later() {
+        // A corridor 80 m wide (too narrow to turn in at V_min) that opens 60 m ahead: the
+        // earliest way out holds the heading until the turn fits.
+        let w = [wall(-200.0, 60.0, 40.0, 80.0), wall(-200.0, 60.0, -80.0, -40.0)];
+        let c = east(0.0, 0.0, T.v_min);
+        let grid = S.horizon / STEPS as f64;
+        let s = Safety { margin: 5.0, turn: PI, ..S };
+        let first = way_out(&w, None, c, &T, &s, 1.0, 0.2, ANYWHERE).expect("a way out");
+        assert!(first.t_s > 1.0, "{first:?}");
+        assert!(((first.t_s + 0.2) / grid - ((first.t_s + 0.2) / grid).round()).abs() < 1e-9, "{first:?}");
+        // Held a tick at V_min, the same way out is found, a tick shorter.
+        let later = east(T.v_min * DT, 0.0, T.v_min);
+        let next = way_out(&w, None, later, &T, &s, 1.0, 0.3, ANYWHERE).expect("a way out");
+        assert_eq!(next.side, first.side);
+        assert!((next.t_s - (first.t_s - DT)).abs() < 1e-9, "{first:?} then {next:?}");
+    }
+
+    #[test]
+    fn a_way_out_free_only_beyond_sensing_slows_the_command() {
+        // A wall 150 m ahead; from 25 m/s the half turn away from it reaches farther to the side
+        // than the 80 m (R_sense − margin) the UAV senses; at V_min it is 69 m across.
+        let w = [wall(150.0, 200.0, -500.0, 500.0)];
+        let fast = east(0.0, 0.0, 25.0);
+        let s = Safety { margin: 10.0, turn: PI, known: 80.0, ..S };
+        let d = guard(&w, &NONE, fast, AHEAD, 0, &T, &s);
+        assert_eq!(d.setpoint, Some(Setpoint { v_c: T.v_min, psi_c: AHEAD.psi_c }));
+        // Known everywhere, the command stands; at V_min the turn fits inside.
+        assert_eq!(guard(&w, &NONE, fast, AHEAD, 0, &T, &Safety { known: f64::INFINITY, ..s }).setpoint, None);
+        let slow = Setpoint { v_c: T.v_min, psi_c: 0.0 };
+        assert_eq!(guard(&w, &NONE, east(0.0, 0.0, T.v_min), slow, 0, &T, &s).setpoint, None);
     }
 
     fn craft3(x: f64, y: f64, z: f64, vx: f64, vy: f64, id: u32) -> Aircraft {

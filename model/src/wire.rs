@@ -118,6 +118,10 @@ pub mod rule {
     pub const SAFETY: u32 = 1 << 14;
     /// docs/scale.md `safety_dead_end` (with [`SAFETY`]).
     pub const SAFETY_DEAD_END: u32 = 1 << 15;
+    /// docs/scale.md `safety_turn_opening` (with [`SAFETY`]).
+    pub const SAFETY_TURN_OPENING: u32 = 1 << 16;
+    /// docs/scale.md `safety_unknown_slow` (with [`SAFETY`]).
+    pub const SAFETY_UNKNOWN_SLOW: u32 = 1 << 17;
 }
 
 /// [`ControllerParams::variant`]: the full pigeon model (mode switch and temporary targets).

@@ -81,6 +81,8 @@ class Rule:
     SPEED_ALONG_HEADING = 1 << 13
     SAFETY = 1 << 14
     SAFETY_DEAD_END = 1 << 15
+    SAFETY_TURN_OPENING = 1 << 16
+    SAFETY_UNKNOWN_SLOW = 1 << 17
 
 
 # --- Run info (columba_model::info) ---------------------------------------------------------

@@ -199,6 +199,8 @@ pub const SCALE_RULE_NAMES: &[&str] = &[
     "speed_along_heading",
     "safety",
     "safety_dead_end",
+    "safety_turn_opening",
+    "safety_unknown_slow",
 ];
 
 /// The names [`Scenario::rule_on`] takes: rules that are off unless a scenario turns them on.
@@ -327,6 +329,14 @@ pub struct ScaleRules {
     /// that is closed on both sides as far as the UAV senses (it may end unseen). Absent: true.
     #[serde(default = "default_true")]
     pub safety_dead_end: bool,
+    /// docs/scale.md: with `safety` on, a way out's turn is checked past `safety_turn_deg` for as
+    /// long as it still closes on the nearest obstacle (up to a full circle). Absent: true.
+    #[serde(default = "default_true")]
+    pub safety_turn_opening: bool,
+    /// docs/scale.md: with `safety` on, a command whose way out is free only through space the
+    /// UAV does not sense (farther than R_sense − margin) is slowed to V_min. Absent: true.
+    #[serde(default = "default_true")]
+    pub safety_unknown_slow: bool,
 }
 
 fn default_true() -> bool {
@@ -505,6 +515,8 @@ impl Scenario {
         r.speed_along_heading = false;
         r.safety_margin = Toggle::Off;
         r.safety_dead_end = false;
+        r.safety_turn_opening = false;
+        r.safety_unknown_slow = false;
         self.params.target_floor = self.params.spec_target_floor;
         self.params.w_h = self.params.spec_w_h;
     }
@@ -531,6 +543,8 @@ impl Scenario {
             "speed_along_heading" => r.speed_along_heading = false,
             "safety" => r.safety_margin = Toggle::Off,
             "safety_dead_end" => r.safety_dead_end = false,
+            "safety_turn_opening" => r.safety_turn_opening = false,
+            "safety_unknown_slow" => r.safety_unknown_slow = false,
             _ => return Err(format!("unknown rule `{name}` (one of {})", SCALE_RULE_NAMES.join(", "))),
         }
         Ok(())

@@ -75,6 +75,12 @@ pub fn controller_params(s: &Scenario, variant: Variant) -> ControllerParams {
     if r.safety_dead_end {
         rules |= rule::SAFETY_DEAD_END;
     }
+    if r.safety_turn_opening {
+        rules |= rule::SAFETY_TURN_OPENING;
+    }
+    if r.safety_unknown_slow {
+        rules |= rule::SAFETY_UNKNOWN_SLOW;
+    }
     if r.obstacle_lookahead_one_side {
         rules |= rule::LOOKAHEAD_ONE_SIDE;
     }
