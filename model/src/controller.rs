@@ -463,7 +463,7 @@ fn apply_safety(view: &ViewRef<'_>, cmd: &mut Command) {
             turn: p.safety_turn,
             until_opening: p.rule(rule::SAFETY_TURN_OPENING),
             known: if p.rule(rule::SAFETY_UNKNOWN_SLOW) { own.r_sense - m } else { f64::INFINITY },
-            phase: view.t.rem_euclid(p.safety_horizon / super::safety::STEPS as f64),
+            phase: view.t.rem_euclid(super::safety::straight_grid(p.safety_horizon)),
             dt: p.dt_ctrl,
         };
         let cand = Setpoint { v_c: cmd.v_c, psi_c: cmd.psi_c };

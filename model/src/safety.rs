@@ -52,8 +52,14 @@ pub struct Safety {
     pub dt: f64,
 }
 
-/// Straight parts tried: t_s = k·T/STEPS, k = 0..=STEPS.
+/// Straight parts tried: t_s = 0 and STEPS more, T/STEPS apart (see [`way_out`]).
 pub const STEPS: usize = 16;
+
+/// The spacing of the straight parts' grid for a horizon T (s): T/[`STEPS`].
+#[inline]
+pub fn straight_grid(horizon: f64) -> f64 {
+    horizon / STEPS as f64
+}
 
 /// The horizontal state the check needs.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -230,7 +236,7 @@ pub fn way_out(
     known: Known,
 ) -> Option<WayOut> {
     let h = heading_unit(c.heading);
-    let dt = s.horizon / STEPS as f64;
+    let dt = straight_grid(s.horizon);
     let first = if phase > 0.0 && phase < dt { dt - phase } else { dt };
     let q = speed_decay(dt, t.tau_v);
     let q_first = if first == dt { q } else { speed_decay(first, t.tau_v) };
@@ -348,7 +354,7 @@ pub fn guard(
         1.0
     };
     let side = |w: WayOut| if w.side > 0.0 { LEFT } else { RIGHT };
-    let grid = s.horizon / STEPS as f64;
+    let grid = straight_grid(s.horizon);
     let (now, next) = (s.phase, (s.phase + dt) % grid);
     let after = predict(c, cand, t, dt);
     if let Some(w) = way_out(near, None, after, t, s, prefer, next, (c.pos, s.known)) {
@@ -547,7 +553,7 @@ mod tests {
     ) -> (f64, usize, Option<f64>) {
         let (mut closest, mut replaced, mut first, mut committed) = (f64::INFINITY, 0, None, 0);
         for tick in 0..(secs / DT) as usize {
-            let s = Safety { phase: (tick as f64 * DT).rem_euclid(S.horizon / STEPS as f64), ..S };
+            let s = Safety { phase: (tick as f64 * DT).rem_euclid(straight_grid(S.horizon)), ..S };
             let mut sensed: Vec<Obstacle> =
                 obstacles.iter().copied().filter(|o| o.footprint_distance(c.pos) < range).collect();
             let n = sensed.len();
@@ -764,7 +770,7 @@ mod tests {
         // earliest way out holds the heading until the turn fits.
         let w = [wall(-200.0, 60.0, 40.0, 80.0), wall(-200.0, 60.0, -80.0, -40.0)];
         let c = east(0.0, 0.0, T.v_min);
-        let grid = S.horizon / STEPS as f64;
+        let grid = straight_grid(S.horizon);
         let s = Safety { margin: 5.0, turn: PI, ..S };
         let first = way_out(&w, None, c, &T, &s, 1.0, 0.2, ANYWHERE).expect("a way out");
         assert!(first.t_s > 1.0, "{first:?}");

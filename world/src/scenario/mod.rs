@@ -330,7 +330,8 @@ pub struct ScaleRules {
     #[serde(default = "default_true")]
     pub safety_dead_end: bool,
     /// docs/scale.md: with `safety` on, a way out's turn is checked past `safety_turn_deg` for as
-    /// long as it still closes on the nearest obstacle (up to a full circle). Absent: true.
+    /// long as it still closes on an obstacle within reach of its circle (up to a full circle).
+    /// Absent: true.
     #[serde(default = "default_true")]
     pub safety_turn_opening: bool,
     /// docs/scale.md: with `safety` on, a command whose way out is free only through space the
