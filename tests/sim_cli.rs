@@ -287,10 +287,10 @@ fn the_safety_rule_resolves_a_head_on_pair_vertically() {
     };
     let (on, z) = fly(&s, "on");
     assert_eq!(on["collisions"], 0, "{on}");
-    assert!(on["min_separation_m"].as_f64().unwrap() >= 9.0, "{on}");
+    assert!(on["min_separation_m"].as_f64().unwrap() >= 11.0, "{on}");
     assert!(on["safety_overrides"].as_u64().unwrap() > 0, "{on}");
     assert!(z[0].1 > 103.0 && z[1].0 < 97.0, "UAV 0 climbs, UAV 1 descends: {z:?}");
-    let (off, _) = fly(&edit(&s, "safety_separation = 10.0", "safety_separation = 0.0"), "off");
+    let (off, _) = fly(&edit(&s, "safety_separation = 12.0", "safety_separation = 0.0"), "off");
     assert!(off["collisions"].as_u64().unwrap() > 0, "{off}");
 }
 

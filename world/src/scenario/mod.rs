@@ -357,7 +357,7 @@ fn default_safety_turn_deg() -> f64 {
 }
 
 fn default_safety_separation() -> f64 {
-    10.0
+    12.0
 }
 
 /// The Olfati-Saber (2006) flocking baseline, algorithm 3 (src/model/olfati.rs). Lengths in m.
