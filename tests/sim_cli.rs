@@ -151,6 +151,20 @@ fn a_broken_scenario_exits_2_with_one_line_naming_file_and_position() {
     assert_eq!(out.status.code(), Some(2));
 }
 
+#[test]
+fn a_file_cut_inside_a_character_is_refused_as_not_utf8() {
+    let paper = columba_paper();
+    let at = paper.find('§').expect("paper.toml holds a multi-byte character");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("cut.toml");
+    std::fs::write(&path, &paper.as_bytes()[..at + 1]).unwrap();
+    let out = columba().args(["sim", "--scenario"]).arg(&path).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.starts_with("columba: error: ") && err.contains("not UTF-8"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+}
+
 fn columba_paper() -> String {
     std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml")).unwrap()
 }
@@ -165,11 +179,14 @@ mod fuzz {
         /// (0, 1 or 2), never a panic (101) or a signal; refusals say why on one line.
         #[test]
         fn mutated_files_never_panic_the_binary(cut in 0usize..6000, junk in "[ -~]{0,12}", line in 0usize..200) {
+            // Bytes, not chars: a cut inside a multi-byte character is an input too.
             let paper = columba_paper();
-            let mut lines: Vec<String> = paper.lines().map(String::from).collect();
+            let mut lines: Vec<Vec<u8>> = paper.lines().map(|l| l.as_bytes().to_vec()).collect();
             let l = line % lines.len();
-            lines[l] = format!("{}{}", &lines[l][..lines[l].len() / 2], junk);
-            let mut text = lines.join("\n");
+            let half = lines[l].len() / 2;
+            lines[l].truncate(half);
+            lines[l].extend_from_slice(junk.as_bytes());
+            let mut text = lines.join(&b'\n');
             text.truncate(text.len().min(cut.max(text.len() / 2)));
             let dir = tempfile::tempdir().unwrap();
             let path = dir.path().join("m.toml");
