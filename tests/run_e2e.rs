@@ -48,6 +48,26 @@ fn lockstep_run_of_paper_matches_sim_bit_for_bit_and_leaves_nothing() {
     assert_clean_exit(&v, &id);
 }
 
+/// The safety rule's climbs and descents go through the host's validation: a lockstep run of a
+/// head-on pair that only its vertical resolution separates flies as `columba sim` does, with no
+/// command rejected.
+#[test]
+fn lockstep_run_of_a_safety_climb_matches_sim_with_no_command_rejected() {
+    let _g = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scn = dir.path().join("head-on.toml");
+    std::fs::write(&scn, head_on_pair()).unwrap();
+    let id = run_id("head-on");
+    let out = columba().args(["run", "--json", "--run-id", &id, "--scenario"]).arg(&scn).output().unwrap();
+    let v = json(&out);
+    assert_eq!(v["mode"], "lockstep");
+    assert_eq!(v["faults"]["rejected"], serde_json::json!({}), "{}", v["faults"]);
+    assert!(v["safety_overrides"].as_u64().unwrap() > 0, "{v}");
+    assert_eq!(v["collisions"], 0);
+    assert_eq!(v["trajectory_hash"], sim_hash(&scn));
+    assert_clean_exit(&v, &id);
+}
+
 #[test]
 fn every_wait_strategy_gives_the_same_trajectory_in_lockstep() {
     let _g = serial();

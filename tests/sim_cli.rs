@@ -1,6 +1,6 @@
 //! End-to-end tests of `columba sim`: the real binary, real files, real exit codes.
 mod common;
-use common::edit;
+use common::{edit, head_on_pair};
 use std::process::Command;
 
 fn columba() -> Command {
@@ -251,28 +251,7 @@ fn output_into_a_closed_pipe_ends_quietly_with_141() {
 /// vertically, the lower id above; without its vertical resolution they collide.
 #[test]
 fn the_safety_rule_resolves_a_head_on_pair_vertically() {
-    let paper = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml")).unwrap();
-    let mut s = paper[..paper.find("[[cylinder]]").unwrap()].to_string();
-    for (from, to) in [
-        ("t_max = 300.0", "t_max = 30.0"),
-        ("informed = [0, 1]", "informed = [0]"),
-        (
-            "  { count = 2, types = [\"A\"] },\n  { count = 4, types = [\"B\"] },\n  { count = 4, types = [\"C\"] },\n",
-            "  { count = 2, types = [\"B\"] },\n",
-        ),
-        ("k_c = 300.0", "k_c = 0.0"),
-        ("k_f = 0.1", "k_f = 0.0"),
-        ("k_vn_e = 0.3", "k_vn_e = 0.0"),
-        ("k_vn_h = 1.0", "k_vn_h = 0.0"),
-        ("collision_lookahead = 0.5", "collision_lookahead = \"off\""),
-        ("safety_margin = \"off\"", "safety_margin = 5.0"),
-    ] {
-        s = edit(&s, from, to);
-    }
-    s.push_str(
-        "\n[[uav]]\nid = 0\npos = [0.0, 0.0, 100.0]\nspeed = 18.0\nheading = 0.0\n\n\
-         [[uav]]\nid = 1\npos = [400.0, 0.0, 100.0]\nspeed = 18.0\nheading = 3.141592653589793\n",
-    );
+    let s = head_on_pair();
     let dir = tempfile::tempdir().unwrap();
     let fly = |text: &str, name: &str| {
         let file = dir.path().join(format!("{name}.toml"));
@@ -304,7 +283,8 @@ fn the_safety_rule_resolves_a_head_on_pair_vertically() {
     };
     let (on, z) = fly(&s, "on");
     assert_eq!(on["collisions"], 0, "{on}");
-    assert!(on["min_separation_m"].as_f64().unwrap() >= 11.0, "{on}");
+    // The whole separation by the closest approach.
+    assert!(on["min_separation_m"].as_f64().unwrap() >= 12.0, "{on}");
     assert!(on["safety_overrides"].as_u64().unwrap() > 0, "{on}");
     assert!(z[0].1 > 103.0 && z[1].0 < 97.0, "UAV 0 climbs, UAV 1 descends: {z:?}");
     let (off, _) = fly(&edit(&s, "safety_separation = 12.0", "safety_separation = 0.0"), "off");

@@ -23,7 +23,7 @@ use std::mem::{align_of, offset_of, size_of};
 /// name pins the batch layout; an agent of another layout cannot open the service).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.ViewBatch.v1"))]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.ViewBatch.v2"))]
 pub struct ViewWord(pub u64);
 
 /// A word of a command batch (an agent's command service), as [`ViewWord`].
@@ -721,7 +721,7 @@ mod tests {
 
     #[test]
     fn layouts_are_pinned() {
-        assert_eq!(HEAD, 48 + 536);
+        assert_eq!(HEAD, 48 + 552);
         assert_eq!(offset_of!(ViewBatch, params), 48);
         assert_eq!(RECORD, 176);
         assert_eq!(offset_of!(ViewRecord, own), 24);

@@ -492,7 +492,7 @@ fn apply_safety(view: &ViewRef<'_>, cmd: &mut Command) {
         return;
     }
     let h_c = if a.corrective {
-        z + a.sense * own.climb_max * p.t_h
+        z + a.sense * own.climb_max * (p.tau_a + p.tau_b)
     } else if a.sense > 0.0 {
         cmd.h_c.max(z)
     } else {

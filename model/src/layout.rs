@@ -56,7 +56,7 @@ pub fn payloads() -> Vec<Layout> {
         ),
         layout!(
             crate::wire::ControllerParams,
-            "columba.ControllerParams.v5",
+            "columba.ControllerParams.v6",
             [
                 mass,
                 damping,
@@ -108,6 +108,8 @@ pub fn payloads() -> Vec<Layout> {
                 safety_separation,
                 tau_v,
                 tau_psi,
+                tau_a,
+                tau_b,
                 rules,
                 variant,
                 dynamics,
@@ -145,7 +147,7 @@ pub fn payloads() -> Vec<Layout> {
         ),
         layout!(
             crate::wire::View,
-            "columba.View.v5",
+            "columba.View.v6",
             [
                 version,
                 uav,

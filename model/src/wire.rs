@@ -10,7 +10,7 @@ use iceoryx2::prelude::ZeroCopySend;
 /// bit 2 of `temp_blocked`, the arrival and trap rules, on layouts v3; 5: a hello carries the
 /// run's secret; 8: views and commands travel in per-agent batches, `batch`). The host rejects
 /// commands and hellos of another version, an agent batches of another.
-pub const WIRE_VERSION: u32 = 8;
+pub const WIRE_VERSION: u32 = 9;
 /// [`Command::tick`] of the hello an agent sends once its ports exist.
 pub const READY_TICK: u64 = u64::MAX;
 /// A run's secret (128 random bits): an agent proves with it in its hello that it belongs to the
@@ -143,7 +143,7 @@ pub const DYNAMICS_POINT_MASS: u32 = 1;
 /// The swarm-wide model parameters (docs/model.md §7), as the controller uses them (angles in rad).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.ControllerParams.v5"))]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.ControllerParams.v6"))]
 pub struct ControllerParams {
     pub mass: f64,
     pub damping: f64,
@@ -201,6 +201,11 @@ pub struct ControllerParams {
     /// the safety rule predicts the UAV's turns with.
     pub tau_v: f64,
     pub tau_psi: f64,
+    /// The altitude autopilot's time constants τ_a, τ_b (s) of docs/model.md §5: the safety
+    /// rule's climb and descent hold the setpoint ż_max · (τ_a + τ_b) away, where the autopilot's
+    /// steady vertical speed is ż_max.
+    pub tau_a: f64,
+    pub tau_b: f64,
     /// `rule::*` bits.
     pub rules: u32,
     /// `VARIANT_*`.
@@ -283,7 +288,7 @@ pub struct ControllerState {
 /// Host → agent, one per UAV per tick: everything the controller may know.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.View.v5"))]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("columba.View.v6"))]
 pub struct View {
     /// WIRE_VERSION.
     pub version: u32,
@@ -660,18 +665,18 @@ mod tests {
         assert_eq!(offset_of!(Command, v_c), 24);
         assert_eq!(offset_of!(Command, state), 96);
         assert_eq!(size_of::<OlfatiParams>(), 120);
-        assert_eq!(size_of::<ControllerParams>(), 536);
-        assert_eq!(offset_of!(ControllerParams, olfati), 416);
-        assert_eq!(size_of::<View>(), 13376);
+        assert_eq!(size_of::<ControllerParams>(), 552);
+        assert_eq!(offset_of!(ControllerParams, olfati), 432);
+        assert_eq!(size_of::<View>(), 13392);
         assert_eq!(size_of::<Command>(), 1496);
         assert_eq!(offset_of!(Command, force), 1472);
         assert_eq!(offset_of!(View, params), 200);
-        assert_eq!(offset_of!(View, state), 736);
-        assert_eq!(offset_of!(View, neighbours), 2112);
-        assert_eq!(offset_of!(View, extra_leaders), 4672);
-        assert_eq!(offset_of!(View, obstacles), 9792);
+        assert_eq!(offset_of!(View, state), 752);
+        assert_eq!(offset_of!(View, neighbours), 2128);
+        assert_eq!(offset_of!(View, extra_leaders), 4688);
+        assert_eq!(offset_of!(View, obstacles), 9808);
         assert_eq!(offset_of!(ControllerState, stall_hist), 96);
         assert_eq!(offset_of!(ControllerState, sensed_prev), 1120);
-        assert_eq!(offset_of!(ControllerParams, rules), 400);
+        assert_eq!(offset_of!(ControllerParams, rules), 416);
     }
 }

@@ -116,7 +116,7 @@ impl Received {
 const SETPOINTS: [&str; 6] = ["v_c", "psi_c", "h_c", "u[0]", "u[1]", "u[2]"];
 
 /// The range each limited setpoint of a UAV of type limits `own` at height `z` must fall in (the
-/// altitude within `climb_max · t_h` of `z`, any wrapped heading), by index of
+/// altitude within `climb_max · t_h` of `z`, `t_h` the host's climb horizon; any wrapped heading), by index of
 /// [`Received::setpoints`]; a point-mass command's `u` is free.
 fn limits(own: &OwnParams, z: f64, t_h: f64) -> [(usize, f64, f64); 3] {
     let pi = std::f64::consts::PI;

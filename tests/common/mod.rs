@@ -64,6 +64,35 @@ pub fn short_paper(dir: &Path, t_max: f64) -> PathBuf {
     p
 }
 
+/// Two UAVs of type B flying head-on 400 m apart at 100 m, with nothing else steering them (no
+/// cylinders, no formation, alignment or collision avoidance) and the safety rule on: only its
+/// vertical resolution keeps them apart.
+pub fn head_on_pair() -> String {
+    let paper = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.toml")).unwrap();
+    let mut s = paper[..paper.find("[[cylinder]]").unwrap()].to_string();
+    for (from, to) in [
+        ("t_max = 300.0", "t_max = 30.0"),
+        ("informed = [0, 1]", "informed = [0]"),
+        (
+            "  { count = 2, types = [\"A\"] },\n  { count = 4, types = [\"B\"] },\n  { count = 4, types = [\"C\"] },\n",
+            "  { count = 2, types = [\"B\"] },\n",
+        ),
+        ("k_c = 300.0", "k_c = 0.0"),
+        ("k_f = 0.1", "k_f = 0.0"),
+        ("k_vn_e = 0.3", "k_vn_e = 0.0"),
+        ("k_vn_h = 1.0", "k_vn_h = 0.0"),
+        ("collision_lookahead = 0.5", "collision_lookahead = \"off\""),
+        ("safety_margin = \"off\"", "safety_margin = 5.0"),
+    ] {
+        s = edit(&s, from, to);
+    }
+    s.push_str(
+        "\n[[uav]]\nid = 0\npos = [0.0, 0.0, 100.0]\nspeed = 18.0\nheading = 0.0\n\n\
+         [[uav]]\nid = 1\npos = [400.0, 0.0, 100.0]\nspeed = 18.0\nheading = 3.141592653589793\n",
+    );
+    s
+}
+
 /// The JSON object a command printed.
 pub fn json(out: &Output) -> serde_json::Value {
     serde_json::from_slice(&out.stdout)

@@ -86,8 +86,8 @@ class AgentLost(AgentError):
 
 class Setpoints(NamedTuple):
     """A fixed-wing command: speed ``v_c`` (m/s, within ``[v_min, v_max]``), heading ``psi_c``
-    (rad, within ``[-pi, pi]``) and altitude ``h_c`` (m, within ``climb_max * t_h`` of the UAV's
-    height ``own.pos[2]``); the host rejects anything else.
+    (rad, within ``[-pi, pi]``) and altitude ``h_c`` (m, within ``climb_max * max(t_h, tau_a +
+    tau_b)`` of the UAV's height ``own.pos[2]``); the host rejects anything else.
 
     ``force`` is the summed force Σf the controller computed (N), a control-effort metric the
     host records but does not act on; ``activated`` says a temporary target was chosen at this

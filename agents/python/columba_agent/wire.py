@@ -22,7 +22,7 @@ from typing import List, Optional, Tuple, Union
 # --- Protocol -------------------------------------------------------------------------------
 
 #: The protocol version in every view, command, batch and the run info.
-WIRE_VERSION = 8
+WIRE_VERSION = 9
 #: ``Command.tick`` of a hello.
 READY_TICK = (1 << 64) - 1
 #: ``ViewBatch.tick`` of the batch that tells an agent to exit (it holds no view).
@@ -217,12 +217,12 @@ _CONTROLLER_PARAMS_F64 = (
     "obstacle_tangent_gain", "obstacle_lookahead_radii", "obstacle_lookahead_range",
     "collision_lookahead", "collision_lookahead_range", "collision_lookahead_floor",
     "target_turn_gain", "rejoin_horizon", "rejoin_course_time", "safety_margin",
-    "safety_horizon", "safety_turn", "safety_separation", "tau_v", "tau_psi",
+    "safety_horizon", "safety_turn", "safety_separation", "tau_v", "tau_psi", "tau_a", "tau_b",
 )
 
 
 class ControllerParams(ctypes.Structure):
-    """``columba.ControllerParams.v5`` (536 bytes): the swarm-wide model parameters.
+    """``columba.ControllerParams.v6`` (552 bytes): the swarm-wide model parameters.
 
     ``lambda`` is a Python keyword: read it as ``getattr(params, "lambda")``.
     """
@@ -237,7 +237,7 @@ class ControllerParams(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "columba.ControllerParams.v5"
+        return "columba.ControllerParams.v6"
 
     def rule(self, bit: int) -> bool:
         return self.rules & bit != 0
@@ -281,7 +281,7 @@ class ControllerState(ctypes.Structure):
 
 
 class View(ctypes.Structure):
-    """``columba.View.v5`` (13376 bytes): everything of one UAV's view in one struct.
+    """``columba.View.v6`` (13392 bytes): everything of one UAV's view in one struct.
 
     Not on the wire (a view batch carries only what a view holds); what the in-process simulator
     fills, and what :class:`ViewBatchWriter` takes.
@@ -308,7 +308,7 @@ class View(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "columba.View.v5"
+        return "columba.View.v6"
 
 
 class Command(ctypes.Structure):
@@ -347,7 +347,7 @@ class ViewWord(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "columba.ViewBatch.v1"
+        return "columba.ViewBatch.v2"
 
 
 class CommandWord(ctypes.Structure):
@@ -361,7 +361,7 @@ class CommandWord(ctypes.Structure):
 
 
 class ViewBatch(ctypes.Structure):
-    """The header of a view batch (584 bytes); ``n_views`` records follow it."""
+    """The header of a view batch (600 bytes); ``n_views`` records follow it."""
 
     _fields_ = [
         ("version", c_uint32),
@@ -785,7 +785,8 @@ def read_command_batch(buf, max_commands: int) -> Tuple[CommandBatch, List[Comma
 
 def out_of_limits(cmd: Command, own_params: OwnParams, z: float, t_h: float) -> Optional[Tuple[str, float, Tuple[float, float]]]:
     """The first setpoint of a fixed-wing command outside what the host accepts, as
-    ``(field, value, (lo, hi))``, or None. (A point-mass command has no limits.)"""
+    ``(field, value, (lo, hi))``, or None. (A point-mass command has no limits.) ``t_h`` is the
+    host's climb horizon, ``max(params.t_h, params.tau_a + params.tau_b)``."""
     if cmd.kind == DYNAMICS_POINT_MASS:
         return None
     if not own_params.v_min <= cmd.v_c <= own_params.v_max:

@@ -106,7 +106,7 @@ class Serve(unittest.TestCase):
             cmds = h.commands[i]
             self.assertEqual([c.tick for c in cmds], list(range(20)))
             for c in cmds:
-                self.assertEqual((c.version, c.uav, c.incarnation, c.kind), (8, i, 0, wire.DYNAMICS_FIXED_WING))
+                self.assertEqual((c.version, c.uav, c.incarnation, c.kind), (9, i, 0, wire.DYNAMICS_FIXED_WING))
                 self.assertEqual((c.v_c, c.psi_c), (18.0, 0.5))
                 self.assertTrue(t0 <= c.recv_stamp_ns <= c.send_stamp_ns <= t1)
             ticks = [s[0] for s in seen[i]]
@@ -157,7 +157,7 @@ class Serve(unittest.TestCase):
         h = self.host("ver", version=7)
         a = Agent(h.space.run_id, [0]).join()
         self.assertIsInstance(a.error, AgentError)
-        self.assertIn("speaks protocol version 7 and this agent 8", str(a.error))
+        self.assertIn("speaks protocol version 7 and this agent 9", str(a.error))
 
     def test_a_refused_hello_raises_with_the_hosts_reason_and_text(self):
         h = self.host("refuse")
@@ -384,7 +384,7 @@ class Serve(unittest.TestCase):
         from columba_agent import info
 
         d = info.read(h.space.run_id)
-        self.assertEqual((d["run"]["version"], d["run"]["n_uavs"], d["run"]["uavs_per_agent"]), (8, 5, 2))
+        self.assertEqual((d["run"]["version"], d["run"]["n_uavs"], d["run"]["uavs_per_agent"]), (9, 5, 2))
         self.assertEqual((d["run"]["run_id"], d["run"]["scenario"], d["run"]["mode"]), (h.space.run_id, "fake", "lockstep"))
         self.assertEqual([a["uavs"] for a in d["agents"]], [[0, 1], [2, 3], [4, 4]])
         self.assertEqual(d["agents"][1]["verdict"]["reason"], "wrong-secret")

@@ -52,21 +52,21 @@ class Layouts(unittest.TestCase):
         self.assertEqual(s(wire.ObstacleWire), 56)
         self.assertEqual(s(wire.OwnParams), 72)
         self.assertEqual(s(wire.OlfatiParams), 120)
-        self.assertEqual(s(wire.ControllerParams), 536)
-        self.assertEqual(wire.ControllerParams.rules.offset, 400)
-        self.assertEqual(wire.ControllerParams.olfati.offset, 416)
+        self.assertEqual(s(wire.ControllerParams), 552)
+        self.assertEqual(wire.ControllerParams.rules.offset, 416)
+        self.assertEqual(wire.ControllerParams.olfati.offset, 432)
         self.assertEqual(s(wire.ControllerState), 96 + 8 * wire.STALL_SLOTS + 4 * wire.MAX_OBSTACLES)
         self.assertEqual(wire.ControllerState.stall_hist.offset, 96)
         self.assertEqual(wire.ControllerState.sensed_prev.offset, 1120)
-        self.assertEqual(s(wire.View), 13376)
-        for f, off in (("own", 48), ("params", 200), ("state", 736), ("neighbours", 2112), ("extra_leaders", 4672),
-                       ("obstacles", 9792)):
+        self.assertEqual(s(wire.View), 13392)
+        for f, off in (("own", 48), ("params", 200), ("state", 752), ("neighbours", 2128), ("extra_leaders", 4688),
+                       ("obstacles", 9808)):
             self.assertEqual(getattr(wire.View, f).offset, off, f)
         self.assertEqual(s(wire.Command), 1496)
         self.assertEqual(wire.Command.v_c.offset, 24)
         self.assertEqual(wire.Command.state.offset, 96)
         self.assertEqual(wire.Command.force.offset, 1472)
-        self.assertEqual(s(wire.ViewBatch), 48 + 536)
+        self.assertEqual(s(wire.ViewBatch), 48 + 552)
         self.assertEqual(wire.ViewBatch.params.offset, 48)
         self.assertEqual(s(wire.ViewRecord), 176)
         self.assertEqual(wire.ViewRecord.own.offset, 24)
@@ -89,10 +89,10 @@ class Layouts(unittest.TestCase):
             "Body": "columba.Body.v1",
             "ObstacleWire": "columba.Obstacle.v1",
             "OwnParams": "columba.OwnParams.v1",
-            "ControllerParams": "columba.ControllerParams.v5",
+            "ControllerParams": "columba.ControllerParams.v6",
             "OlfatiParams": "columba.OlfatiParams.v1",
             "ControllerState": "columba.ControllerState.v3",
-            "View": "columba.View.v5",
+            "View": "columba.View.v6",
             "Command": "columba.Command.v4",
             "ViewBatch": "",
             "ViewRecord": "",
@@ -100,7 +100,7 @@ class Layouts(unittest.TestCase):
             "RunInfo": "columba.RunInfo.v1",
             "AgentInfo": "columba.AgentInfo.v1",
         })
-        self.assertEqual(wire.ViewWord.type_name(), "columba.ViewBatch.v1")
+        self.assertEqual(wire.ViewWord.type_name(), "columba.ViewBatch.v2")
         self.assertEqual(wire.CommandWord.type_name(), "columba.CommandBatch.v1")
 
     def test_the_table_comes_from_the_ctypes_fields_in_order(self):
@@ -136,7 +136,7 @@ class Layouts(unittest.TestCase):
         )
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                              env=_support.subprocess_env(), check=True).stdout
-        self.assertIn("8 13", out)
+        self.assertIn("9 13", out)
         self.assertIn("error: the iceoryx2 Python package is not installed", out)
 
 
@@ -150,7 +150,7 @@ class Batches(unittest.TestCase):
         head, records = wire.read_view_batch(memoryview(buf)[:n])
         with self.assertRaises(BufferError, msg="the records hold the buffer"):
             buf.extend(b"\0" * 8)
-        self.assertEqual((head.version, head.agent, head.tick, head.n_views, head.bytes), (8, 2, 42, 3, n))
+        self.assertEqual((head.version, head.agent, head.tick, head.n_views, head.bytes), (9, 2, 42, 3, n))
         self.assertEqual((head.t, head.incarnation, head.send_stamp_ns, head.params.k_f), (4.2, 3, 77, 1.5))
         for v, r in zip(views, records):
             rec = r.record
@@ -229,7 +229,7 @@ class Batches(unittest.TestCase):
         c = wire.Command()
         c.v_c = 3.0
         wire.hello(c, 7, 2, secret)
-        self.assertEqual((c.version, c.uav, c.tick, c.incarnation, c.v_c), (8, 7, wire.READY_TICK, 2, 0.0))
+        self.assertEqual((c.version, c.uav, c.tick, c.incarnation, c.v_c), (9, 7, wire.READY_TICK, 2, 0.0))
         self.assertEqual(c.recv_stamp_ns, 0x0807_0605_0403_0201)
         self.assertEqual(c.send_stamp_ns, 0x100F_0E0D_0C0B_0A09)
 

@@ -77,7 +77,7 @@ impl Host<'_> {
         }
         let a = self.uavs[i].agent;
         let (inc, expected) = (self.agents[a].incarnation, self.uavs[i].publisher);
-        let reason = reject(c, i, tick, inc, publisher, expected, &self.own[i], self.z[i], self.set.t_h);
+        let reason = reject(c, i, tick, inc, publisher, expected, &self.own[i], self.z[i], self.set.climb_horizon);
         if self.book(i, tick, &m, reason) {
             // An uninformed UAV's state tail is zero the whole run and not kept
             // (World::apply_command): its 1,280 bytes are not copied out of shared memory either.
@@ -178,7 +178,7 @@ impl Host<'_> {
                     agent.incarnation,
                     &self.own[i],
                     self.z[i],
-                    self.set.t_h,
+                    self.set.climb_horizon,
                 );
                 let d = crate::RejectDetail {
                     reason: r_named.name().into(),

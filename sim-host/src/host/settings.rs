@@ -33,8 +33,10 @@ pub(super) struct Settings {
     /// How long the host waits for every agent's hello.
     pub ready_timeout: Duration,
     pub warmup_ticks: u64,
-    /// The altitude horizon the climb limit of a command is checked over.
-    pub t_h: f64,
+    /// The horizon a command's altitude is checked over (`|h_c − z| ≤ climb_max ·` it): T_h, or
+    /// τ_a + τ_b where longer, the setpoint distance at which the altitude autopilot climbs at
+    /// ż_max (docs/wire.md `out-of-limits`).
+    pub climb_horizon: f64,
     pub dt_ctrl: f64,
     pub kills: Vec<Kill>,
     pub restart: Restart,
@@ -110,7 +112,7 @@ impl Settings {
             tick_timeout: cfg.tick_timeout,
             ready_timeout: cfg.ready_timeout,
             warmup_ticks: cfg.warmup_ticks,
-            t_h: p.t_h,
+            climb_horizon: p.t_h.max(p.tau_a + p.tau_b),
             dt_ctrl: p.dt_ctrl,
             kills: cfg.kills.clone(),
             restart: cfg.restart,

@@ -276,7 +276,7 @@ impl Host<'_> {
                 uavs,
                 cmds,
                 own: &self.own,
-                t_h: self.set.t_h,
+                t_h: self.set.climb_horizon,
                 interrupt: &self.reaped,
                 lane: l,
                 out,

@@ -408,7 +408,7 @@ mod tests {
         let e = IoxAgent::open(&cfg).err().expect("another protocol's service is refused");
         assert!(t0.elapsed() < Duration::from_secs(5), "refused at once, not after the open timeout");
         let msg = format!("{e:#}");
-        assert!(msg.contains("another protocol") && msg.contains("columba.ViewBatch.v1"), "{msg}");
+        assert!(msg.contains("another protocol") && msg.contains("columba.ViewBatch.v2"), "{msg}");
         drop((_old, node, claim));
         space.remove_files();
     }

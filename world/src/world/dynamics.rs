@@ -135,6 +135,26 @@ mod tests {
     }
 
     #[test]
+    fn a_setpoint_held_a_fixed_height_away_climbs_at_that_height_over_tau_a_plus_tau_b() {
+        // h_c − z held at c: dż/dt = −(1/τ_a + 1/τ_b) ż + c/(τ_a τ_b), so ż → c/(τ_a + τ_b),
+        // at most ż_max (the safety rule's climb holds c = ż_max (τ_a + τ_b)).
+        let full = LIM.climb_max * (AP.tau_a + AP.tau_b);
+        for (c, want) in [
+            (2.0 * LIM.climb_max, 2.0 * LIM.climb_max / (AP.tau_a + AP.tau_b)),
+            (full, LIM.climb_max),
+            (-full, -LIM.climb_max),
+            (2.0 * full, LIM.climb_max),
+        ] {
+            let mut s = state(20.0, 0.0);
+            for _ in 0..1000 {
+                let h_c = s.pos[2] + c;
+                fixed_wing_step(&mut s, 20.0, 0.0, h_c, &LIM, &AP, 0.01);
+            }
+            assert!((s.zdot - want).abs() < 1e-6, "c = {c}: ż = {} (want {want})", s.zdot);
+        }
+    }
+
+    #[test]
     fn altitude_hold_settles_at_the_command() {
         let mut s = state(20.0, 0.0);
         for _ in 0..6000 {

@@ -138,6 +138,8 @@ pub fn controller_params(s: &Scenario, variant: Variant) -> ControllerParams {
         safety_separation: r.safety_separation,
         tau_v: p.tau_v,
         tau_psi: p.tau_psi,
+        tau_a: p.tau_a,
+        tau_b: p.tau_b,
         rules,
         variant: variant.wire(),
         dynamics: match s.dynamics {
