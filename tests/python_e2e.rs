@@ -10,6 +10,16 @@ use std::sync::OnceLock;
 
 const PACKAGE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/agents/python");
 
+/// Exits 0 when every module of the installed `columba_agent` is the one in the source tree
+/// `sys.argv[1]`.
+const INSTALLED_IS_THE_SOURCE: &str = "\
+import columba_agent, filecmp, os, sys
+src = os.path.join(sys.argv[1], 'columba_agent')
+inst = os.path.dirname(columba_agent.__file__)
+mods = [f for f in os.listdir(src) if f.endswith('.py')]
+sys.exit(any(not filecmp.cmp(os.path.join(src, f), os.path.join(inst, f), shallow=False) for f in mods))
+";
+
 /// A python with the package (and PyPI `iceoryx2`) installed.
 fn python() -> &'static Path {
     static PY: OnceLock<PathBuf> = OnceLock::new();
@@ -20,14 +30,17 @@ fn python() -> &'static Path {
         let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("columba-pyenv");
         let py = venv.join("bin/python");
         let ok = |c: &mut Command| c.status().is_ok_and(|s| s.success());
+        let pip = |extra: &[&str]| {
+            let mut c = Command::new(&py);
+            c.args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"]).args(extra).arg(PACKAGE);
+            assert!(ok(&mut c), "pip install {extra:?} {PACKAGE}");
+        };
         if !ok(Command::new(&py).args(["-c", "import columba_agent, iceoryx2"])) {
             assert!(ok(Command::new("python3").arg("-m").arg("venv").arg(&venv)), "python3 -m venv {}", venv.display());
-            assert!(
-                ok(Command::new(&py)
-                    .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"])
-                    .arg(PACKAGE)),
-                "pip install {PACKAGE}"
-            );
+            pip(&[]);
+        } else if !ok(Command::new(&py).args(["-c", INSTALLED_IS_THE_SOURCE, PACKAGE])) {
+            // An install from an older source tree (say, another wire version): this tree's.
+            pip(&["--no-deps", "--force-reinstall"]);
         }
         py
     })
