@@ -27,6 +27,13 @@ pub fn fixed_wing_setpoints(v_d: Vec3, z: f64, v_min: f64, v_max: f64, climb_max
     }
 }
 
+/// The horizon a fixed-wing command's altitude is checked over, |h_c − z| ≤ ż_max · it: T_h, or
+/// τ_a + τ_b where longer (held that far away, the altitude autopilot climbs at ż_max, as the
+/// safety rule's climb does).
+pub fn climb_horizon(t_h: f64, tau_a: f64, tau_b: f64) -> f64 {
+    t_h.max(tau_a + tau_b)
+}
+
 /// docs/scale.md `speed_along_heading`: V_c = clamp(v_d,h · ĥ, V_min, V_max), the desired
 /// velocity's component along the heading ψ instead of its magnitude. A hard turn command (v_d
 /// across or behind the heading) then slows the UAV, so it turns on a tighter circle
@@ -95,6 +102,12 @@ pub fn command_from_force(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_climb_horizon_is_the_longer_of_t_h_and_tau_a_plus_tau_b() {
+        assert_eq!(climb_horizon(2.0, 0.3075, 3.85), 0.3075 + 3.85);
+        assert_eq!(climb_horizon(5.0, 0.5, 1.5), 5.0);
+    }
 
     #[test]
     fn damping_cancellation_of_eq_2() {

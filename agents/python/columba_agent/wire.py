@@ -783,17 +783,17 @@ def read_command_batch(buf, max_commands: int) -> Tuple[CommandBatch, List[Comma
 # --- The host's validation (docs/wire.md, Validation) ---------------------------------------
 
 
-def out_of_limits(cmd: Command, own_params: OwnParams, z: float, t_h: float) -> Optional[Tuple[str, float, Tuple[float, float]]]:
+def out_of_limits(cmd: Command, own_params: OwnParams, z: float, climb_horizon: float) -> Optional[Tuple[str, float, Tuple[float, float]]]:
     """The first setpoint of a fixed-wing command outside what the host accepts, as
-    ``(field, value, (lo, hi))``, or None. (A point-mass command has no limits.) ``t_h`` is the
-    host's climb horizon, ``max(params.t_h, params.tau_a + params.tau_b)``."""
+    ``(field, value, (lo, hi))``, or None. (A point-mass command has no limits.) The host's
+    ``climb_horizon`` is ``max(params.t_h, params.tau_a + params.tau_b)``."""
     if cmd.kind == DYNAMICS_POINT_MASS:
         return None
     if not own_params.v_min <= cmd.v_c <= own_params.v_max:
         return "v_c", cmd.v_c, (own_params.v_min, own_params.v_max)
     if not -math.pi <= cmd.psi_c <= math.pi:
         return "psi_c", cmd.psi_c, (-math.pi, math.pi)
-    reach = own_params.climb_max * t_h
+    reach = own_params.climb_max * climb_horizon
     if not abs(cmd.h_c - z) <= reach:
         return "h_c", cmd.h_c, (z - reach, z + reach)
     return None

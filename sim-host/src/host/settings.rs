@@ -33,9 +33,7 @@ pub(super) struct Settings {
     /// How long the host waits for every agent's hello.
     pub ready_timeout: Duration,
     pub warmup_ticks: u64,
-    /// The horizon a command's altitude is checked over (`|h_c − z| ≤ climb_max ·` it): T_h, or
-    /// τ_a + τ_b where longer, the setpoint distance at which the altitude autopilot climbs at
-    /// ż_max (docs/wire.md `out-of-limits`).
+    /// The horizon a command's altitude is checked over (`columba_model::command::climb_horizon`).
     pub climb_horizon: f64,
     pub dt_ctrl: f64,
     pub kills: Vec<Kill>,
@@ -112,7 +110,7 @@ impl Settings {
             tick_timeout: cfg.tick_timeout,
             ready_timeout: cfg.ready_timeout,
             warmup_ticks: cfg.warmup_ticks,
-            climb_horizon: p.t_h.max(p.tau_a + p.tau_b),
+            climb_horizon: columba_model::command::climb_horizon(p.t_h, p.tau_a, p.tau_b),
             dt_ctrl: p.dt_ctrl,
             kills: cfg.kills.clone(),
             restart: cfg.restart,
