@@ -465,6 +465,7 @@ fn apply_safety(view: &ViewRef<'_>, cmd: &mut Command) {
             known: if p.rule(rule::SAFETY_UNKNOWN_SLOW) { own.r_sense - m } else { f64::INFINITY },
             phase: view.t.rem_euclid(super::safety::straight_grid(p.safety_horizon)),
             dt: p.dt_ctrl,
+            graded: p.rule(rule::SAFETY_GRADED),
         };
         let cand = Setpoint { v_c: cmd.v_c, psi_c: cmd.psi_c };
         let traffic = Traffic { others: &others[..k], separation: traffic_separation, window: SAFETY_TRAFFIC_WINDOW };

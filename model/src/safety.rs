@@ -14,9 +14,10 @@
 //! obstacle is sensed; one free only beyond slows the command to V_min); else the same command
 //! at V_min when that keeps one; else, while the present
 //! state still has one, flies the earliest (turning now, or holding the heading and slowing),
-//! preferring one that also keeps clear of the neighbours on their present course ([`Traffic`]);
-//! and when none is left, turns to the side of the last way out while 30° of it is clear, else to
-//! the side with more free arc.
+//! preferring one that also keeps clear of the neighbours on their present course ([`Traffic`]),
+//! and with `safety_graded`, where none keeps the margin, the earliest that keeps half of it, else
+//! one outside every footprint; and when none is left, turns to the side of the last way out
+//! while 30° of it is clear, else to the side with more free arc.
 use crate::geometry::Obstacle;
 use crate::math::{Vec2, Vec3, heading_unit, left_normal, wrap_angle};
 use std::f64::consts::{FRAC_PI_2, TAU};
@@ -50,7 +51,14 @@ pub struct Safety {
     pub known: f64,
     /// The control period: a command is held this long before the next (s).
     pub dt: f64,
+    /// `safety_graded`: with no way out that keeps `margin`, the escape takes one that keeps
+    /// [`GRADED`] of it, the first that is free.
+    pub graded: bool,
 }
+
+/// The fractions of the margin a graded escape tries, in order, where none keeps the whole of it
+/// (0: outside every footprint).
+pub const GRADED: [f64; 2] = [0.5, 0.0];
 
 /// Straight parts tried: t_s = 0 and STEPS more, T/STEPS apart (see [`way_out`]).
 pub const STEPS: usize = 16;
@@ -373,9 +381,12 @@ pub fn guard(
     {
         return Decision { setpoint: Some(slow), committed: side(w) };
     }
-    // The escape: a way out that keeps clear of the neighbours too, else any.
+    // The escape: a way out that keeps clear of the neighbours too, else any; graded, one that
+    // keeps part of the margin.
+    let graded = |f: f64| way_out(near, None, c, t, &Safety { margin: f * s.margin, ..*s }, prefer, now, ANYWHERE);
     if let Some(w) = way_out(near, Some(traffic), c, t, s, prefer, now, ANYWHERE)
         .or_else(|| way_out(near, None, c, t, s, prefer, now, ANYWHERE))
+        .or_else(|| if s.graded { GRADED.into_iter().find_map(graded) } else { None })
     {
         return Decision { setpoint: Some(escape(c, w, t)), committed: side(w) };
     }
@@ -517,6 +528,7 @@ mod tests {
         phase: 0.0,
         known: f64::INFINITY,
         dt: DT,
+        graded: false,
     };
     const DT: f64 = 0.1;
     const NONE: Traffic = Traffic { others: &[], separation: 12.5, window: 5.0 };
@@ -596,6 +608,30 @@ mod tests {
         assert_eq!(guard(&[], &NONE, east(0.0, 0.0, 25.0), AHEAD, 0, &T, &S), keep);
         // An obstacle out of reach does not count either.
         assert_eq!(guard(&[cyl(2000.0, 0.0, 30.0)], &NONE, east(0.0, 0.0, 25.0), AHEAD, 0, &T, &S), keep);
+    }
+
+    #[test]
+    fn with_no_way_out_that_keeps_the_margin_the_graded_escape_keeps_half() {
+        // At V_min (turning radius r = 34.4 m) a wall r + 7 m ahead: every circle passes 7 m
+        // from it, inside the 10 m margin and outside half of it. A wall 3 m beyond the top of
+        // the left circle leaves the right turn only, which the last resort (equal free arcs,
+        // the left preferred) would not take.
+        let c = east(0.0, 0.0, T.v_min);
+        let r = T.v_min / T.omega;
+        let w = [wall(r + 7.0, 200.0, -500.0, 500.0), wall(-200.0, 200.0, 2.0 * r + 3.0, 300.0)];
+        assert_eq!(way_out(&w, None, c, &T, &S, 1.0, 0.0, ANYWHERE), None);
+        let half = Safety { margin: 0.5 * S.margin, ..S };
+        let w_half = way_out(&w, None, c, &T, &half, 1.0, 0.0, ANYWHERE).expect("a way out with half the margin");
+        assert_eq!(w_half, WayOut { t_s: 0.0, side: -1.0 });
+        let graded = Safety { graded: true, ..S };
+        assert_eq!(guard(&w, &NONE, c, AHEAD, 0, &T, &graded).setpoint, Some(escape(c, w_half, &T)));
+        assert_eq!(guard(&w, &NONE, c, AHEAD, 0, &T, &S).committed, LEFT);
+        // A wall 2 m beyond every circle: none keeps half the margin either, and the graded
+        // escape flies the one that stays outside the footprint.
+        let tight = [wall(T.v_min / T.omega + 2.0, 200.0, -500.0, 500.0)];
+        assert_eq!(way_out(&tight, None, c, &T, &half, 1.0, 0.0, ANYWHERE), None);
+        let w0 = way_out(&tight, None, c, &T, &Safety { margin: 0.0, ..S }, 1.0, 0.0, ANYWHERE).expect("a way out");
+        assert_eq!(guard(&tight, &NONE, c, AHEAD, 0, &T, &graded).setpoint, Some(escape(c, w0, &T)));
     }
 
     #[test]

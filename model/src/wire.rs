@@ -122,6 +122,8 @@ pub mod rule {
     pub const SAFETY_TURN_OPENING: u32 = 1 << 16;
     /// docs/scale.md `safety_unknown_slow` (with [`SAFETY`]).
     pub const SAFETY_UNKNOWN_SLOW: u32 = 1 << 17;
+    /// docs/scale.md `safety_graded` (with [`SAFETY`]).
+    pub const SAFETY_GRADED: u32 = 1 << 18;
 }
 
 /// [`ControllerParams::variant`]: the full pigeon model (mode switch and temporary targets).

@@ -83,6 +83,7 @@ class Rule:
     SAFETY_DEAD_END = 1 << 15
     SAFETY_TURN_OPENING = 1 << 16
     SAFETY_UNKNOWN_SLOW = 1 << 17
+    SAFETY_GRADED = 1 << 18
 
 
 # --- Run info (columba_model::info) ---------------------------------------------------------

@@ -201,6 +201,7 @@ pub const SCALE_RULE_NAMES: &[&str] = &[
     "safety_dead_end",
     "safety_turn_opening",
     "safety_unknown_slow",
+    "safety_graded",
 ];
 
 /// The names [`Scenario::rule_on`] takes: rules that are off unless a scenario turns them on.
@@ -338,6 +339,10 @@ pub struct ScaleRules {
     /// UAV does not sense (farther than R_sense − margin) is slowed to V_min. Absent: true.
     #[serde(default = "default_true")]
     pub safety_unknown_slow: bool,
+    /// docs/scale.md: with `safety` on, where no way out keeps the margin, the escape flies the
+    /// earliest that keeps half of it, else one that keeps outside every footprint. Absent: true.
+    #[serde(default = "default_true")]
+    pub safety_graded: bool,
 }
 
 fn default_true() -> bool {
@@ -518,6 +523,7 @@ impl Scenario {
         r.safety_dead_end = false;
         r.safety_turn_opening = false;
         r.safety_unknown_slow = false;
+        r.safety_graded = false;
         self.params.target_floor = self.params.spec_target_floor;
         self.params.w_h = self.params.spec_w_h;
     }
@@ -546,6 +552,7 @@ impl Scenario {
             "safety_dead_end" => r.safety_dead_end = false,
             "safety_turn_opening" => r.safety_turn_opening = false,
             "safety_unknown_slow" => r.safety_unknown_slow = false,
+            "safety_graded" => r.safety_graded = false,
             _ => return Err(format!("unknown rule `{name}` (one of {})", SCALE_RULE_NAMES.join(", "))),
         }
         Ok(())

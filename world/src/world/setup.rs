@@ -81,6 +81,9 @@ pub fn controller_params(s: &Scenario, variant: Variant) -> ControllerParams {
     if r.safety_unknown_slow {
         rules |= rule::SAFETY_UNKNOWN_SLOW;
     }
+    if r.safety_graded {
+        rules |= rule::SAFETY_GRADED;
+    }
     if r.obstacle_lookahead_one_side {
         rules |= rule::LOOKAHEAD_ONE_SIDE;
     }
