@@ -628,7 +628,7 @@ mod tests {
         assert_eq!(guard(&w, &NONE, c, AHEAD, 0, &T, &S).committed, LEFT);
         // A wall 2 m beyond every circle: none keeps half the margin either, and the graded
         // escape flies the one that stays outside the footprint.
-        let tight = [wall(T.v_min / T.omega + 2.0, 200.0, -500.0, 500.0)];
+        let tight = [wall(r + 2.0, 200.0, -500.0, 500.0)];
         assert_eq!(way_out(&tight, None, c, &T, &half, 1.0, 0.0, ANYWHERE), None);
         let w0 = way_out(&tight, None, c, &T, &Safety { margin: 0.0, ..S }, 1.0, 0.0, ANYWHERE).expect("a way out");
         assert_eq!(guard(&tight, &NONE, c, AHEAD, 0, &T, &graded).setpoint, Some(escape(c, w0, &T)));
